@@ -1,0 +1,5 @@
+import sys
+
+from smartweldd.cli import main
+
+sys.exit(main())
