@@ -1,11 +1,11 @@
 """How a controller moves between robtargets: the poses of MoveL/MoveC and the joints of MoveJ. Pure numpy.
 
-The feasibility check (smartweldd.pipeline.feasibility) and the simulated controller (smartweldd.sim) both walk a
-program with these functions, so what is checked is what is executed.
+The feasibility check (smartweldd.pipeline.feasibility) and the simulated controller (smartweldd.sim) both
+walk a program with these functions, so what is checked is what is executed.
 
 - MoveL: TCP position on the straight line, orientation by slerp (ABB's linear interpolation).
-- MoveC: TCP position on the circle through start, via and end; orientation slerped start -> via over the arc up
-  to the via point, then via -> end. Interpolating through the via orientation (rather than start -> end
+- MoveC: TCP position on the circle through start, via and end; orientation slerped start -> via over the arc
+  up to the via point, then via -> end. Interpolating through the via orientation (rather than start -> end
   directly) keeps the heading turning with the arc even when one piece turns the torch by more than 180 deg,
   where a plain start -> end slerp would take the short way round and wind the torch backwards.
 - MoveJ: every joint linearly from start to target (ABB's axis interpolation), the target branch chosen by the
@@ -61,8 +61,8 @@ def _n_steps(length: float, step: float) -> int:
 def circle_through(p0: Array, p1: Array, p2: Array) -> tuple[Array, float, Array, Array, float, float]:
     """Circle through three 3-D points: (center, radius, u, v, angle_via, angle_end).
 
-    ``u`` points from the center to p0 and ``v`` completes the in-plane basis so that the arc p0 -> p1 -> p2 runs
-    at increasing angle in [0, 2 pi); ``angle_via`` and ``angle_end`` are the angles (rad) of p1 and p2.
+    ``u`` points from the center to p0 and ``v`` completes the in-plane basis so that the arc p0 -> p1 -> p2
+    runs at increasing angle in [0, 2 pi); ``angle_via`` and ``angle_end`` are the angles (rad) of p1 and p2.
     Raises ValueError when the points are (nearly) collinear or coincide.
     """
     a, b = p1 - p0, p2 - p0
@@ -150,8 +150,8 @@ def solve_target(target: RobTarget, q_seed_deg: Array, model: RobotModel, *, mov
     """Joints (6,) deg reaching ``target`` on the branch its confdata selects (what a MoveJ goes to).
 
     Newton IK only finds the solution near its seed, so several seeds are tried in one batch: the given seed,
-    the seed with J1/J4/J6 moved into the cf quadrants, and the wrist-flipped seed. Each solution is shifted by
-    whole turns to match the cf1/cf4/cf6 quadrants; the one that matches the conf (cfx included when
+    the seed with J1/J4/J6 moved into the cf quadrants, and the wrist-flipped seed. Each solution is shifted
+    by whole turns to match the cf1/cf4/cf6 quadrants; the one that matches the conf (cfx included when
     ``check_cfx``) and lies nearest the seed wins. Raises InfeasibleError (kind "unreachable") when no seed
     converges; a solution with the wrong quadrant is still returned (the feasibility check compares it).
     """
