@@ -129,3 +129,9 @@ class StateError(SmartweldError):
         self.event = event
         self.reason = reason
         super().__init__(f"{event!r} rejected in state {state!r}: {reason}")
+
+
+class MissingDependencyError(SmartweldError):
+    """An optional extra is not installed (e.g. matplotlib for ``smartweldd plot``). Says what to install."""
+
+    exit_code = EXIT_BAD_INPUT
