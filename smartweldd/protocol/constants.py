@@ -1,0 +1,351 @@
+"""The single source of truth for the smartweld wire protocol (docs/protocol.md is its prose spec).
+
+Everything the two ends must agree on lives here: the magic, the version, the frame header, every message type
+code with its direction, channel and payload layout, and every enumerated value (buttons, states, colours,
+error codes). ``rapid/SmartWeldProtocol.sys`` is *generated* from this module and a test fails when the two
+disagree, so never hand-edit the RAPID copy; change this file and regenerate.
+
+Frames are built only from what RAPID ``PackRawBytes`` / ``UnpackRawBytes`` can do: little-endian (no
+``\\Network``), integers as ``\\IntX`` (USINT, UINT, UDINT, SINT, INT, DINT) and reals as ``\\Float4`` (RAPID
+``num`` is an IEEE float32, so 9E9 arrives as 8999999488). A frame is at most 1024 bytes (one ``rawbytes``).
+
+Layouts are tables of ``(field_name, rapid_type)``; :func:`struct_format` and :func:`field_offsets` derive the
+Python ``struct`` format and the byte offsets from them, so RAPID and Python cannot drift apart. Field names are
+stable: the RAPID generator turns them into constant names.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from enum import IntEnum
+
+#: ``UINT`` 0x5753: the bytes ``b"SW"`` on the wire (little-endian), first in every frame.
+MAGIC = 0x5753
+#: Bumped on any incompatible change of this file. Both peers send it in HELLO and in every header.
+PROTOCOL_VERSION = 1
+#: RAPID ``rawbytes`` holds at most 1024 bytes; no frame is longer.
+MAX_FRAME_BYTES = 1024
+#: Move list capacity of the controller (size of the RAPID arrays in the motion task).
+MAX_MOVES = 500
+#: RAPID ``9E9`` (unused external axis) after the float32 round trip.
+EXTAX_UNUSED = 8999999488.0
+#: Sequence numbers are ``UINT`` and wrap at this value (``num`` holds them exactly).
+SEQ_MODULO = 65536
+
+# ------------------------------------------------------------------------------------------- RAPID field types
+#: RAPID PackRawBytes type name -> (python struct code, size in bytes). ``FLOAT4`` is ``\\Float4``, the rest
+#: are ``\\IntX := <name>``.
+RAPID_TYPES: dict[str, tuple[str, int]] = {
+    "USINT": ("B", 1),
+    "UINT": ("H", 2),
+    "UDINT": ("I", 4),
+    "SINT": ("b", 1),
+    "INT": ("h", 2),
+    "DINT": ("i", 4),
+    "FLOAT4": ("f", 4),
+}
+
+Layout = tuple[tuple[str, str], ...]
+
+#: The fixed header, 8 bytes, in front of every payload. ``length`` is the payload length (not counting the
+#: header); ``seq`` counts frames per direction per connection from 0 and wraps at 65536.
+HEADER_LAYOUT: Layout = (
+    ("magic", "UINT"),
+    ("version", "USINT"),
+    ("type", "USINT"),
+    ("length", "UINT"),
+    ("seq", "UINT"),
+)
+
+
+class MsgType(IntEnum):
+    """Message type codes (header byte 3). 0x01-0x0F both ways, 0x10-0x3F daemon -> controller, 0x40- back."""
+
+    HELLO = 0x01  #: version handshake, first frame each way on each channel
+    HEARTBEAT = 0x02  #: liveness, every link.heartbeat_s each way
+    # daemon -> controller
+    LEADTHROUGH = 0x10  #: lead-through on/off (command channel, motion task)
+    UPLOAD_BEGIN = 0x11  #: start of a move list upload: number of moves
+    MOVE = 0x12  #: one move of the list being uploaded (one move per frame)
+    UPLOAD_END = 0x13  #: end of the upload: count and checksum; answered by ACK
+    EXECUTE = 0x14  #: run the uploaded list from a move index
+    ABORT = 0x15  #: stop motion at once (stream channel: the background task reads it during motion)
+    HOME = 0x16  #: move to the configured home joints with J6 = sign * 180
+    LIGHT = 0x17  #: ASI light ring colour (stream channel)
+    STREAM = 0x18  #: start/stop the joint stream (stream channel)
+    # controller -> daemon
+    ACK = 0x40  #: answer to a command: which one (type + seq), status, value
+    JOINTS = 0x41  #: one joint sample (CJointT, optional CRobT pose)
+    BUTTON = 0x42  #: an ASI button edge
+    STATE = 0x43  #: controller state, on change and every second
+    PROGRESS = 0x44  #: a move started / finished
+    EXEC_DONE = 0x45  #: the move list ended (ok, aborted, error)
+    ERROR = 0x46  #: a controller-side error with the move index (motion errors, refused commands)
+    HOME_DONE = 0x47  #: homing ended
+
+
+class Role(IntEnum):
+    DAEMON = 1  #: the PC side (TCP client)
+    CONTROLLER = 2  #: the robot side (TCP server): RAPID, or smartweldd.sim
+
+
+class Channel(IntEnum):
+    COMMAND = 1  #: served by the motion task (T_ROB1); blocked while the robot moves
+    STREAM = 2  #: served by the background task; read and written during motion
+
+
+class Direction(IntEnum):
+    BOTH = 0
+    TO_CONTROLLER = 1  #: sent by the daemon
+    TO_DAEMON = 2  #: sent by the controller
+
+
+def _robtarget(prefix: str) -> Layout:
+    """robtarget = [[x,y,z],[q1..q4 = w,x,y,z],[cf1,cf4,cf6,cfx],[eax_a..eax_f]]: 60 bytes."""
+    return (
+        (f"{prefix}_x", "FLOAT4"), (f"{prefix}_y", "FLOAT4"), (f"{prefix}_z", "FLOAT4"),
+        (f"{prefix}_q1", "FLOAT4"), (f"{prefix}_q2", "FLOAT4"), (f"{prefix}_q3", "FLOAT4"),
+        (f"{prefix}_q4", "FLOAT4"),
+        (f"{prefix}_cf1", "INT"), (f"{prefix}_cf4", "INT"), (f"{prefix}_cf6", "INT"), (f"{prefix}_cfx", "INT"),
+        (f"{prefix}_eax_a", "FLOAT4"), (f"{prefix}_eax_b", "FLOAT4"), (f"{prefix}_eax_c", "FLOAT4"),
+        (f"{prefix}_eax_d", "FLOAT4"), (f"{prefix}_eax_e", "FLOAT4"), (f"{prefix}_eax_f", "FLOAT4"),
+    )
+
+
+@dataclass(frozen=True)
+class MessageSpec:
+    """What one message type is: its code, who sends it, on which channel(s), and its payload layout."""
+
+    type: MsgType
+    direction: Direction
+    channels: tuple[Channel, ...]
+    fields: Layout
+
+
+_BOTH_CHANNELS = (Channel.COMMAND, Channel.STREAM)
+
+#: Every message, its direction, the channels it may use, and its payload fields in wire order.
+MESSAGES: dict[MsgType, MessageSpec] = {
+    s.type: s
+    for s in (
+        MessageSpec(MsgType.HELLO, Direction.BOTH, _BOTH_CHANNELS, (
+            ("version", "UINT"),  # PROTOCOL_VERSION of the sender
+            ("role", "USINT"),  # Role of the sender
+            ("channel", "USINT"),  # Channel this socket is
+            ("capacity", "UINT"),  # controller: MAX_MOVES it can store; daemon: 0
+            ("heartbeat_ms", "UINT"),  # daemon: how often both sides send HEARTBEAT; controller: echoes it
+            ("timeout_ms", "UINT"),  # daemon: silence after which a peer counts as lost; controller: echoes
+        )),
+        MessageSpec(MsgType.HEARTBEAT, Direction.BOTH, _BOTH_CHANNELS, (
+            ("t_ms", "UDINT"),  # sender's clock in ms (wraps), for diagnostics only
+        )),
+        MessageSpec(MsgType.LEADTHROUGH, Direction.TO_CONTROLLER, (Channel.COMMAND,), (
+            ("on", "USINT"),  # 0 off, 1 on
+        )),
+        MessageSpec(MsgType.UPLOAD_BEGIN, Direction.TO_CONTROLLER, (Channel.COMMAND,), (
+            ("n_moves", "UINT"),  # 1..MAX_MOVES
+        )),
+        MessageSpec(MsgType.MOVE, Direction.TO_CONTROLLER, (Channel.COMMAND,), (
+            ("index", "UINT"),  # 0-based, consecutive from 0
+            ("code", "USINT"),  # MoveCode: 1 MoveL, 2 MoveC, 3 MoveJ (thesis 3.2)
+            ("role", "USINT"),  # MoveRole
+            ("zone_mm", "USINT"),  # 0 = fine, else zN
+            ("workpiece", "UINT"),  # 1-based workpiece of the pattern
+            ("speed_mm_s", "FLOAT4"),  # TCP speed v_tcp; RAPID builds speeddata [v, 500, 5000, 1000]
+            *_robtarget("t"),  # the target (ToPoint)
+            *_robtarget("c"),  # the circle point of a MoveC; all zero (and ignored) for MoveL/MoveJ
+        )),
+        MessageSpec(MsgType.UPLOAD_END, Direction.TO_CONTROLLER, (Channel.COMMAND,), (
+            ("n_moves", "UINT"),  # must equal UPLOAD_BEGIN.n_moves and the MOVE frames received
+            ("checksum", "UINT"),  # sum of all MOVE payload bytes mod 65536 (see upload_checksum)
+        )),
+        MessageSpec(MsgType.EXECUTE, Direction.TO_CONTROLLER, (Channel.COMMAND,), (
+            ("from_index", "UINT"),  # first move to run (0 = the whole list)
+        )),
+        MessageSpec(MsgType.ABORT, Direction.TO_CONTROLLER, _BOTH_CHANNELS, (
+            ("reason", "USINT"),  # AbortReason
+        )),
+        MessageSpec(MsgType.HOME, Direction.TO_CONTROLLER, (Channel.COMMAND,), (
+            ("j6_sign", "SINT"),  # -1: J6 = -180 (cw demonstrations), +1: J6 = +180 (ccw), thesis 3.1
+        )),
+        MessageSpec(MsgType.LIGHT, Direction.TO_CONTROLLER, (Channel.STREAM,), (
+            ("colour", "USINT"),  # Colour
+            ("blink", "USINT"),  # 0 steady, 1 blinking
+        )),
+        MessageSpec(MsgType.STREAM, Direction.TO_CONTROLLER, (Channel.STREAM,), (
+            ("on", "USINT"),  # 0 stop, 1 start
+            ("period_ms", "USINT"),  # requested sample period, 4 (250 Hz) .. 10 (100 Hz)
+        )),
+        MessageSpec(MsgType.ACK, Direction.TO_DAEMON, _BOTH_CHANNELS, (
+            ("acked_type", "USINT"),  # MsgType of the command answered
+            ("status", "USINT"),  # AckStatus
+            ("acked_seq", "UINT"),  # header seq of the command answered
+            ("value", "DINT"),  # UPLOAD_END: moves stored; MOVE refused: its index; else 0
+        )),
+        MessageSpec(MsgType.JOINTS, Direction.TO_DAEMON, (Channel.STREAM,), (
+            ("sample", "UDINT"),  # sample counter from 0 since STREAM on; a gap = a lost sample
+            ("t_ms", "UDINT"),  # controller clock (ClkRead \HighRes) in ms
+            ("flags", "USINT"),  # bit 0 (JOINTS_HAS_POSE): the pose fields hold CRobT
+            ("j1", "FLOAT4"), ("j2", "FLOAT4"), ("j3", "FLOAT4"),  # CJointT, deg
+            ("j4", "FLOAT4"), ("j5", "FLOAT4"), ("j6", "FLOAT4"),
+            ("x", "FLOAT4"), ("y", "FLOAT4"), ("z", "FLOAT4"),  # CRobT(\Tool:=torch) pos, mm
+            ("q1", "FLOAT4"), ("q2", "FLOAT4"), ("q3", "FLOAT4"), ("q4", "FLOAT4"),  # orient, w,x,y,z
+        )),
+        MessageSpec(MsgType.BUTTON, Direction.TO_DAEMON, (Channel.STREAM,), (
+            ("button", "USINT"),  # Button
+            ("pressed", "USINT"),  # 1 pressed (rising edge), 0 released
+            ("edge_no", "UINT"),  # counts every edge sent (all buttons), wraps; repeats = duplicates
+            ("t_ms", "UDINT"),  # controller clock at the edge
+        )),
+        MessageSpec(MsgType.STATE, Direction.TO_DAEMON, (Channel.STREAM,), (
+            ("motors_on", "USINT"),  # 0/1
+            ("lead_through", "USINT"),  # 0/1, IsLeadThrough()
+            ("op_mode", "USINT"),  # OpMode (RAPID OpMode())
+            ("program_running", "USINT"),  # 0/1: the motion task is running our program
+            ("executing", "USINT"),  # 0/1: a move list or homing is in progress
+            ("moves_loaded", "UINT"),  # moves stored by the last complete upload, 0 if none
+            ("t_ms", "UDINT"),
+        )),
+        MessageSpec(MsgType.PROGRESS, Direction.TO_DAEMON, (Channel.COMMAND,), (
+            ("move_index", "UINT"),
+            ("phase", "USINT"),  # ProgressPhase
+            ("t_ms", "UDINT"),
+        )),
+        MessageSpec(MsgType.EXEC_DONE, Direction.TO_DAEMON, (Channel.COMMAND,), (
+            ("status", "USINT"),  # ExecStatus
+            ("n_done", "UINT"),  # moves completed
+        )),
+        MessageSpec(MsgType.ERROR, Direction.TO_DAEMON, _BOTH_CHANNELS, (
+            ("code", "UINT"),  # ErrorCode
+            ("errno", "DINT"),  # RAPID ERRNO (or event log number) seen by the handler, 0 if none
+            ("move_index", "INT"),  # move being executed, -1 if none
+            ("joint", "SINT"),  # 1..6 for joint limit errors, 0 if none
+            ("value", "FLOAT4"),  # joint angle (deg) that would leave its range, else 0
+        )),
+        MessageSpec(MsgType.HOME_DONE, Direction.TO_DAEMON, (Channel.COMMAND,), (
+            ("status", "USINT"),  # ExecStatus
+            ("j6_deg", "FLOAT4"),  # J6 reached
+        )),
+    )
+}
+
+JOINTS_HAS_POSE = 0x01
+
+
+class MoveCode(IntEnum):
+    MOVEL = 1
+    MOVEC = 2
+    MOVEJ = 3
+
+
+class MoveRole(IntEnum):
+    APPROACH = 0
+    WELD = 1
+    DEPART = 2
+
+
+class AbortReason(IntEnum):
+    OPERATOR = 1  #: HMI / operator abort
+    DAEMON = 2  #: the daemon lost something it needs (e.g. shutting down)
+
+
+class Button(IntEnum):
+    UP = 1  #: ASI "up" button: lead-through on/off (thesis 3.1)
+    DOWN = 2  #: ASI "down" button: start/stop recording
+
+
+class OpMode(IntEnum):
+    """RAPID OpMode() values."""
+
+    UNDEF = 0  #: OP_UNDEF
+    AUTO = 1  #: OP_AUTO
+    MAN_PROG = 2  #: OP_MAN_PROG (manual reduced speed)
+    MAN_TEST = 3  #: OP_MAN_TEST (manual full speed)
+
+
+class Colour(IntEnum):
+    """ASI light ring colours."""
+
+    OFF = 0
+    GREEN = 1
+    YELLOW = 2
+    RED = 3
+    BLUE = 4
+    WHITE = 5
+
+
+class AckStatus(IntEnum):
+    OK = 0
+    REFUSED = 1  #: not possible now (busy, motors off, no list loaded): an ERROR frame says why
+    BAD_UPLOAD = 2  #: count or checksum mismatch, or a move out of order: the upload is discarded
+    TOO_MANY = 3  #: more moves than the controller's capacity
+    BAD_MOVE = 4  #: a MOVE the controller refuses (bad code, unit quaternion, speed): value = its index
+
+
+class ProgressPhase(IntEnum):
+    STARTED = 1
+    DONE = 2
+
+
+class ExecStatus(IntEnum):
+    OK = 0
+    ABORTED = 1
+    ERROR = 2  #: an ERROR frame with the move index came first
+
+
+class ErrorCode(IntEnum):
+    """Controller-side error codes in ERROR frames (RAPID maps its ERRNO to one of these)."""
+
+    JOINT_LIMIT = 1  #: a joint would leave its range (ERR_ROBLIMIT / 50027 Joint Out of Range)
+    OUT_OF_REACH = 2  #: the target is outside the work area (50050 Position outside reach)
+    SINGULARITY = 3  #: close to a singular point
+    MOTORS_OFF = 4  #: a motion command while the motors are off
+    BUSY = 5  #: a command while a list runs or homing is in progress
+    NO_PROGRAM = 6  #: EXECUTE without a complete upload
+    BAD_MOVE = 7  #: the controller refuses a move (bad data)
+    UPLOAD = 8  #: the upload was inconsistent (count, checksum, order)
+    COLLISION = 9  #: motion supervision / collision detection tripped
+    LEADTHROUGH = 10  #: the lead-through switch failed
+    INTERNAL = 99  #: anything else; errno holds the RAPID ERRNO
+
+
+# ------------------------------------------------------------------------------------------- derived tables
+def struct_format(layout: Layout) -> str:
+    """The little-endian python struct format for a layout: ``'<' + one code per field``."""
+    return "<" + "".join(RAPID_TYPES[t][0] for _, t in layout)
+
+
+def layout_size(layout: Layout) -> int:
+    return sum(RAPID_TYPES[t][1] for _, t in layout)
+
+
+def field_offsets(layout: Layout) -> dict[str, int]:
+    """Byte offset (0-based) of each field inside its layout. RAPID UnpackRawBytes indices are offset + 1."""
+    out: dict[str, int] = {}
+    pos = 0
+    for name, t in layout:
+        out[name] = pos
+        pos += RAPID_TYPES[t][1]
+    return out
+
+
+HEADER_FORMAT = struct_format(HEADER_LAYOUT)
+HEADER_SIZE = layout_size(HEADER_LAYOUT)  # 8
+#: payload struct format per message type, e.g. ``PAYLOAD_FORMAT[MsgType.ACK] == "<BBHi"``
+PAYLOAD_FORMAT: dict[MsgType, str] = {t: struct_format(s.fields) for t, s in MESSAGES.items()}
+#: payload size in bytes per message type (every payload has a fixed size)
+PAYLOAD_SIZE: dict[MsgType, int] = {t: layout_size(s.fields) for t, s in MESSAGES.items()}
+MAX_PAYLOAD_BYTES = MAX_FRAME_BYTES - HEADER_SIZE
+
+assert all(HEADER_SIZE + n <= MAX_FRAME_BYTES for n in PAYLOAD_SIZE.values())
+
+
+def upload_checksum(move_payloads: list[bytes]) -> int:
+    """UPLOAD_END checksum: the sum of every byte of every MOVE payload, mod 65536.
+
+    Chosen because RAPID can compute it with UnpackRawBytes ``\\IntX:=USINT`` and ``num`` arithmetic if it reduces the
+    running sum mod 65536 after each frame (one frame sums to at most 131 * 255, far below 2^23, where float32
+    stops being exact). TCP already protects the bytes; this catches a lost or
+    duplicated frame in a buggy sender or receiver.
+    """
+    return sum(sum(p) for p in move_payloads) % 65536
