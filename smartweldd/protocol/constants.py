@@ -9,9 +9,9 @@ Frames are built only from what RAPID ``PackRawBytes`` / ``UnpackRawBytes`` can 
 ``\\Network``), integers as ``\\IntX`` (USINT, UINT, UDINT, SINT, INT, DINT) and reals as ``\\Float4`` (RAPID
 ``num`` is an IEEE float32, so 9E9 arrives as 8999999488). A frame is at most 1024 bytes (one ``rawbytes``).
 
-Layouts are tables of ``(field_name, rapid_type)``; :func:`struct_format` and :func:`field_offsets` derive the
-Python ``struct`` format and the byte offsets from them, so RAPID and Python cannot drift apart. Field names are
-stable: the RAPID generator turns them into constant names.
+Layouts are tables of ``(field_name, rapid_type)``; :func:`struct_format` and :func:`field_offsets` derive
+the Python ``struct`` format and the byte offsets from them, so RAPID and Python cannot drift apart. Field
+names are stable: the RAPID generator turns them into constant names.
 """
 
 from __future__ import annotations
@@ -32,7 +32,7 @@ EXTAX_UNUSED = 8999999488.0
 #: Sequence numbers are ``UINT`` and wrap at this value (``num`` holds them exactly).
 SEQ_MODULO = 65536
 
-# ------------------------------------------------------------------------------------------- RAPID field types
+# ----------------------------------------------------------------------------------------- RAPID field types
 #: RAPID PackRawBytes type name -> (python struct code, size in bytes). ``FLOAT4`` is ``\\Float4``, the rest
 #: are ``\\IntX := <name>``.
 RAPID_TYPES: dict[str, tuple[str, int]] = {
@@ -106,7 +106,8 @@ def _robtarget(prefix: str) -> Layout:
         (f"{prefix}_x", "FLOAT4"), (f"{prefix}_y", "FLOAT4"), (f"{prefix}_z", "FLOAT4"),
         (f"{prefix}_q1", "FLOAT4"), (f"{prefix}_q2", "FLOAT4"), (f"{prefix}_q3", "FLOAT4"),
         (f"{prefix}_q4", "FLOAT4"),
-        (f"{prefix}_cf1", "INT"), (f"{prefix}_cf4", "INT"), (f"{prefix}_cf6", "INT"), (f"{prefix}_cfx", "INT"),
+        (f"{prefix}_cf1", "INT"), (f"{prefix}_cf4", "INT"),
+        (f"{prefix}_cf6", "INT"), (f"{prefix}_cfx", "INT"),
         (f"{prefix}_eax_a", "FLOAT4"), (f"{prefix}_eax_b", "FLOAT4"), (f"{prefix}_eax_c", "FLOAT4"),
         (f"{prefix}_eax_d", "FLOAT4"), (f"{prefix}_eax_e", "FLOAT4"), (f"{prefix}_eax_f", "FLOAT4"),
     )
@@ -343,9 +344,9 @@ assert all(HEADER_SIZE + n <= MAX_FRAME_BYTES for n in PAYLOAD_SIZE.values())
 def upload_checksum(move_payloads: list[bytes]) -> int:
     """UPLOAD_END checksum: the sum of every byte of every MOVE payload, mod 65536.
 
-    Chosen because RAPID can compute it with UnpackRawBytes ``\\IntX:=USINT`` and ``num`` arithmetic if it reduces the
-    running sum mod 65536 after each frame (one frame sums to at most 131 * 255, far below 2^23, where float32
-    stops being exact). TCP already protects the bytes; this catches a lost or
+    Chosen because RAPID can compute it with UnpackRawBytes ``\\IntX:=USINT`` and ``num`` arithmetic if it
+    reduces the running sum mod 65536 after each frame (one frame sums to at most 131 * 255, far below 2^23,
+    where float32 stops being exact). TCP already protects the bytes; this catches a lost or
     duplicated frame in a buggy sender or receiver.
     """
     return sum(sum(p) for p in move_payloads) % 65536
