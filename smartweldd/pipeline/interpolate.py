@@ -149,22 +149,26 @@ def solve_target(target: RobTarget, q_seed_deg: Array, model: RobotModel, *, mov
                  check_cfx: bool = True) -> Array:
     """Joints (6,) deg reaching ``target`` on the branch its confdata selects (what a MoveJ goes to).
 
-    Newton IK only finds the solution near its seed, so several seeds are tried in one batch: the given seed,
-    the seed with J1/J4/J6 moved into the cf quadrants, and the wrist-flipped seed. Each solution is shifted
-    by whole turns to match the cf1/cf4/cf6 quadrants; the one that matches the conf (cfx included when
-    ``check_cfx``) and lies nearest the seed wins. Raises InfeasibleError (kind "unreachable") when no seed
-    converges; a solution with the wrong quadrant is still returned (the feasibility check compares it).
+    Newton IK only finds the solution near its seed, so several seeds are tried in one batch: the given
+    seed, the seed moved to the nearest point of the cf6 (and cf1/cf4) quadrants, and the wrist-flipped
+    seed. Each solution is shifted by whole turns to match the cf1/cf4/cf6 quadrants; the one that matches
+    the conf (cfx included when ``check_cfx``) and lies nearest the seed wins. Raises InfeasibleError (kind
+    "unreachable") when no seed converges; a solution in the wrong quadrant is still returned (the
+    feasibility check compares it with the conf).
     """
     seed = np.asarray(q_seed_deg, dtype=float)
     conf = np.asarray(target.conf, dtype=int)
-    quad = seed.copy()
-    for j, cf in zip((0, 3, 5), conf[:3], strict=True):
-        quad[j] = cf * 90.0 + 45.0
+    # nearest point of each cf quadrant: the solution lies in it, so Newton starts within 90 deg of it
+    j6_in = seed.copy()
+    j6_in[5] = np.clip(j6_in[5], conf[2] * 90.0 + 1.0, conf[2] * 90.0 + 89.0)
+    all_in = j6_in.copy()
+    all_in[0] = np.clip(all_in[0], conf[0] * 90.0 + 1.0, conf[0] * 90.0 + 89.0)
+    all_in[3] = np.clip(all_in[3], conf[1] * 90.0 + 1.0, conf[1] * 90.0 + 89.0)
     flipped = seed.copy()
     flipped[3] += 180.0
     flipped[4] = -flipped[4]
     flipped[5] += 180.0
-    seeds = np.stack([seed, shift_to_conf(seed, conf), quad, flipped, shift_to_conf(flipped, conf)])
+    seeds = np.stack([seed, shift_to_conf(seed, conf), j6_in, all_in, shift_to_conf(flipped, conf)])
     T = np.broadcast_to(pose_from_robtarget(target), (seeds.shape[0], 4, 4))
     r = ik(T, seeds, model, iters=60)
     if not np.any(r.ok):
