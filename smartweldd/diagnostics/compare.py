@@ -3,14 +3,14 @@
 Pure: :func:`diff_movelists` takes two :class:`~smartweldd.movelist.MoveList` values and returns a
 :class:`MoveListDiff`, whose :meth:`~MoveListDiff.render` is the text ``smartweldd replay`` prints.
 
-Moves are aligned by an edit-distance alignment (insert / delete / substitute), not index by index, so one extra
-MoveL early in the program shows as one added move instead of every later move "changed". A substitution is only
-allowed between moves of the same workpiece whose targets are within ``pair_gate_mm`` of each other; farther apart
-they are reported as one removed and one added move, which is what a person would call them.
+Moves are aligned by an edit-distance alignment (insert / delete / substitute), not index by index, so one
+extra MoveL early in the program shows as one added move instead of every later move "changed". A substitution
+is only allowed between moves of the same workpiece whose targets are within ``pair_gate_mm`` of each other;
+farther apart they are reported as one removed and one added move, which is what a person would call them.
 
 A move counts as changed when its target or via point moved by more than ``tol_mm``, turned by more than
-``tol_deg``, or its kind, role, workpiece or confdata changed. The header (speed, direction, home) is compared too:
-a different weld speed changes the weld as much as a moved target does.
+``tol_deg``, or its kind, role, workpiece or confdata changed. The header (speed, direction, home) is compared
+too: a different weld speed changes the weld as much as a moved target does.
 """
 
 from __future__ import annotations
@@ -79,8 +79,8 @@ class MoveListDiff:
             return "\n".join(lines)
         c = self.counts
         lines.append(f"move lists differ: {self.old_count} -> {self.new_count} moves; "
-                     f"{c.get('added', 0)} added, {c.get('removed', 0)} removed, {c.get('changed', 0)} changed "
-                     f"(tolerance {self.tol_mm} mm / {self.tol_deg} deg)")
+                     f"{c.get('added', 0)} added, {c.get('removed', 0)} removed, "
+                     f"{c.get('changed', 0)} changed (tolerance {self.tol_mm} mm / {self.tol_deg} deg)")
         lines.extend(f"  {h}" for h in self.header)
         for ch in self.changes[:limit]:
             lines.append(f"  {ch}")
@@ -102,7 +102,7 @@ def _target_delta(a: RobTarget, b: RobTarget) -> tuple[float, float]:
 
 
 def compare_moves(old: Move, new: Move, tol_mm: float, tol_deg: float) -> tuple[list[str], float, float]:
-    """Reasons two aligned moves differ (empty when equal within tolerance), plus their largest mm/deg deltas."""
+    """Why two aligned moves differ (empty when equal within tolerance), plus their largest mm/deg deltas."""
     details: list[str] = []
     if old.kind != new.kind:
         details.append(f"kind {old.kind} -> {new.kind}")
@@ -153,7 +153,8 @@ def _align(old: tuple[Move, ...], new: tuple[Move, ...], tol_mm: float, tol_deg:
     cost = [[float(i + j) if i == 0 or j == 0 else math.inf for j in range(m + 1)] for i in range(n + 1)]
     for i in range(1, n + 1):
         for j in range(1, m + 1):
-            cost[i][j] = min(cost[i - 1][j - 1] + sub[i - 1][j - 1], cost[i - 1][j] + 1.0, cost[i][j - 1] + 1.0)
+            cost[i][j] = min(cost[i - 1][j - 1] + sub[i - 1][j - 1],
+                             cost[i - 1][j] + 1.0, cost[i][j - 1] + 1.0)
     pairs: list[tuple[int | None, int | None]] = []
     i, j = n, m
     while i > 0 or j > 0:
