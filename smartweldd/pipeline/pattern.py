@@ -4,8 +4,8 @@ Frame convention (``../shared/bench-public/README.md``): every pose is relative 
 first TCP point of the demonstration and whose axes are parallel to the robot base. Workpiece k is placed by
 rotating by ``rz_deg`` about z (counter-clockwise positive) around the W1 origin, then translating by
 (x_mm, y_mm). This is the thesis's H_W1^R * H_Wk^W1 construction: a base-frame point p of the
-demonstration maps to ``o + Rz(rz) (p - o) + (x, y, 0)`` with o the W1 origin, and an orientation R to ``Rz(rz) R`` (the torch
-heading turns by rz).
+demonstration maps to ``o + Rz(rz) (p - o) + (x, y, 0)`` with o the W1 origin, and an orientation R to
+``Rz(rz) R`` (the torch heading turns by rz).
 """
 
 from __future__ import annotations
