@@ -135,3 +135,7 @@ class MissingDependencyError(SmartweldError):
     """An optional extra is not installed (e.g. matplotlib for ``smartweldd plot``). Says what to install."""
 
     exit_code = EXIT_BAD_INPUT
+
+
+class LocalProtocolError(LinkError):
+    """We were asked to send a message the protocol does not allow now (a bug on our side, not the peer's)."""
