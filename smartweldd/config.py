@@ -83,7 +83,7 @@ class PipelineConfig(_Section):
     feas_step_mm: float = Field(1.0, gt=0, le=1.0)
     feas_step_deg: float = Field(1.0, gt=0, le=1.0)
     max_speed_ratio: float = 1.0
-    #: smallest Jacobian singular value (lengths in m) the feasibility check accepts; below it is near-singular
+    #: smallest Jacobian singular value (lengths in m) the feasibility check accepts; below: near-singular
     feas_min_manipulability: float = Field(0.02, ge=0)
     #: a joint stepping more than this between two <= 1 mm / 1 deg samples of a MoveL/MoveC: flip/singular
     feas_max_joint_step_deg: float = Field(5.0, gt=0)
