@@ -104,6 +104,13 @@ class LinkConfig(_Section):
     backoff_initial_s: float = Field(0.2, gt=0)
     backoff_max_s: float = Field(5.0, gt=0)
     stream_rate_hz: float = Field(250.0, ge=100, le=250)
+    #: how long a command waits for its ACK, and an upload for the ACK of UPLOAD_END
+    command_timeout_s: float = Field(2.0, gt=0)
+    upload_timeout_s: float = Field(10.0, gt=0)
+    #: how long homing may take before the link gives up waiting for HOME_DONE
+    home_timeout_s: float = Field(120.0, gt=0)
+    #: events buffered for a slow consumer; beyond it the oldest joint samples are dropped (and counted)
+    event_queue_size: int = Field(8192, ge=16)
 
 
 class SimConfig(_Section):
