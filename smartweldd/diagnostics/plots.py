@@ -14,6 +14,7 @@ module (and the daemon) works without it. :func:`geometry` and the data classes 
 
 from __future__ import annotations
 
+from collections.abc import Mapping
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -21,9 +22,11 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
+from smartweldd.config import Config
 from smartweldd.errors import MissingDependencyError
 from smartweldd.kinematics import DEFAULT_MODEL, RobotModel, fk
 from smartweldd.movelist import MoveList
+from smartweldd.pipeline.feasibility import check_program
 from smartweldd.pipeline.interpolate import move_poses, pose_from_robtarget
 
 Array = NDArray[np.float64]
@@ -222,6 +225,15 @@ def _draw_j6(ax: Any, d: PlotData) -> None:
         x = np.arange(len(j6), dtype=float)
         ax.set_xlabel("sample")
     ax.plot(x, j6, color=COLORS["MoveL"], lw=1.2, label="J6")
+    if d.movelist is not None and d.move_index is not None:
+        # where each workpiece starts, so a J6 excursion can be pinned on a copy (rotated copies shift J6)
+        starts: dict[int, int] = {}
+        for i, m in enumerate(d.movelist.moves):
+            starts.setdefault(m.workpiece, i)
+        for wp, i in starts.items():
+            ax.axvline(i, color="#555555", lw=0.6, ls=":")
+            ax.annotate(f"W{wp}", (i, 1.0), xycoords=("data", "axes fraction"), xytext=(3, -12),
+                        textcoords="offset points", fontsize=8)
     if d.joint_limits_deg is not None:
         lo, hi = d.joint_limits_deg[5]
         ax.axhline(lo, color=COLORS["MoveJ"], lw=1.0, ls="--", label=f"limits {lo:.0f} / {hi:.0f} deg")
@@ -298,3 +310,30 @@ def write_sheet(d: PlotData, out_path: str | Path, *, dpi: int = 100) -> Path:
     finally:
         plt.close(fig)
     return out
+
+
+# ------------------------------------------------------------------------------------------- gathering data
+def joint_trace(movelist: MoveList, cfg: Config) -> tuple[Array, NDArray[np.int64]]:
+    """The simulated joint trajectory of the program (feasibility check) and the move of each sample.
+
+    Drawn even for an infeasible program: that is when the J6 picture matters most.
+    """
+    report = check_program(movelist, cfg, cfg.robot.model())
+    return report.joint_trajectory_deg, report.move_index
+
+
+def plot_data_for_movelist(movelist: MoveList, cfg: Config, title: str,
+                           diagnostics: Mapping[str, Any] | None = None) -> PlotData:
+    """A move list plus, when known, the extraction diagnostics of its demonstration (``Seam.diagnostics``:
+    t_s, tcp_raw_mm, tcp_filtered_mm, speed_mm_s, moving_mask)."""
+    q, mi = joint_trace(movelist, cfg)
+    diag = dict(diagnostics or {})
+
+    def arr(key: str, dtype: type = float) -> Any:
+        v = diag.get(key)
+        return None if v is None else np.asarray(v, dtype=dtype)
+
+    return PlotData(title=title, movelist=movelist, t_s=arr("t_s"), tcp_raw_mm=arr("tcp_raw_mm"),
+                    tcp_filtered_mm=arr("tcp_filtered_mm"), speed_mm_s=arr("speed_mm_s"),
+                    moving_mask=arr("moving_mask", bool), joint_deg=q, move_index=mi,
+                    joint_limits_deg=cfg.robot.model().limits_deg, model=cfg.robot.model())
