@@ -139,3 +139,7 @@ class MissingDependencyError(SmartweldError):
 
 class LocalProtocolError(LinkError):
     """We were asked to send a message the protocol does not allow now (a bug on our side, not the peer's)."""
+
+
+class VersionMismatchError(ProtocolError):
+    """The peer speaks another protocol version: reconnecting will not help, install matching releases."""

@@ -25,7 +25,7 @@ import struct
 from enum import Enum
 from typing import Any
 
-from smartweldd.errors import LocalProtocolError, ProtocolError
+from smartweldd.errors import LocalProtocolError, ProtocolError, VersionMismatchError
 from smartweldd.movelist import CODES, MoveList
 from smartweldd.protocol.constants import (
     HEADER_FORMAT,
@@ -217,7 +217,7 @@ class Connection:
                        f"or the stream lost sync")
         if version != PROTOCOL_VERSION:
             self._fail(f"peer speaks smartweld protocol v{version}, this side speaks v{PROTOCOL_VERSION}: "
-                       f"install rapid/ and smartweldd from the same release")
+                       f"install rapid/ and smartweldd from the same release", VersionMismatchError)
         if type_code not in _VALID_TYPES:
             self._fail(f"{at}: unknown message type {type_code:#04x}")
         mtype = MsgType(type_code)
@@ -264,7 +264,8 @@ class Connection:
 
     def _check_hello(self, msg: Hello, at: str) -> None:
         if msg.version != PROTOCOL_VERSION:
-            self._fail(f"peer HELLO says protocol v{msg.version}, this side speaks v{PROTOCOL_VERSION}")
+            self._fail(f"peer HELLO says protocol v{msg.version}, this side speaks v{PROTOCOL_VERSION}",
+                       VersionMismatchError)
         if msg.role != self.their_role:
             self._fail(f"{at}: HELLO from a {msg.role.name.lower()}, "
                        f"expected a {self.their_role.name.lower()}")
@@ -272,8 +273,8 @@ class Connection:
             self._fail(f"{at}: HELLO for the {msg.channel.name.lower()} channel on the "
                        f"{self.channel.name.lower()} socket (ports swapped?)")
 
-    def _fail(self, text: str) -> Any:
-        self._error = ProtocolError(text)
+    def _fail(self, text: str, cls: type[ProtocolError] = ProtocolError) -> Any:
+        self._error = cls(text)
         self.their_state = ConnState.ERROR
         raise self._error
 
