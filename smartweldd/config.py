@@ -133,6 +133,8 @@ class ZenohConfig(_Section):
     prefix: str = "smartweld"
     status_heartbeat_s: float = Field(1.0, gt=0)
     path_decimation_hz: float = Field(10.0, gt=0)
+    #: bound on the daemon's handling of one HMI command; past it the HMI gets a "timeout" error reply
+    command_timeout_s: float = Field(5.0, gt=0)
 
 
 class DaemonConfig(_Section):
