@@ -32,7 +32,7 @@ def rt(x: float, y: float, z: float, q: tuple[float, float, float, float] = Q_DO
 
 
 def two_workpieces() -> MoveList:
-    """Approach, a line, a 90 deg arc in two MoveC, a corner MoveJ, a line, depart; then a second workpiece."""
+    """Approach, a line, a 90 deg arc in two MoveC, a corner MoveJ, a line, depart; then workpiece 2."""
     one = [
         Move("MoveJ", "approach", 1, rt(500.0, 0.0, 250.0)),
         Move("MoveL", "approach", 1, rt(500.0, 0.0, 200.0)),
@@ -43,11 +43,12 @@ def two_workpieces() -> MoveList:
         Move("MoveL", "weld", 1, rt(600.25, 100.125, 200.0, Q_DOWN2, (0, 0, 0, 0))),
         Move("MoveL", "depart", 1, rt(600.25, 100.125, 250.0, Q_DOWN2, (0, 0, 0, 0))),
     ]
-    two = [Move(m.kind, m.role, 2, RobTarget((m.target.pos_mm[0], m.target.pos_mm[1] - 300.0,
-                                              m.target.pos_mm[2]), m.target.quat_wxyz, m.target.conf),
-                None if m.via is None else RobTarget((m.via.pos_mm[0], m.via.pos_mm[1] - 300.0, m.via.pos_mm[2]),
-                                                     m.via.quat_wxyz, m.via.conf))
-           for m in one]
+    def shifted(t: RobTarget | None) -> RobTarget | None:
+        if t is None:
+            return None
+        return RobTarget((t.pos_mm[0], t.pos_mm[1] - 300.0, t.pos_mm[2]), t.quat_wxyz, t.conf)
+
+    two = [Move(m.kind, m.role, 2, shifted(m.target), shifted(m.via)) for m in one]  # type: ignore[arg-type]
     return MoveList(8.2, "cw", (0.0, 0.0, 30.0, 0.0, 60.0, -180.0), tuple(one + two))
 
 

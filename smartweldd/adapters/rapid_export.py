@@ -1,15 +1,16 @@
 """A move list as a standalone RAPID module: text generation only, no I/O.
 
-The module runs on an OmniCore controller without the daemon (issue 5): one ``CONST robtarget`` per target and
-MoveC via point, one ``speeddata`` for welding (the move list's ``speed_mm_s``) and one for travel (approach,
-depart; from config), the torch ``tooldata`` and a ``main`` PROC that homes with ``MoveAbsJ``, runs exactly one
-RAPID move instruction per move, and homes again.
+The module runs on an OmniCore controller without the daemon (issue 5): one ``CONST robtarget`` per target
+and MoveC via point, one ``speeddata`` for welding (the move list's ``speed_mm_s``) and one for travel
+(approach, depart; from config), the torch ``tooldata`` and a ``main`` PROC that homes with ``MoveAbsJ``, runs
+exactly one RAPID move instruction per move, and homes again.
 
 Zones: ``fine`` at every segment end (the last move before a MoveJ re-orientation, a role change, a new
 workpiece, the end of the program, and every MoveJ itself), so the torch stops where the seam has a corner or
 the weld starts/ends. Between two weld moves that continue the same segment (a line into a tangent arc, the
-pieces of a split arc) the zone is ``z1``: a fine point there would stop the torch mid-seam and leave a crater,
-and a 1 mm corner zone on a tangent junction deviates from the path by far less than the 1 mm tolerance.
+pieces of a split arc) the zone is ``z1``: a fine point there would stop the torch mid-seam and leave a
+crater, and a 1 mm corner zone on a tangent junction deviates from the path far less than the 1 mm
+tolerance.
 
 The RAPID written here is deliberately plain so ``rapidchecker`` (the offline check in CI) parses it: no
 ``LOCAL PROC``, no ``ERROR (list)``, array indices that are names or numbers only.
@@ -64,8 +65,8 @@ def _num(x: float, decimals: int = 3) -> str:
 
 
 def rapid_name(text: str, *, prefix: str = "M") -> str:
-    """A valid RAPID identifier made from ``text`` (e.g. an output file stem): invalid characters become ``_``,
-    a leading non-letter gets ``prefix`` + ``_``, and the result is cut to 32 characters."""
+    """A valid RAPID identifier made from ``text`` (e.g. an output file stem): invalid characters become
+    ``_``, a leading non-letter gets ``prefix`` + ``_``, and the result is cut to 32 characters."""
     s = re.sub(r"[^A-Za-z0-9_]", "_", text).strip("_") or prefix
     if not s[0].isalpha():
         s = f"{prefix}_{s}"
@@ -145,8 +146,8 @@ def export_module(ml: MoveList, *, module_name: str = "SmartWeldProgram", travel
         out.append(f"    {robtarget_value(m.target)};")
     out.append("")
     out.append("  PROC main()")
-    out.append("    ! MoveJ honours each target's confdata: that is how the J6 branch planned by the feasibility")
-    out.append("    ! check is chosen. Linear moves follow the closest configuration along the path.")
+    out.append("    ! MoveJ honours each target's confdata: that is how the J6 branch planned by the")
+    out.append("    ! feasibility check is chosen. Linear moves follow the closest configuration.")
     out.append("    ConfJ \\On;")
     out.append("    ConfL \\Off;")
     out.append("    MoveAbsJ jHome\\NoEOffs, vTravel, fine, tWeldTorch;")

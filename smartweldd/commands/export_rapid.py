@@ -1,9 +1,9 @@
 """``smartweldd export-rapid MOVELIST.json [-o WELD.mod]``: a standalone RAPID module for the controller.
 
-The module name is the output file's stem made into a RAPID identifier (``--module`` overrides it). The travel
-speed and the torch TCP come from the config (``workspace.travel_speed_mm_s``, ``robot.tool_mm``). Bad input exits
-2 with the file and key named, and nothing is written: the text is complete before the file is touched, and it is
-written to a temporary file in the same folder and renamed over the target.
+The module name is the output file's stem made into a RAPID identifier (``--module`` overrides it). The
+travel speed and the torch TCP come from the config (``workspace.travel_speed_mm_s``, ``robot.tool_mm``). Bad
+input exits 2 with the file and key named, and nothing is written: the text is complete before the file is
+touched, and it is written to a temporary file in the same folder and renamed over the target.
 """
 
 from __future__ import annotations
@@ -21,12 +21,12 @@ from smartweldd.movelist import MoveList
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
-    parser.add_argument("movelist", metavar="MOVELIST.json", help="a move list written by `smartweldd process`")
-    parser.add_argument("-o", "--output", metavar="WELD.mod", help="where to write the module (default: stdout)")
-    parser.add_argument("--module", help="RAPID module name (default: the output file's stem, or SmartWeldProgram)")
+    parser.add_argument("movelist", metavar="MOVELIST.json", help="a move list from `smartweldd process`")
+    parser.add_argument("-o", "--output", metavar="WELD.mod", help="the module to write (default: stdout)")
+    parser.add_argument("--module", help="RAPID module name (default: the output stem, or SmartWeldProgram)")
     parser.add_argument("--config", help="config file (travel speed, tool); defaults apply without it")
     parser.add_argument("--travel-speed", type=float, metavar="MM_S",
-                        help="speed of approach/depart moves and homing (default: workspace.travel_speed_mm_s)")
+                        help="approach/depart/homing speed (default: workspace.travel_speed_mm_s)")
 
 
 def _write_atomic(path: Path, text: str) -> None:
@@ -44,10 +44,7 @@ def run(args: argparse.Namespace) -> int:
     cfg = load_config(args.config)
     ml = MoveList.load(args.movelist)
     out = Path(args.output) if args.output and args.output != "-" else None
-    if args.module:
-        module = args.module
-    else:
-        module = rapid_name(out.stem) if out is not None else "SmartWeldProgram"
+    module = args.module or (rapid_name(out.stem) if out is not None else "SmartWeldProgram")
     travel = cfg.workspace.travel_speed_mm_s if args.travel_speed is None else args.travel_speed
     try:
         text = export_module(ml, module_name=module, travel_speed_mm_s=travel,
