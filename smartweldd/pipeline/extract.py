@@ -1,0 +1,294 @@
+"""The extraction pipeline: one validated recording in, one :class:`~smartweldd.pipeline.seam.Seam` out.
+
+FK -> filtering -> dwell detection -> segmentation -> fitting -> junctions/corners -> orientation -> speed.
+Pure: no I/O, no logging; the processing diagnostics go into ``Seam.diagnostics`` as plain arrays for the
+daemon's MCAP log and the plot tool.
+
+Where the thesis failed and what is done instead (issue 2, 3.):
+- corners: thesis Algorithm 3.2 took a cluster of close samples and used one *sample* as the MoveJ target. Here
+  a corner is a dwell with re-orientation or a tangent turn >= ``corner_min_deg`` between fitted primitives,
+  and it is placed where those primitives intersect;
+- closure: for a closed seam the last segment ends exactly at the first one's start (the junction is computed
+  like any other), and a start point in the middle of a primitive fits one primitive to both of its halves;
+- arcs: Taubin + LM, the sweep taken from the side the data went (not the thesis's s < t test, eq. 3.22);
+- speed: over moving samples only (thesis 3.2.7 averaged all samples).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+from numpy.typing import NDArray
+
+from smartweldd.config import PipelineConfig
+from smartweldd.errors import ProcessingError
+from smartweldd.kinematics import RobotModel
+from smartweldd.pipeline import filtering as flt
+from smartweldd.pipeline.fitting import Circle2, Line2, Primitive, fit_primitive, junction_point, turn_angle_rad
+from smartweldd.pipeline.orientation import heading_rel_rad, segment_headings
+from smartweldd.pipeline.recording import Recording
+from smartweldd.pipeline.seam import Seam, Segment
+from smartweldd.pipeline.segmentation import STEP_MM, SegParams, resample_by_arclength, segment_points
+from smartweldd.pipeline.speed import seam_height_mm, shoelace_area_mm2, travel_speed_mm_s
+
+Array = NDArray[np.float64]
+
+#: stretches of movement shorter than this between two dwells are ignored (a nudge, not a seam piece)
+MIN_STRETCH_MM = 3.0
+#: points this close to a junction are left out of the fits: the filter and the operator round junctions
+TRIM_MM = 1.0
+#: an intersection farther than this from the data junction is not where the operator turned
+MAX_JUNCTION_SHIFT_MM = 6.0
+
+
+@dataclass
+class _Piece:
+    """A primitive being built: its kind, the resampled points it owns (chunks), and its fit."""
+
+    kind: str
+    chunks: list[tuple[int, int, int]]  # (stretch, i0, i1 inclusive)
+    prim: Primitive | None = None
+    rms: float = 0.0
+    extra: dict[str, float] = field(default_factory=dict)
+
+
+@dataclass
+class _Stretch:
+    P: Array          # resampled xy (M, 2)
+    idx: Array        # fractional sample index per resampled point (M,)
+    sample_range: tuple[int, int]
+
+
+def _points(pc: _Piece, st: list[_Stretch], trim: bool) -> Array:
+    out = []
+    ntrim = int(round(TRIM_MM / STEP_MM)) if trim else 0
+    for s, i0, i1 in pc.chunks:
+        a, b = i0, i1
+        if b - a > 6 * ntrim:
+            a, b = a + ntrim, b - ntrim
+        out.append(st[s].P[a:b + 1])
+    return np.vstack(out)
+
+
+def _sample_indices(pc: _Piece, st: list[_Stretch]) -> Array:
+    return np.concatenate([st[s].idx[i0:i1 + 1] for s, i0, i1 in pc.chunks])
+
+
+def _fit(pc: _Piece, st: list[_Stretch]) -> None:
+    P = _points(pc, st, trim=True)
+    prim = fit_primitive(pc.kind, P)
+    if isinstance(prim, Circle2) and not (np.isfinite(prim.radius) and prim.radius > 0):
+        pc.kind, prim = "line", fit_primitive("line", P)
+    pc.prim = prim
+    pc.rms = float(np.sqrt(np.mean(prim.distance(P) ** 2)))
+
+
+def _same_primitive(a: _Piece, b: _Piece, st: list[_Stretch], merge_deg: float, at: Array) -> _Piece | None:
+    """The merged piece if a and b are one primitive (same kind, tangent, centre; fit not worse)."""
+    if a.kind != b.kind or a.prim is None or b.prim is None:
+        return None
+    if abs(np.degrees(turn_angle_rad(a.prim, b.prim, at))) > merge_deg:
+        return None
+    if isinstance(a.prim, Circle2) and isinstance(b.prim, Circle2):
+        r = max(a.prim.radius, b.prim.radius)
+        if a.prim.ccw != b.prim.ccw or np.hypot(*(a.prim.center - b.prim.center)) > 0.15 * r or \
+                abs(a.prim.radius - b.prim.radius) > 0.15 * r:
+            return None
+    m = _Piece(a.kind, _join_chunks(a.chunks + b.chunks))
+    _fit(m, st)
+    if m.rms > 1.25 * max(a.rms, b.rms) + 0.05:
+        return None
+    return m
+
+
+def _join_chunks(ch: list[tuple[int, int, int]]) -> list[tuple[int, int, int]]:
+    out: list[tuple[int, int, int]] = []
+    for c in ch:
+        if out and out[-1][0] == c[0] and out[-1][2] == c[1]:
+            out[-1] = (c[0], out[-1][1], c[2])
+        else:
+            out.append(c)
+    return out
+
+
+def _end_point(pc: _Piece, st: list[_Stretch], first: bool) -> Array:
+    s, i0, i1 = pc.chunks[0] if first else pc.chunks[-1]
+    return np.asarray(st[s].P[i0 if first else i1])
+
+
+def _arc_sweep(c: Circle2, start: Array, end: Array, data: Array) -> float:
+    """Signed sweep from start to end in the data's travel sense, the multiple of 2 pi nearest the data."""
+    ang = np.unwrap(np.arctan2(data[:, 1] - c.center[1], data[:, 0] - c.center[0]))
+    data_sweep = float(ang[-1] - ang[0])
+    a0 = np.arctan2(start[1] - c.center[1], start[0] - c.center[0])
+    a1 = np.arctan2(end[1] - c.center[1], end[0] - c.center[0])
+    raw = float(np.angle(np.exp(1j * (a1 - a0))))
+    return raw + 2 * np.pi * round((data_sweep - raw) / (2 * np.pi))
+
+
+def extract_seam(rec: Recording, cfg: PipelineConfig, model: RobotModel) -> Seam:
+    """Turn a validated recording into the seam skill (see the module docstring for the stages)."""
+    t = rec.t_s
+    tp = flt.tool_path(rec.q_deg, model)
+    pos = tp.pos_mm
+    pf = flt.smooth(pos, t, cfg.filter_window_s)
+    vel = np.gradient(pf, t, axis=0)
+    speed = np.linalg.norm(vel, axis=1)
+    moving = flt.moving_mask(pf, t, dwell_speed_mm_s=cfg.dwell_speed_mm_s, min_dwell_s=cfg.min_dwell_s,
+                             window_s=cfg.filter_window_s)
+    if not moving.any():
+        raise ProcessingError(f"{rec.source}: the torch never moves along a seam (speed stays below "
+                              f"{cfg.dwell_speed_mm_s} mm/s)")
+    # arc length of the filtered path in the table plane: the resampling parameter
+    s_mm = np.concatenate([[0.0], np.cumsum(np.linalg.norm(np.diff(pf[:, :2], axis=0), axis=1))])
+    sample_idx = np.arange(len(t), dtype=float)
+    stretches: list[_Stretch] = []
+    for a, b, val in flt.runs(moving):
+        if not val or s_mm[b - 1] - s_mm[a] < MIN_STRETCH_MM:
+            continue
+        _, vals = resample_by_arclength(s_mm[a:b], np.column_stack([pos[a:b, :2], sample_idx[a:b]]))
+        stretches.append(_Stretch(P=vals[:, :2], idx=vals[:, 2], sample_range=(a, b)))
+    if not stretches:
+        raise ProcessingError(f"{rec.source}: no stretch of movement longer than {MIN_STRETCH_MM} mm")
+
+    prm = SegParams(sigma_mm=cfg.fit_tol_mm, penalty_line=cfg.seg_penalty_line, penalty_arc=cfg.seg_penalty_arc,
+                    min_arc_radius_mm=cfg.min_arc_radius_mm)
+    pieces: list[_Piece] = []
+    dwell_before: list[bool] = []  # per piece: is the junction before it a dwell
+    for si, stc in enumerate(stretches):
+        for j, (kind, i0, i1) in enumerate(segment_points(stc.P, prm)):
+            pieces.append(_Piece(kind, [(si, i0, i1)]))
+            dwell_before.append(j == 0)
+    for pc in pieces:
+        _fit(pc, stretches)
+
+    # merge neighbours that are one primitive (collinear pieces of a long line, a pause mid-line)
+    merged = True
+    while merged and len(pieces) > 1:
+        merged = False
+        for k in range(len(pieces) - 1):
+            m = _same_primitive(pieces[k], pieces[k + 1], stretches, cfg.merge_max_deg,
+                                _end_point(pieces[k], stretches, first=False))
+            if m is not None:
+                pieces[k:k + 2] = [m]
+                dwell_before[k:k + 2] = [dwell_before[k]]
+                merged = True
+                break
+
+    first_moving = int(np.flatnonzero(moving)[0])
+    last_moving = int(np.flatnonzero(moving)[-1])
+    start_xy = pf[first_moving, :2]
+    end_xy = pf[last_moving, :2]
+    closed = bool(np.hypot(*(start_xy - end_xy)) <= cfg.closed_tol_mm) and len(pieces) >= 2
+
+    # the closing junction: one primitive through the start point (split there), or a real junction
+    tied = False
+    if closed:
+        m = _same_primitive(pieces[-1], pieces[0], stretches, cfg.merge_max_deg, start_xy)
+        if m is not None:
+            tied = True
+            pieces[0].prim = pieces[-1].prim = m.prim
+
+    # junctions: J[k] is between piece k-1 and k; open seams project the ends, closed ones close the loop
+    n = len(pieces)
+    heading = tp.heading_rad
+    joints: list[Array] = [np.zeros(2)] * (n + 1)
+    is_corner = [False] * (n + 1)
+    turns = [0.0] * (n + 1)
+    for k in range(1, n + 1):
+        if k == n and not closed:
+            break
+        a, b = pieces[k - 1], pieces[k % n]
+        assert a.prim is not None and b.prim is not None
+        if k == n and tied:
+            joints[k] = a.prim.project(start_xy)
+            continue
+        if dwell_before[k % n] or k == n:
+            s_prev = a.chunks[-1][0]
+            s_next = b.chunks[0][0]
+            i_end = stretches[s_prev].sample_range[1] - 1
+            i_beg = stretches[s_next].sample_range[0]
+            near = pf[i_end:i_beg + 1, :2].mean(axis=0) if k < n else 0.5 * (start_xy + end_xy)
+            reorient = abs(float(np.degrees(heading[i_beg] - heading[i_end]))) if k < n else 0.0
+        else:
+            near = _end_point(a, stretches, first=False)
+            reorient = 0.0
+        J = junction_point(a.prim, b.prim, near, max_shift_mm=MAX_JUNCTION_SHIFT_MM)
+        turn = turn_angle_rad(a.prim, b.prim, J)
+        turns[k] = turn
+        tdeg = abs(np.degrees(turn))
+        is_corner[k] = bool(tdeg >= cfg.corner_min_deg or
+                            (reorient >= cfg.reorient_min_deg and tdeg >= cfg.kink_min_deg))
+        joints[k] = J
+    if closed:
+        joints[0] = joints[n]
+    else:
+        assert pieces[0].prim is not None and pieces[-1].prim is not None
+        joints[0] = pieces[0].prim.project(start_xy)
+        joints[n] = pieces[-1].prim.project(end_xy)
+
+    z = seam_height_mm(pos[:, 2], moving)
+    v = travel_speed_mm_s(speed, moving)
+    h_rel = heading_rel_rad(heading, vel[:, :2], moving & (speed > 2 * cfg.dwell_speed_mm_s))
+
+    # geometry per segment
+    geo: list[dict[str, object]] = []
+    for k, pc in enumerate(pieces):
+        p0 = np.asarray(pc.prim.project(joints[k]) if pc.prim is not None else joints[k])
+        p1 = np.asarray(pc.prim.project(joints[k + 1]) if pc.prim is not None else joints[k + 1])
+        if isinstance(pc.prim, Circle2):
+            sweep = _arc_sweep(pc.prim, p0, p1, _points(pc, stretches, trim=False))
+            tan0 = pc.prim.tangent_at(p0)
+            geo.append({"kind": "arc", "p0": p0, "p1": p1, "sweep": sweep, "tan0": tan0,
+                        "c": pc.prim.center, "r": pc.prim.radius})
+        else:
+            assert isinstance(pc.prim, Line2)
+            d = p1 - p0
+            tan0 = d / np.linalg.norm(d) if np.linalg.norm(d) > 1e-9 else pc.prim.direction
+            geo.append({"kind": "line", "p0": p0, "p1": p1, "sweep": 0.0, "tan0": tan0})
+    recorded = []
+    for pc, g in zip(pieces, geo, strict=True):
+        idx = _sample_indices(pc, stretches)
+        head = idx[: max(1, len(idx) // 4)].astype(int)
+        tan = float(np.arctan2(g["tan0"][1], g["tan0"][0]))  # type: ignore[index]
+        # the operator's heading near the segment start, as the branch of (tangent + h_rel) it sits on
+        rel = np.angle(np.exp(1j * (heading[head] - tan - h_rel)))
+        recorded.append(float(np.median(heading[head] - rel)))
+    corner_before = [True] + [is_corner[k] for k in range(1, n)]
+    hs = segment_headings([float(np.arctan2(g["tan0"][1], g["tan0"][0])) for g in geo],  # type: ignore[index]
+                          [float(g["sweep"]) for g in geo], corner_before, h_rel, recorded)  # type: ignore[arg-type]
+    segments = []
+    for g, (h0, h1) in zip(geo, hs, strict=True):
+        p0, p1 = g["p0"], g["p1"]
+        s0 = (float(p0[0]), float(p0[1]), z)  # type: ignore[index]
+        s1 = (float(p1[0]), float(p1[1]), z)  # type: ignore[index]
+        if g["kind"] == "arc":
+            c = g["c"]
+            segments.append(Segment("arc", s0, s1, h0, h1, center_mm=(float(c[0]), float(c[1]), z),  # type: ignore[index]
+                                    radius_mm=float(g["r"]), sweep_rad=float(g["sweep"])))  # type: ignore[arg-type]
+        else:
+            segments.append(Segment("line", s0, s1, h0, h0))
+    corner_after = tuple(is_corner[k] for k in range(1, n + 1)) if closed else \
+        tuple(is_corner[k] for k in range(1, n))
+    direction = None
+    if closed:
+        poly = np.vstack([sg.point_at(np.linspace(0, 1, 16, endpoint=False))[:, :2] for sg in segments])
+        direction = "ccw" if shoelace_area_mm2(poly) > 0 else "cw"
+
+    diagnostics = {
+        "t_s": t, "tcp_raw_mm": pos, "tcp_filtered_mm": pf, "speed_mm_s": speed, "moving_mask": moving,
+        "heading_rad": heading, "tilt_deg": tp.tilt_deg,
+        "segments": [{"kind": pc.kind, "i0": int(_sample_indices(pc, stretches)[0]),
+                      "i1": int(np.ceil(_sample_indices(pc, stretches)[-1]))} for pc in pieces],
+        "circles": [{"center": [float(pc.prim.center[0]), float(pc.prim.center[1])],
+                     "radius": float(pc.prim.radius)} for pc in pieces if isinstance(pc.prim, Circle2)],
+        "corners": [[float(joints[k][0]), float(joints[k][1]), z] for k in range(1, n + 1) if is_corner[k]],
+        "fit_rms_mm": [pc.rms for pc in pieces],
+        "turns_deg": [float(np.degrees(turns[k])) for k in range(1, n + 1)],
+        "heading_rel_deg": float(np.degrees(h_rel)),
+    }
+    return Seam(segments=tuple(segments), corner_after=corner_after, closed=closed,
+                direction=direction, z_mm=z, speed_mm_s=v, heading_rel_rad=h_rel,  # type: ignore[arg-type]
+                origin_mm=segments[0].start_mm, q_start_deg=tuple(float(x) for x in rec.q_deg[0]),
+                diagnostics=diagnostics)

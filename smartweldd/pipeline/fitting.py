@@ -1,0 +1,207 @@
+"""Stage 5: fitting lines and circles to seam points, and where neighbouring primitives meet. Pure numpy/scipy.
+
+- Lines: total least squares (principal axis), so the fit does not depend on the line's direction.
+- Circles: Taubin's algebraic fit, then geometric Levenberg-Marquardt (scipy.optimize.least_squares). The thesis
+  used Kasa's fit (thesis eqs. 3.9-3.17), which minimises ``sum (d^2 - r^2)^2`` and so shrinks the radius on
+  short arcs (the squared residual weighs points inside the circle less); Taubin's normalisation removes that
+  bias to first order and LM then minimises the true distances.
+- Junctions: a corner is placed where the two fitted primitives intersect (nearest the data), never at a
+  sample, as issue 2 asks; a tangent junction uses the tangent point.
+
+All points are (M, 2) arrays in mm in the table plane.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+from numpy.typing import NDArray
+from scipy.optimize import least_squares
+
+Array = NDArray[np.float64]
+
+
+@dataclass(frozen=True)
+class Line2:
+    """Infinite line through ``point`` along unit ``direction`` (oriented in travel direction)."""
+
+    point: Array
+    direction: Array
+
+    def distance(self, P: Array) -> Array:
+        d = P - self.point
+        return np.asarray(np.abs(d[:, 0] * self.direction[1] - d[:, 1] * self.direction[0]))
+
+    def project(self, p: Array) -> Array:
+        return np.asarray(self.point + np.dot(p - self.point, self.direction) * self.direction)
+
+    def tangent_at(self, p: Array) -> Array:
+        return self.direction
+
+
+@dataclass(frozen=True)
+class Circle2:
+    """Circle with ``center``, ``radius``; ``ccw`` is the travel sense along it (True: counter-clockwise)."""
+
+    center: Array
+    radius: float
+    ccw: bool = True
+
+    def distance(self, P: Array) -> Array:
+        return np.asarray(np.abs(np.linalg.norm(P - self.center, axis=1) - self.radius))
+
+    def project(self, p: Array) -> Array:
+        d = p - self.center
+        n = float(np.hypot(d[0], d[1]))
+        if n < 1e-12:
+            d, n = np.array([1.0, 0.0]), 1.0
+        return np.asarray(self.center + d * (self.radius / n))
+
+    def tangent_at(self, p: Array) -> Array:
+        d = p - self.center
+        d = d / max(float(np.hypot(d[0], d[1])), 1e-12)
+        t = np.array([-d[1], d[0]])
+        return t if self.ccw else -t
+
+
+Primitive = Line2 | Circle2
+
+
+# ------------------------------------------------------------------------------------------------------ lines
+def fit_line_tls(P: Array) -> Line2:
+    """Total-least-squares line; oriented from the first to the last point."""
+    c = P.mean(axis=0)
+    d = P - c
+    cov = d.T @ d
+    w, v = np.linalg.eigh(cov)
+    u = v[:, 1]
+    if np.dot(P[-1] - P[0], u) < 0:
+        u = -u
+    return Line2(point=c, direction=u / np.linalg.norm(u))
+
+
+# ---------------------------------------------------------------------------------------------------- circles
+def fit_circle_kasa(P: Array) -> tuple[Array, float]:
+    """Kasa's algebraic fit (the thesis's, eqs. 3.14-3.17). Biased low on short arcs; kept as the baseline."""
+    A = np.column_stack([P[:, 0], P[:, 1], np.ones(len(P))])
+    b = P[:, 0] ** 2 + P[:, 1] ** 2
+    sol = np.linalg.lstsq(A, b, rcond=None)[0]
+    c = sol[:2] / 2
+    return c, float(np.sqrt(max(sol[2] + c @ c, 0.0)))
+
+
+def fit_circle_taubin(P: Array) -> tuple[Array, float]:
+    """Taubin's algebraic circle fit (SVD form, after Chernov, "Circular and linear regression", 2010)."""
+    m = P.mean(axis=0)
+    X, Y = P[:, 0] - m[0], P[:, 1] - m[1]
+    Z = X * X + Y * Y
+    zm = float(Z.mean())
+    if zm <= 0:
+        return m, 0.0
+    z0 = (Z - zm) / (2.0 * np.sqrt(zm))
+    _, _, vt = np.linalg.svd(np.column_stack([z0, X, Y]), full_matrices=False)
+    a = vt[2].copy()
+    a0 = a[0] / (2.0 * np.sqrt(zm))
+    if abs(a0) < 1e-14:  # collinear points: infinite radius
+        return m, float("inf")
+    a3 = -zm * a0
+    c = np.array([-a[1] / (2 * a0), -a[2] / (2 * a0)])
+    r = float(np.sqrt(a[1] ** 2 + a[2] ** 2 - 4 * a0 * a3) / (2 * abs(a0)))
+    return c + m, r
+
+
+def refine_circle_lm(P: Array, center: Array, radius: float) -> tuple[Array, float]:
+    """Geometric fit: minimise sum (|p - c| - r)^2 by Levenberg-Marquardt from an algebraic start."""
+    def res(x: Array) -> Array:
+        return np.asarray(np.hypot(P[:, 0] - x[0], P[:, 1] - x[1]) - x[2])
+
+    def jac(x: Array) -> Array:
+        dx, dy = P[:, 0] - x[0], P[:, 1] - x[1]
+        d = np.maximum(np.hypot(dx, dy), 1e-12)
+        return np.column_stack([-dx / d, -dy / d, -np.ones(len(P))])
+
+    sol = least_squares(res, np.array([center[0], center[1], radius]), jac=jac, method="lm", xtol=1e-10,
+                        ftol=1e-10)
+    return sol.x[:2].copy(), float(abs(sol.x[2]))
+
+
+def travel_is_ccw(P: Array, center: Array) -> bool:
+    """The side the data actually went round the centre: sign of sum cross(p - c, dp)."""
+    r = P[:-1] - center
+    dp = np.diff(P, axis=0)
+    return bool(np.sum(r[:, 0] * dp[:, 1] - r[:, 1] * dp[:, 0]) > 0)
+
+
+def fit_circle(P: Array) -> Circle2:
+    """Taubin + LM circle, with the travel sense taken from the data."""
+    c, r = fit_circle_taubin(P)
+    if np.isfinite(r) and r > 0:
+        c, r = refine_circle_lm(P, c, r)
+    return Circle2(center=c, radius=r, ccw=travel_is_ccw(P, c))
+
+
+def fit_primitive(kind: str, P: Array) -> Primitive:
+    return fit_line_tls(P) if kind == "line" else fit_circle(P)
+
+
+# -------------------------------------------------------------------------------------------------- junctions
+def _intersections(a: Primitive, b: Primitive) -> list[Array]:
+    if isinstance(a, Line2) and isinstance(b, Line2):
+        cr = a.direction[0] * b.direction[1] - a.direction[1] * b.direction[0]
+        if abs(cr) < 1e-9:
+            return []
+        d = b.point - a.point
+        s = (d[0] * b.direction[1] - d[1] * b.direction[0]) / cr
+        return [a.point + s * a.direction]
+    if isinstance(a, Circle2) and isinstance(b, Line2):
+        return _intersections(b, a)
+    if isinstance(a, Line2) and isinstance(b, Circle2):
+        f = a.point - b.center
+        pb = float(np.dot(f, a.direction))
+        disc = pb * pb - (float(f @ f) - b.radius**2)
+        if disc < 0:
+            return []
+        s = np.sqrt(disc)
+        return [a.point + (-pb + s) * a.direction, a.point + (-pb - s) * a.direction]
+    assert isinstance(a, Circle2) and isinstance(b, Circle2)
+    d = b.center - a.center
+    dist = float(np.hypot(d[0], d[1]))
+    if dist < 1e-9 or dist > a.radius + b.radius or dist < abs(a.radius - b.radius):
+        return []
+    x = (dist**2 + a.radius**2 - b.radius**2) / (2 * dist)
+    h = np.sqrt(max(a.radius**2 - x * x, 0.0))
+    u = d / dist
+    m = a.center + x * u
+    n = np.array([-u[1], u[0]])
+    return [m + h * n, m - h * n]
+
+
+def junction_point(a: Primitive, b: Primitive, near: Array, *, max_shift_mm: float) -> Array:
+    """Where segment a (fitted primitive) hands over to b, nearest the data junction ``near``.
+
+    The intersection of the primitives when there is one within ``max_shift_mm`` of the data (corners, kinks,
+    crossing primitives); otherwise (tangent or nearly tangent primitives that miss each other by a little) the
+    mid-point of the two projections of the closest approach.
+    """
+    cands = _intersections(a, b)
+    if cands:
+        best = min(cands, key=lambda p: float(np.hypot(*(p - near))))
+        if float(np.hypot(*(best - near))) <= max_shift_mm:
+            return np.asarray(best)
+    # closest approach: iterate projections (converges for tangent-ish configurations)
+    p = np.asarray(near, dtype=float)
+    for _ in range(20):
+        pa = a.project(p)
+        pb = b.project(pa)
+        p_new = 0.5 * (pa + pb)
+        if float(np.hypot(*(p_new - p))) < 1e-9:
+            break
+        p = p_new
+    return p
+
+
+def turn_angle_rad(a: Primitive, b: Primitive, at: Array) -> float:
+    """Signed tangent turn (rad, in (-pi, pi], + is a left turn) from a to b at point ``at``."""
+    ta, tb = a.tangent_at(at), b.tangent_at(at)
+    return float(np.arctan2(ta[0] * tb[1] - ta[1] * tb[0], ta @ tb))

@@ -1,0 +1,192 @@
+"""Stage 4: segmentation of the moving stretches of the path into lines and arcs. Pure numpy.
+
+The thesis (Algorithms 3.1-3.3) thresholded the per-sample direction angle gamma against a reference value.
+That broke on three things: the wrap of gamma at -pi, the operator's low-frequency wander (0.1-0.6 mm) that
+moves gamma by more than any threshold on a slow line, and small arcs whose gamma changes fast. Here instead:
+
+1. the path is resampled by arc length (``STEP_MM``), so neither the operator's speed nor the sample rate nor
+   dwelling weighs points; angles never appear, so nothing wraps;
+2. the stretch is cut into primitives by *dynamic programming with model selection*: over candidate break
+   points every ``CAND_MM``, choose the partition that minimises
+   ``sum_seg (integral of squared fit distance) / (sigma^2 * L_CORR) + penalty(kind)``. Line and circle
+   residuals of every candidate segment come in O(1) from prefix sums of the point moments (a circle's
+   geometric error is approximated by Kasa's algebraic one divided by 4 r^2), so the whole table is vectorised.
+   ``L_CORR`` is the correlation length of the operator's wander: points closer than that are not independent
+   evidence, which is what stops slow wander from being cut into many short lines. An arc costs more than a
+   line, so a stretch is a line unless a circle fits clearly better; arcs need r >= 0.75 * min_arc_radius_mm.
+   The band of candidate lengths is bounded (``MAX_SEG_MM``), so the cost is linear in the path length;
+   collinear pieces of a longer line are merged afterwards.
+3. each break point is then refined to the resampling step.
+
+S-curves split by themselves: no single circle fits two arcs bending opposite ways.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+from numpy.typing import NDArray
+
+Array = NDArray[np.float64]
+IntArray = NDArray[np.int64]
+
+STEP_MM = 0.5
+CAND_MM = 2.0
+MAX_SEG_MM = 320.0
+L_CORR_MM = 10.0
+
+
+@dataclass(frozen=True)
+class SegParams:
+    """Model-selection knobs (from PipelineConfig)."""
+
+    sigma_mm: float = 0.35
+    penalty_line: float = 1.0
+    penalty_arc: float = 4.0
+    min_arc_radius_mm: float = 8.0
+    max_arc_radius_mm: float = 2000.0
+    min_arc_sweep_deg: float = 15.0
+    min_seg_mm: float = 4.0
+
+
+def resample_by_arclength(s_mm: Array, values: Array, step_mm: float = STEP_MM) -> tuple[Array, Array]:
+    """Resample ``values`` (N, k), given at path positions ``s_mm`` (N,, non-decreasing), every ``step_mm``.
+
+    Returns (positions s (M,), values (M, k)). Repeated s (standing still) keep the first value.
+    """
+    s = np.asarray(s_mm, dtype=float)
+    keep = np.concatenate([[True], np.diff(s) > 1e-9])
+    s, v = s[keep], np.asarray(values, dtype=float)[keep]
+    total = s[-1] - s[0]
+    m = max(2, int(np.floor(total / step_mm)) + 1)
+    grid = s[0] + np.linspace(0.0, total, m)
+    out = np.column_stack([np.interp(grid, s, v[:, k]) for k in range(v.shape[1])])
+    return grid, out
+
+
+class _Moments:
+    """Prefix sums of point moments for O(1) line/circle residuals of any index range [i, j]."""
+
+    def __init__(self, P: Array) -> None:
+        self.offset = P.mean(axis=0)
+        x = P[:, 0] - self.offset[0]
+        y = P[:, 1] - self.offset[1]
+        z = x * x + y * y
+        cols = np.stack([np.ones_like(x), x, y, x * x, x * y, y * y, z, x * z, y * z, z * z], axis=1)
+        self.cum = np.vstack([np.zeros((1, cols.shape[1])), np.cumsum(cols, axis=0)])
+
+    def costs(self, i: IntArray, j: IntArray) -> tuple[Array, Array, Array]:
+        """(line SSE, circle SSE, circle radius) for inclusive index ranges [i, j] (broadcast arrays)."""
+        S = self.cum[j + 1] - self.cum[i]
+        n, sx, sy, sxx, sxy, syy, sz, sxz, syz, szz = (S[..., k] for k in range(10))
+        cxx = sxx - sx * sx / n
+        cxy = sxy - sx * sy / n
+        cyy = syy - sy * sy / n
+        tr = cxx + cyy
+        line_sse = np.maximum(0.5 * (tr - np.sqrt((cxx - cyy) ** 2 + 4 * cxy * cxy)), 0.0)
+        # Kasa: minimise sum (z - a x - b y - c)^2, normal equations solved by Cramer's rule
+        a11, a12, a13, a22, a23, a33 = sxx, sxy, sx, syy, sy, n
+        b1, b2, b3 = sxz, syz, sz
+        c11 = a22 * a33 - a23 * a23
+        c12 = a13 * a23 - a12 * a33
+        c13 = a12 * a23 - a13 * a22
+        c22 = a11 * a33 - a13 * a13
+        c23 = a12 * a13 - a11 * a23
+        c33 = a11 * a22 - a12 * a12
+        det = a11 * c11 + a12 * c12 + a13 * c13
+        with np.errstate(divide="ignore", invalid="ignore"):
+            inv = 1.0 / det
+            a = (c11 * b1 + c12 * b2 + c13 * b3) * inv
+            b = (c12 * b1 + c22 * b2 + c23 * b3) * inv
+            c = (c13 * b1 + c23 * b2 + c33 * b3) * inv
+            res = np.maximum(szz - (a * b1 + b * b2 + c * b3), 0.0)
+            r2 = c + 0.25 * (a * a + b * b)
+            r = np.sqrt(np.where(r2 > 0, r2, np.nan))
+            circ_sse = res / (4.0 * r2)
+        circ_sse = np.where(np.isfinite(circ_sse) & (r2 > 0), circ_sse, np.inf)
+        return line_sse, circ_sse, np.where(np.isfinite(r), r, np.inf)
+
+
+def _seg_cost(mom: _Moments, i: IntArray, j: IntArray, prm: SegParams, step: float) -> tuple[Array, Array]:
+    """Model-selection cost of [i, j] as the better of line and arc, and whether that is the arc."""
+    line_sse, circ_sse, r = mom.costs(i, j)
+    length = (j - i) * step
+    scale = step / (prm.sigma_mm**2 * L_CORR_MM)
+    c_line = line_sse * scale + prm.penalty_line
+    sweep_deg = np.degrees(length / np.where(np.isfinite(r) & (r > 0), r, np.inf))
+    arc_ok = (r >= 0.75 * prm.min_arc_radius_mm) & (r <= prm.max_arc_radius_mm) & \
+        (sweep_deg >= prm.min_arc_sweep_deg)
+    c_arc = np.where(arc_ok, circ_sse * scale + prm.penalty_arc, np.inf)
+    too_short = length < prm.min_seg_mm - 1e-9
+    is_arc = c_arc < c_line
+    cost = np.where(is_arc, c_arc, c_line)
+    return np.where(too_short, np.inf, cost), is_arc
+
+
+def segment_points(P: Array, prm: SegParams, step: float = STEP_MM) -> list[tuple[str, int, int]]:
+    """Partition resampled points P (M, 2) into primitives: [(kind, i0, i1 inclusive)], consecutive ones share
+    their break point index."""
+    M = len(P)
+    if M < 3:
+        return [("line", 0, M - 1)]
+    mom = _Moments(P)
+    cstep = max(1, int(round(CAND_MM / step)))
+    cand = np.unique(np.concatenate([np.arange(0, M, cstep), [M - 1]]))
+    K = len(cand)
+    band = max(1, int(np.ceil(MAX_SEG_MM / CAND_MM)))
+    # cost table C[b, k] for the segment cand[b - 1 - k] .. cand[b]
+    bi = np.arange(K)[:, None]
+    ai = bi - 1 - np.arange(band)[None, :]
+    valid = ai >= 0
+    ai_c = np.where(valid, ai, 0)
+    cost, is_arc = _seg_cost(mom, cand[ai_c], cand[bi.repeat(band, axis=1)], prm, step)
+    cost = np.where(valid, cost, np.inf)
+    best = np.full(K, np.inf)
+    best[0] = 0.0
+    back = np.zeros(K, dtype=np.int64)
+    for b in range(1, K):
+        lo = max(0, b - band)
+        tot = best[b - 1::-1][: b - lo] + cost[b, : b - lo]
+        k = int(np.argmin(tot))
+        best[b] = tot[k]
+        back[b] = b - 1 - k
+    if not np.isfinite(best[K - 1]):
+        return [("line", 0, M - 1)]
+    cuts = [K - 1]
+    while cuts[-1] != 0:
+        cuts.append(int(back[cuts[-1]]))
+    cuts.reverse()
+    segs = []
+    for a, b in zip(cuts[:-1], cuts[1:], strict=True):
+        k = b - 1 - a
+        segs.append(("arc" if bool(is_arc[b, k]) else "line", int(cand[a]), int(cand[b])))
+    return _refine_breaks(mom, segs, prm, step, cstep)
+
+
+def _kind_cost(mom: _Moments, kind: str, i: IntArray, j: IntArray, prm: SegParams, step: float) -> Array:
+    line_sse, circ_sse, _ = mom.costs(i, j)
+    scale = step / (prm.sigma_mm**2 * L_CORR_MM)
+    sse = circ_sse if kind == "arc" else line_sse
+    length = (j - i) * step
+    return np.where(length < prm.min_seg_mm - 1e-9, np.inf, sse * scale)
+
+
+def _refine_breaks(mom: _Moments, segs: list[tuple[str, int, int]], prm: SegParams, step: float,
+                   cstep: int) -> list[tuple[str, int, int]]:
+    """Move each break point within +-one candidate step to the best resampled index, kinds kept."""
+    segs = list(segs)
+    for k in range(len(segs) - 1):
+        ka, a0, m0 = segs[k]
+        kb, _, b1 = segs[k + 1]
+        m = np.arange(max(a0 + 1, m0 - cstep), min(b1 - 1, m0 + cstep) + 1)
+        if m.size == 0:
+            continue
+        tot = _kind_cost(mom, ka, np.full_like(m, a0), m, prm, step) + \
+            _kind_cost(mom, kb, m, np.full_like(m, b1), prm, step)
+        if not np.isfinite(tot).any():
+            continue
+        mb = int(m[int(np.argmin(tot))])
+        segs[k] = (ka, a0, mb)
+        segs[k + 1] = (kb, mb, b1)
+    return segs
