@@ -26,15 +26,6 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--pattern", help="pattern JSON for a CSV recording (default: one workpiece)")
 
 
-def stem_of(path: Path) -> str:
-    """``demo.mcap`` / ``demo.mcap.part`` / ``ml.json`` -> ``demo`` / ``demo`` / ``ml``."""
-    name = path.name
-    for suffix in (".mcap.part", ".mcap", ".json", ".csv"):
-        if name.lower().endswith(suffix):
-            return name[: -len(suffix)]
-    return path.stem
-
-
 def run(args: argparse.Namespace) -> int:
     src = Path(args.input)
     if not src.is_file():
@@ -60,7 +51,7 @@ def run(args: argparse.Namespace) -> int:
     if args.output:
         written = [plots.write_sheet(data, args.output)]
     else:
-        written = plots.write_plots(data, src.parent, stem_of(src))
+        written = plots.write_plots(data, src.parent, plots.stem_of(src))
     for p in written:
         print(p)
     if not written:

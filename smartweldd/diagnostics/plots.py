@@ -322,18 +322,70 @@ def joint_trace(movelist: MoveList, cfg: Config) -> tuple[Array, NDArray[np.int6
     return report.joint_trajectory_deg, report.move_index
 
 
-def plot_data_for_movelist(movelist: MoveList, cfg: Config, title: str,
-                           diagnostics: Mapping[str, Any] | None = None) -> PlotData:
-    """A move list plus, when known, the extraction diagnostics of its demonstration (``Seam.diagnostics``:
-    t_s, tcp_raw_mm, tcp_filtered_mm, speed_mm_s, moving_mask)."""
-    q, mi = joint_trace(movelist, cfg)
+def plot_data_for_movelist(movelist: MoveList | None, cfg: Config, title: str,
+                           diagnostics: Mapping[str, Any] | None = None,
+                           raw_tcp_mm: Array | None = None) -> PlotData:
+    """A move list (or None) plus, when known, the extraction diagnostics of its demonstration
+    (``Seam.diagnostics``: t_s, tcp_raw_mm, tcp_filtered_mm, speed_mm_s, moving_mask)."""
+    q, mi = joint_trace(movelist, cfg) if movelist is not None else (None, None)
     diag = dict(diagnostics or {})
 
     def arr(key: str, dtype: type = float) -> Any:
         v = diag.get(key)
         return None if v is None else np.asarray(v, dtype=dtype)
 
-    return PlotData(title=title, movelist=movelist, t_s=arr("t_s"), tcp_raw_mm=arr("tcp_raw_mm"),
+    raw = arr("tcp_raw_mm")
+    if raw is None and raw_tcp_mm is not None and len(raw_tcp_mm):
+        raw = np.asarray(raw_tcp_mm, dtype=float)
+    model = cfg.robot.model()
+    return PlotData(title=title, movelist=movelist, t_s=arr("t_s"), tcp_raw_mm=raw,
                     tcp_filtered_mm=arr("tcp_filtered_mm"), speed_mm_s=arr("speed_mm_s"),
                     moving_mask=arr("moving_mask", bool), joint_deg=q, move_index=mi,
-                    joint_limits_deg=cfg.robot.model().limits_deg, model=cfg.robot.model())
+                    joint_limits_deg=model.limits_deg, model=model)
+
+
+def plot_data_for_demo(path: str | Path, *, config_path: str | Path | None = None,
+                       config: Config | None = None) -> PlotData:
+    """The pictures' data from a demonstration MCAP: the recorded move list and diagnostics.
+
+    When the file holds no diagnostics (processing failed, or a recovered file cut short before it), the
+    extraction is re-run on the recorded samples with the recorded parameters, so the path and the speed
+    can still be seen; when that fails too, the raw TCP path alone is drawn.
+    """
+    from smartweldd.diagnostics.demofile import demo_config, open_demo
+
+    demo = open_demo(path)
+    cfg = config if config is not None else demo_config(demo, config_path)
+    ml = MoveList.from_dict(demo.movelist, source=f"{path} /demo/movelist") if demo.movelist else None
+    diag = demo.diagnostics
+    if not (diag and "tcp_filtered_mm" in diag) and len(demo.t_s) > 1:
+        from smartweldd.errors import SmartweldError
+        from smartweldd.pipeline.extract import extract_seam
+
+        try:
+            diag = extract_seam(demo.recording(), cfg.pipeline, cfg.robot.model()).diagnostics
+        except SmartweldError:
+            diag = None
+    title = f"{Path(path).name}  demo {demo.demo_id}" + ("  (partial)" if demo.partial else "")
+    return plot_data_for_movelist(ml, cfg, title, diag, raw_tcp_mm=demo.tcp_mm)
+
+
+def write_demo_plots(mcap_path: str | Path, *, config: Config | None = None) -> list[Path]:
+    """Write the pictures of a demonstration next to its MCAP file (``<demo>.path.png`` ...); the paths.
+
+    The daemon calls this after processing (off the event loop: it takes about a second). ``config`` defaults
+    to the one recorded in the file. Raises MissingDependencyError (exit 2) when matplotlib is not installed.
+    """
+    p = Path(mcap_path)
+    _pyplot()  # fail before any work when matplotlib is missing
+    data = plot_data_for_demo(p, config=config)
+    return write_plots(data, p.parent, stem_of(p))
+
+
+def stem_of(path: Path) -> str:
+    """``demo.mcap`` / ``demo.mcap.part`` / ``ml.json`` -> ``demo`` / ``demo`` / ``ml``: the PNGs' prefix."""
+    name = path.name
+    for suffix in (".mcap.part", ".mcap", ".json", ".csv"):
+        if name.lower().endswith(suffix):
+            return name[: -len(suffix)]
+    return path.stem
