@@ -122,7 +122,7 @@ def test_every_pair(state: State, event_type: type[Event]) -> None:
     if expected is state:
         assert lights == []
     else:
-        assert lights == [SetLight(LIGHT[expected])]
+        assert lights == [SetLight(*LIGHT[expected])]
     if expected is S.FAULT and state is not S.FAULT:
         assert m.context.fault_reason == SAMPLE[event_type].reason  # type: ignore[attr-defined]
     if state is S.FAULT and expected is not S.FAULT:

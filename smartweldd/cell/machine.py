@@ -262,9 +262,10 @@ class DiscardMoveList(Action):
 
 @dataclass(frozen=True)
 class SetLight(Action):
-    """Set the ASI light ring; appended automatically whenever the state changes."""
+    """Set the ASI light ring (a protocol Colour name, lower case); appended whenever the state changes."""
 
     colour: str = "white"
+    blink: bool = False
 
 
 @dataclass(frozen=True)
@@ -272,10 +273,12 @@ class PublishStatus(Action):
     """Publish the status; appended to every accepted event."""
 
 
-#: light-ring colour per state, so the operator at the robot sees what the cell expects
-LIGHT: Mapping[State, str] = MappingProxyType({
-    State.IDLE: "white", State.LEAD_THROUGH: "blue", State.RECORDING: "green", State.PROCESSING: "yellow",
-    State.READY: "cyan", State.EXECUTING: "orange", State.HOMING: "yellow", State.FAULT: "red",
+#: light-ring colour (and blink) per state, so the operator at the robot sees what the cell expects;
+#: blinking = waiting for something (the pipeline, the operator's confirmation, the robot to reach home)
+LIGHT: Mapping[State, tuple[str, bool]] = MappingProxyType({
+    State.IDLE: ("white", False), State.LEAD_THROUGH: ("blue", False), State.RECORDING: ("green", False),
+    State.PROCESSING: ("blue", True), State.READY: ("green", True), State.EXECUTING: ("yellow", False),
+    State.HOMING: ("yellow", True), State.FAULT: ("red", False),
 })
 
 
@@ -569,7 +572,7 @@ class CellMachine:
         actions = [a.make(event) if isinstance(a, type) else a for a in b.actions]
         target = self._state if b.target is None else b.target
         if target is not self._state:
-            actions.append(SetLight(LIGHT[target]))
+            actions.append(SetLight(*LIGHT[target]))
         actions.append(PublishStatus())
         self._state, self._ctx = target, ctx
         return actions
