@@ -158,6 +158,14 @@ class DaemonConfig(_Section):
     pattern_file: str | None = None
     log_format: Literal["auto", "json", "console"] = "auto"
     shutdown_timeout_s: float = Field(5.0, gt=0)
+    #: how long one execution of the whole program may take before the daemon aborts it and faults
+    execute_timeout_s: float = Field(1800.0, gt=0)
+    #: write the diagnostic PNGs (smartweldd.diagnostics.plots) next to each MCAP file after processing
+    write_plots: bool = True
+    #: flush the demonstration's MCAP chunk this often (s): what a crash can lose at most
+    mcap_flush_s: float = Field(1.0, gt=0)
+    #: log level of the daemon (debug, info, warning, error)
+    log_level: Literal["debug", "info", "warning", "error"] = "info"
 
 
 class Config(_Section):
