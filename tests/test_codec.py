@@ -1,0 +1,383 @@
+"""The sans-IO codec: exact bytes for every message both ways, and the connection/upload state machines.
+
+The expected bytes are written out here with literal struct formats (not taken from constants.py), so a change
+of any layout in constants.py fails this file as well as the RAPID consistency test.
+"""
+
+from __future__ import annotations
+
+import struct
+
+import pytest
+
+from smartweldd.errors import LocalProtocolError, ProtocolError, VersionMismatchError
+from smartweldd.movelist import Move, MoveList, RobTarget
+from smartweldd.protocol.codec import (
+    UPLOAD_TRANSITIONS,
+    Connection,
+    ConnState,
+    UploadState,
+    upload_messages,
+)
+from smartweldd.protocol.constants import (
+    HEADER_SIZE,
+    MAX_FRAME_BYTES,
+    MESSAGES,
+    PAYLOAD_SIZE,
+    AbortReason,
+    AckStatus,
+    Button,
+    Channel,
+    Colour,
+    Direction,
+    ErrorCode,
+    ExecStatus,
+    MoveCode,
+    MoveRole,
+    MsgType,
+    OpMode,
+    ProgressPhase,
+    Role,
+    upload_checksum,
+)
+from smartweldd.protocol.messages import (
+    MESSAGE_CLASSES,
+    Abort,
+    Ack,
+    ButtonEdge,
+    ConnectionClosed,
+    ControllerError,
+    ControllerState,
+    ExecDone,
+    Execute,
+    Heartbeat,
+    Hello,
+    Home,
+    HomeDone,
+    Joints,
+    LeadThrough,
+    Light,
+    Message,
+    Progress,
+    StreamControl,
+    UploadBegin,
+    UploadEnd,
+    UploadMove,
+)
+
+E9 = 8999999488.0  # RAPID 9E9 after float32
+T1 = RobTarget((500.0, -12.5, 100.25), (0.0, 1.0, 0.0, 0.0), (-1, 0, -2, 1))
+T2 = RobTarget((510.0, 0.0, 100.0), (0.5, 0.5, -0.5, 0.5), (0, 0, 1, 0))
+
+
+def _hdr(t: int, n: int, seq: int) -> bytes:
+    return struct.pack("<HBBHH", 0x5753, 1, t, n, seq)
+
+
+def _rt(t: RobTarget) -> tuple[float | int, ...]:
+    return (*t.pos_mm, *t.quat_wxyz, *t.conf, *(E9,) * 6)
+
+
+_ZERO_RT = (0.0,) * 7 + (0,) * 4 + (0.0,) * 6
+_RT = "fffffffhhhhffffff"
+
+# (message, type code, literal payload format, payload values) for every message type
+TABLE: list[tuple[Message, int, str, tuple[float | int, ...]]] = [
+    (Hello(Role.DAEMON, Channel.COMMAND, 0, 500, 2000), 0x01, "<HBBHHH", (1, 1, 1, 0, 500, 2000)),
+    (Heartbeat(123456), 0x02, "<I", (123456,)),
+    (LeadThrough(True), 0x10, "<B", (1,)),
+    (UploadBegin(2), 0x11, "<H", (2,)),
+    (UploadMove(0, MoveCode.MOVEL, 8.5, T1, None, MoveRole.WELD, 3, 0), 0x12, "<HBBBHf" + _RT + _RT,
+     (0, 1, 1, 0, 3, 8.5, *_rt(T1), *_ZERO_RT)),
+    (UploadMove(1, MoveCode.MOVEC, 12.0, T2, T1, MoveRole.APPROACH, 1, 5), 0x12, "<HBBBHf" + _RT + _RT,
+     (1, 2, 0, 5, 1, 12.0, *_rt(T2), *_rt(T1))),
+    (UploadEnd(2, 4321), 0x13, "<HH", (2, 4321)),
+    (Execute(0), 0x14, "<H", (0,)),
+    (Abort(AbortReason.OPERATOR), 0x15, "<B", (1,)),
+    (Home(-1), 0x16, "<b", (-1,)),
+    (Light(Colour.YELLOW, True), 0x17, "<BB", (2, 1)),
+    (StreamControl(True, 4), 0x18, "<BB", (1, 4)),
+    (Hello(Role.CONTROLLER, Channel.STREAM, 500, 500, 2000), 0x01, "<HBBHHH", (1, 2, 2, 500, 500, 2000)),
+    (Ack(MsgType.UPLOAD_END, AckStatus.OK, 7, 2), 0x40, "<BBHi", (0x13, 0, 7, 2)),
+    (Joints(41, 99000, (1.0, -2.5, 30.0, 0.0, 60.0, -180.0)), 0x41, "<IIB" + "f" * 13,
+     (41, 99000, 0, 1.0, -2.5, 30.0, 0.0, 60.0, -180.0, *(0.0,) * 7)),
+    (Joints(42, 99004, (1.0, -2.5, 30.0, 0.0, 60.0, -180.0), (500.0, 1.5, 99.75), (0.0, 1.0, 0.0, 0.0)),
+     0x41, "<IIB" + "f" * 13, (42, 99004, 1, 1.0, -2.5, 30.0, 0.0, 60.0, -180.0, 500.0, 1.5, 99.75,
+                               0.0, 1.0, 0.0, 0.0)),
+    (ButtonEdge(Button.DOWN, False, 9, 5000), 0x42, "<BBHI", (2, 0, 9, 5000)),
+    (ControllerState(True, True, OpMode.AUTO, True, False, 17, 12), 0x43, "<BBBBBHI",
+     (1, 1, 1, 1, 0, 17, 12)),
+    (Progress(3, ProgressPhase.DONE, 777), 0x44, "<HBI", (3, 2, 777)),
+    (ExecDone(ExecStatus.ABORTED, 4), 0x45, "<BH", (1, 4)),
+    (ControllerError(ErrorCode.JOINT_LIMIT, 5, 6, 271.5, 50027), 0x46, "<Hihbf",
+     (1, 50027, 5, 6, 271.5)),
+    (HomeDone(ExecStatus.OK, 180.0), 0x47, "<Bf", (0, 180.0)),
+]
+
+
+#: UPLOAD_END must carry the checksum of the moves before it: test_upload_bytes_and_checksum covers its bytes
+FRAMES = [row for row in TABLE if row[1] != 0x13]
+
+
+def _direction_role(msg: Message) -> Role:
+    d = MESSAGES[msg.TYPE].direction
+    if d == Direction.BOTH:
+        return msg.role if isinstance(msg, Hello) else Role.DAEMON  # type: ignore[return-value]
+    return Role.DAEMON if d == Direction.TO_CONTROLLER else Role.CONTROLLER
+
+
+def test_table_covers_every_message_type() -> None:
+    assert {m.TYPE for m, *_ in TABLE} == set(MsgType) == set(MESSAGE_CLASSES)
+
+
+@pytest.mark.parametrize(("msg", "code", "fmt", "values"), FRAMES, ids=lambda x: type(x).__name__)
+def test_message_to_exact_bytes(msg: Message, code: int, fmt: str, values: tuple[float | int, ...]) -> None:
+    sender = Connection(_direction_role(msg))
+    if not isinstance(msg, Hello):
+        sender.send(Hello(sender.our_role, Channel.COMMAND))
+    payload = struct.pack(fmt, *values)
+    seq = 0 if isinstance(msg, Hello) else 1
+    if isinstance(msg, UploadMove):
+        sender.send(UploadBegin(msg.index + 1))
+        for i in range(msg.index):
+            sender.send(UploadMove(i, msg.code, msg.speed_mm_s, msg.target, msg.via))
+        seq += 1 + msg.index
+    assert sender.send(msg) == _hdr(code, len(payload), seq) + payload
+    assert len(payload) == PAYLOAD_SIZE[msg.TYPE]
+
+
+@pytest.mark.parametrize(("msg", "code", "fmt", "values"), FRAMES, ids=lambda x: type(x).__name__)
+def test_exact_bytes_to_message(msg: Message, code: int, fmt: str, values: tuple[float | int, ...]) -> None:
+    sender_role = _direction_role(msg)
+    receiver = Connection(Role.CONTROLLER if sender_role == Role.DAEMON else Role.DAEMON)
+    frames = b""
+    seq = 0
+    if not isinstance(msg, Hello):
+        frames += _hdr(0x01, 10, 0) + struct.pack("<HBBHHH", 1, int(sender_role), 1, 0, 0, 0)
+        seq = 1
+    if isinstance(msg, UploadMove):
+        frames += _hdr(0x11, 2, seq) + struct.pack("<H", msg.index + 1)
+        for i in range(msg.index):  # earlier moves of the upload, so the index is in order
+            frames += _hdr(0x12, 131, seq + 1 + i) + struct.pack(fmt, i, *values[1:])
+        seq += 1 + msg.index
+    payload = struct.pack(fmt, *values)
+    receiver.receive_data(frames + _hdr(code, len(payload), seq) + payload)
+    events = []
+    while (ev := receiver.next_event()) is not None:
+        events.append(ev)
+    assert events[-1] == msg
+    assert receiver.last_received_seq == seq
+
+
+def _movelist() -> MoveList:
+    return MoveList(8.5, "cw", (0.0, 0.0, 30.0, 0.0, 60.0, -180.0), (
+        Move("MoveJ", "approach", 1, T1),
+        Move("MoveL", "weld", 1, T2),
+        Move("MoveC", "weld", 1, T1, T2),
+    ))
+
+
+def test_upload_bytes_and_checksum() -> None:
+    msgs = upload_messages(_movelist())
+    assert [type(m) for m in msgs] == [UploadBegin, UploadMove, UploadMove, UploadMove, UploadEnd]
+    d = Connection(Role.DAEMON, Channel.COMMAND)
+    c = Connection(Role.CONTROLLER, Channel.COMMAND)
+    stream = d.send(Hello(Role.DAEMON, Channel.COMMAND)) + b"".join(d.send(m) for m in msgs)
+    first = HEADER_SIZE + 10 + HEADER_SIZE + 2  # after HELLO and UPLOAD_BEGIN
+    offsets = [first + k * (HEADER_SIZE + 131) for k in range(3)]
+    move_payloads = [stream[o + HEADER_SIZE:o + HEADER_SIZE + 131] for o in offsets]
+    assert all(p[2] == code for p, code in zip(move_payloads, (3, 1, 2), strict=True))
+    expected = sum(sum(p) for p in move_payloads) % 65536
+    end = msgs[-1]
+    assert isinstance(end, UploadEnd) and end.n_moves == 3 and end.checksum == expected
+    assert stream[-4:] == struct.pack("<HH", 3, expected)
+    c.receive_data(stream)
+    got = []
+    while (ev := c.next_event()) is not None:
+        got.append(ev)
+    assert got[1:] == msgs
+    moved = got[2:5]
+    assert all(isinstance(m, UploadMove) for m in moved)
+    assert moved[0].code == MoveCode.MOVEJ and moved[0].role == MoveRole.APPROACH  # type: ignore[union-attr]
+    assert moved[2].via == T2  # type: ignore[union-attr]
+
+
+def test_float32_rounding_on_the_wire() -> None:
+    d = Connection(Role.CONTROLLER)
+    c = Connection(Role.DAEMON)
+    c.receive_data(d.send(Hello(Role.CONTROLLER, Channel.STREAM)) + d.send(Joints(0, 0, (0.1,) * 6)))
+    c.next_event()
+    j = c.next_event()
+    assert isinstance(j, Joints)
+    assert j.joints_deg[0] == struct.unpack("<f", struct.pack("<f", 0.1))[0] != 0.1
+
+
+def test_merged_and_split_frames() -> None:
+    d = Connection(Role.DAEMON)
+    data = d.send(Hello(Role.DAEMON, Channel.STREAM)) + b"".join(d.send(Heartbeat(i)) for i in range(50))
+    for chunk in (1, 3, 7, 64, len(data)):
+        c = Connection(Role.CONTROLLER)
+        out: list[object] = []
+        for k in range(0, len(data), chunk):
+            c.receive_data(data[k:k + chunk])
+            while (ev := c.next_event()) is not None:
+                out.append(ev)
+        assert out[1:] == [Heartbeat(i) for i in range(50)]
+        assert c.pending_bytes == 0
+
+
+def _open_pair(channel: Channel | None = None) -> tuple[Connection, Connection]:
+    d, c = Connection(Role.DAEMON, channel), Connection(Role.CONTROLLER, channel)
+    c.receive_data(d.send(Hello(Role.DAEMON, channel or Channel.COMMAND)))
+    assert isinstance(c.next_event(), Hello)
+    d.receive_data(c.send(Hello(Role.CONTROLLER, channel or Channel.COMMAND)))
+    assert isinstance(d.next_event(), Hello)
+    return d, c
+
+
+def test_clean_close_and_close_mid_frame() -> None:
+    _d, c = _open_pair()
+    c.receive_data(b"")
+    assert isinstance(c.next_event(), ConnectionClosed)
+    assert c.next_event() is None
+    d2, c2 = _open_pair()
+    c2.receive_data(d2.send(Heartbeat(1))[:5])
+    c2.receive_data(b"")
+    with pytest.raises(ProtocolError, match="middle of a frame"):
+        c2.next_event()
+
+
+@pytest.mark.parametrize(("mutate", "match"), [
+    (lambda b: b"XX" + b[2:], "bad magic"),
+    (lambda b: b[:3] + bytes([0x7F]) + b[4:], "unknown message type"),
+    (lambda b: b[:4] + struct.pack("<H", 5) + b[6:], "payload length"),
+    (lambda b: b[:6] + struct.pack("<H", 9) + b[8:], "seq 9, expected 1"),
+])
+def test_bad_header_is_a_protocol_error_and_sticks(mutate, match) -> None:  # type: ignore[no-untyped-def]
+    d, c = _open_pair()
+    c.receive_data(mutate(d.send(Heartbeat(1))))
+    with pytest.raises(ProtocolError, match=match):
+        c.next_event()
+    assert c.their_state == ConnState.ERROR
+    with pytest.raises(ProtocolError, match=match):  # stays broken: no resync after a bad frame
+        c.receive_data(d.send(Heartbeat(2)))
+
+
+def test_version_mismatch_is_clear() -> None:
+    c = Connection(Role.CONTROLLER)
+    c.receive_data(struct.pack("<HBBHH", 0x5753, 2, 1, 10, 0) + struct.pack("<HBBHHH", 2, 1, 1, 0, 0, 0))
+    with pytest.raises(VersionMismatchError, match="v2, this side speaks v1"):
+        c.next_event()
+
+
+@pytest.mark.parametrize(("frames", "match"), [
+    ([Heartbeat(1)], "expected HELLO first"),
+    ([Hello(Role.DAEMON, Channel.STREAM)], "ports swapped"),
+    ([Hello(Role.CONTROLLER, Channel.COMMAND)], "HELLO from a controller"),
+    ([Hello(Role.DAEMON, Channel.COMMAND), Hello(Role.DAEMON, Channel.COMMAND)], "second HELLO"),
+    ([Hello(Role.DAEMON, Channel.COMMAND), Light(Colour.RED)], "does not belong on the command channel"),
+])
+def test_handshake_and_channel_rules(frames: list[Message], match: str) -> None:
+    c = Connection(Role.CONTROLLER, Channel.COMMAND)
+    raw = b""
+    for seq, m in enumerate(frames):
+        p = struct.pack("<" + "".join({"UINT": "H", "USINT": "B", "UDINT": "I", "SINT": "b", "INT": "h",
+                                       "DINT": "i", "FLOAT4": "f"}[t] for _, t in MESSAGES[m.TYPE].fields),
+                        *m.to_fields())
+        raw += _hdr(int(m.TYPE), len(p), seq) + p
+    c.receive_data(raw)
+    with pytest.raises(ProtocolError, match=match):
+        while c.next_event() is not None:
+            pass
+
+
+def test_wrong_direction_is_rejected_both_ways() -> None:
+    d, c = _open_pair()
+    with pytest.raises(LocalProtocolError, match="may not send JOINTS"):
+        d.send(Joints(0, 0, (0.0,) * 6))
+    # the controller receiving a controller-only message (a buggy peer)
+    raw = _hdr(0x45, 3, 1) + struct.pack("<BH", 0, 0)
+    c.receive_data(raw)
+    with pytest.raises(ProtocolError, match="may not be sent by the daemon"):
+        c.next_event()
+
+
+def test_bad_enum_and_nan_payloads() -> None:
+    for payload, code, match in [
+        (struct.pack("<BBHI", 9, 1, 0, 0), 0x42, "not a valid Button"),
+        (struct.pack("<BBHI", 1, 2, 0, 0), 0x42, "not 0 or 1"),
+        (struct.pack("<IIB", 0, 0, 0) + struct.pack("<f", float("nan")) + b"\0" * 48, 0x41, "not finite"),
+    ]:
+        d = Connection(Role.DAEMON)
+        d.receive_data(_hdr(1, 10, 0) + struct.pack("<HBBHHH", 1, 2, 2, 0, 0, 0) + _hdr(code, len(payload), 1)
+                       + payload)
+        assert isinstance(d.next_event(), Hello)
+        with pytest.raises(ProtocolError, match=match):
+            d.next_event()
+
+
+def test_local_misuse_leaves_the_state_unchanged() -> None:
+    d = Connection(Role.DAEMON, Channel.COMMAND)
+    with pytest.raises(LocalProtocolError, match="send HELLO before"):
+        d.send(Execute())
+    assert d.our_state == ConnState.AWAIT_HELLO and d.next_send_seq == 0
+    d.send(Hello(Role.DAEMON, Channel.COMMAND))
+    with pytest.raises(LocalProtocolError, match="not allowed while the upload state is idle"):
+        d.send(UploadMove(0, MoveCode.MOVEL, 5.0, T1))
+    assert d.next_send_seq == 1
+    d.send(UploadBegin(2))
+    with pytest.raises(LocalProtocolError, match="out of order"):
+        d.send(UploadMove(1, MoveCode.MOVEL, 5.0, T1))
+    with pytest.raises(LocalProtocolError, match="EXECUTE is not allowed while the upload state is upl"):
+        d.send(Execute())
+    with pytest.raises(LocalProtocolError, match="needs a via point"):
+        d.send(UploadMove(0, MoveCode.MOVEC, 5.0, T1))
+    with pytest.raises(LocalProtocolError, match="j6_sign"):
+        d.send(Home(0))
+    assert d.next_send_seq == 2
+    d.send(UploadMove(0, MoveCode.MOVEL, 5.0, T1))  # still accepted: nothing above changed the state
+    assert d.next_send_seq == 3
+
+
+def test_upload_transition_table_every_pair() -> None:
+    """Every (upload state, daemon command) pair: listed ones pass, the rest raise and change nothing."""
+    samples: dict[MsgType, Message] = {m.TYPE: m for m, *_ in TABLE}
+    samples[MsgType.UPLOAD_BEGIN] = UploadBegin(1)
+    samples[MsgType.MOVE] = UploadMove(0, MoveCode.MOVEL, 5.0, T1)
+    commands = [t for t, s in MESSAGES.items() if s.direction == Direction.TO_CONTROLLER]
+    for state in UploadState:
+        for t in commands:
+            d = Connection(Role.DAEMON)
+            d.send(Hello(Role.DAEMON, Channel.COMMAND))
+            if state == UploadState.UPLOADING:
+                d.send(UploadBegin(1))
+            msg = samples[t]
+            if t == MsgType.UPLOAD_END:
+                payload = struct.pack("<HBBBHf" + _RT + _RT, 0, 1, 1, 0, 1, 5.0, *_rt(T1), *_ZERO_RT)
+                if state == UploadState.UPLOADING:
+                    d.send(samples[MsgType.MOVE])
+                msg = UploadEnd(1, upload_checksum([payload]))
+            seq = d.next_send_seq
+            if (state, t) in UPLOAD_TRANSITIONS or t == MsgType.ABORT:
+                d.send(msg)
+                assert d.next_send_seq == seq + 1
+            else:
+                with pytest.raises(LocalProtocolError):
+                    d.send(msg)
+                assert d.next_send_seq == seq
+
+
+def test_controller_rejects_a_bad_upload_count_and_checksum() -> None:
+    for end, match in [(UploadEnd(2, 0), "says 2 moves"), (UploadEnd(1, 1), "checksum 1")]:
+        d, c = _open_pair(Channel.COMMAND)
+        raw = d.send(UploadBegin(1)) + d.send(UploadMove(0, MoveCode.MOVEL, 5.0, T1))
+        hdr = _hdr(0x13, 4, d.next_send_seq)
+        c.receive_data(raw + hdr + struct.pack("<HH", end.n_moves, end.checksum))
+        with pytest.raises(ProtocolError, match=match):
+            while c.next_event() is not None:
+                pass
+
+
+def test_every_payload_fits_a_rapid_rawbytes() -> None:
+    assert max(PAYLOAD_SIZE.values()) + HEADER_SIZE <= MAX_FRAME_BYTES
+    assert HEADER_SIZE == 8
