@@ -40,6 +40,9 @@ MIN_STRETCH_MM = 3.0
 TRIM_MM = 1.0
 #: an intersection farther than this from the data junction is not where the operator turned
 MAX_JUNCTION_SHIFT_MM = 6.0
+#: the measured wander is never taken as smaller than this (tremor alone is ~0.02 mm)
+SIGMA_FLOOR_MM = 0.05
+PASS1_PENALTY_BOOST = 8.0
 
 
 @dataclass
@@ -97,9 +100,19 @@ def _same_primitive(a: _Piece, b: _Piece, st: list[_Stretch], merge_deg: float, 
             return None
     m = _Piece(a.kind, _join_chunks(a.chunks + b.chunks))
     _fit(m, st)
-    if m.rms > 1.25 * max(a.rms, b.rms) + 0.05:
+    # two lines this close to collinear are one line (a real kink turns >= 8 deg); arcs must also fit as one
+    if m.kind == "arc" and m.rms > 1.25 * max(a.rms, b.rms) + 0.05:
         return None
     return m
+
+
+def _noise_estimate(pieces: list[_Piece]) -> float:
+    """Length-weighted median of the pieces' fit RMS: the operator's wander, robust to a few unfit features."""
+    rms = np.array([pc.rms for pc in pieces])
+    w = np.array([sum(i1 - i0 for _, i0, i1 in pc.chunks) for pc in pieces], dtype=float)
+    order = np.argsort(rms)
+    cw = np.cumsum(w[order])
+    return float(rms[order][np.searchsorted(cw, 0.5 * cw[-1])])
 
 
 def _join_chunks(ch: list[tuple[int, int, int]]) -> list[tuple[int, int, int]]:
@@ -152,16 +165,26 @@ def extract_seam(rec: Recording, cfg: PipelineConfig, model: RobotModel) -> Seam
     if not stretches:
         raise ProcessingError(f"{rec.source}: no stretch of movement longer than {MIN_STRETCH_MM} mm")
 
-    prm = SegParams(sigma_mm=cfg.fit_tol_mm, penalty_line=cfg.seg_penalty_line, penalty_arc=cfg.seg_penalty_arc,
-                    min_arc_radius_mm=cfg.min_arc_radius_mm)
-    pieces: list[_Piece] = []
-    dwell_before: list[bool] = []  # per piece: is the junction before it a dwell
-    for si, stc in enumerate(stretches):
-        for j, (kind, i0, i1) in enumerate(segment_points(stc.P, prm)):
-            pieces.append(_Piece(kind, [(si, i0, i1)]))
-            dwell_before.append(j == 0)
-    for pc in pieces:
-        _fit(pc, stretches)
+    # two passes: the first, at the configured noise level, only serves to measure this operator's wander
+    # (the fit residual); the second selects models against that measured noise, so an expert's small arcs and
+    # kinks are found while a shaky operator's wander is not cut into pieces.
+    sigma = cfg.fit_tol_mm
+    for _pass in range(2):
+        # pass 1 under-segments on purpose (high penalties): over-cut pieces would hide the wander
+        boost = PASS1_PENALTY_BOOST if _pass == 0 else 1.0
+        prm = SegParams(sigma_mm=sigma, penalty_line=cfg.seg_penalty_line * boost,
+                        penalty_arc=cfg.seg_penalty_arc * boost, min_arc_radius_mm=cfg.min_arc_radius_mm)
+        pieces: list[_Piece] = []
+        dwell_before: list[bool] = []  # per piece: is the junction before it a dwell
+        for si, stc in enumerate(stretches):
+            for j, (kind, i0, i1) in enumerate(segment_points(stc.P, prm)):
+                pieces.append(_Piece(kind, [(si, i0, i1)]))
+                dwell_before.append(j == 0)
+        for pc in pieces:
+            _fit(pc, stretches)
+        sigma = max(SIGMA_FLOOR_MM, _noise_estimate(pieces))
+        if _pass == 0:
+            sigma_measured = sigma
 
     # merge neighbours that are one primitive (collinear pieces of a long line, a pause mid-line)
     merged = True
@@ -287,6 +310,7 @@ def extract_seam(rec: Recording, cfg: PipelineConfig, model: RobotModel) -> Seam
         "fit_rms_mm": [pc.rms for pc in pieces],
         "turns_deg": [float(np.degrees(turns[k])) for k in range(1, n + 1)],
         "heading_rel_deg": float(np.degrees(h_rel)),
+        "noise_mm": sigma_measured,
     }
     return Seam(segments=tuple(segments), corner_after=corner_after, closed=closed,
                 direction=direction, z_mm=z, speed_mm_s=v, heading_rel_rad=h_rel,  # type: ignore[arg-type]
