@@ -1,0 +1,269 @@
+"""Prove a move list executable before a robot moves: simulate the whole program in joint space. Pure numpy.
+
+Issue 2 item 5. The program is walked from home the way the controller interpolates it
+(smartweldd.pipeline.interpolate): MoveL/MoveC in Cartesian space with orientation interpolation, solved by
+the batched warm-started :func:`smartweldd.kinematics.ik_path` at steps of at most 1 mm and 1 deg (one call
+per run of consecutive Cartesian moves, never a Python loop per point); MoveJ in joint space to the IK
+solution its confdata selects. Every problem is reported, each naming the move, the workpiece and the joint:
+
+- ``joint_limit``: a joint leaves its configured range (the thesis lost 25-40 % of its failed runs to J6);
+- ``unreachable``: IK does not converge (target out of reach, or a stretch of the path is);
+- ``singular``: the Jacobian's smallest singular value drops below ``feas_min_manipulability``, or a joint
+  jumps more than ``feas_max_joint_step_deg`` between two samples (a wrist flip the controller would refuse);
+- ``workspace``: a target or via point lies outside the workspace box;
+- ``speed``: the weld speed lies outside [weld_speed_min, weld_speed_max];
+- ``conf``: the configuration reached at a MoveL/MoveC target differs from its confdata (ConfL would stop).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable, Mapping, Sequence
+from dataclasses import dataclass, field
+
+import numpy as np
+from numpy.typing import NDArray
+
+from smartweldd.config import Config
+from smartweldd.errors import Infeasibility, InfeasibleError
+from smartweldd.kinematics import RobotModel, confdata, fk, ik, ik_path
+from smartweldd.movelist import Move, MoveList
+from smartweldd.pipeline.interpolate import move_poses, movej_joints, pose_from_robtarget, solve_target
+
+Array = NDArray[np.float64]
+#: for a MoveJ: maps the joints before the move to the IK seed (program building, before confdata exists)
+SeedFn = Callable[[Array], Array]
+_IK_BLOCK = 24
+
+
+@dataclass(frozen=True)
+class Simulation:
+    """The joint trajectory of a program: sample 0 is home (move_index -1), then every move's samples."""
+
+    q_deg: Array
+    move_index: NDArray[np.int64]
+    ok: NDArray[np.bool_]
+    manipulability: Array
+    #: joints at each move's target (n_moves, 6)
+    target_q_deg: Array
+    #: joints at each MoveC's via point
+    via_q_deg: dict[int, Array]
+    #: MoveJ targets with no IK solution at all
+    problems: list[Infeasibility]
+
+
+def simulate(moves: Sequence[Move], home_deg: Sequence[float], model: RobotModel, *, step_mm: float = 1.0,
+             step_deg: float = 1.0, movej_seed: Mapping[int, SeedFn] | None = None) -> Simulation:
+    """Walk ``moves`` from ``home_deg`` as the controller would.
+
+    A MoveJ goes to :func:`solve_target` of its robtarget (honouring the conf) seeded with the joints before
+    it, unless ``movej_seed`` holds a seed function for its index: then plain IK from that seed decides the
+    branch (used while the program is built, before confdata exists).
+    """
+    home = np.asarray(home_deg, dtype=float)
+    qs: list[Array] = [home[None]]
+    idx: list[NDArray[np.int64]] = [np.array([-1])]
+    oks: list[NDArray[np.bool_]] = [np.array([True])]
+    man: list[Array] = [np.array([np.inf])]
+    target_q = np.zeros((len(moves), 6))
+    via_q: dict[int, Array] = {}
+    problems: list[Infeasibility] = []
+    q_prev = home
+    T_prev = fk(home, model)
+    i = 0
+    n = len(moves)
+    while i < n:
+        m = moves[i]
+        if m.kind == "MoveJ":
+            seed_fn = None if movej_seed is None else movej_seed.get(i)
+            T = pose_from_robtarget(m.target)
+            if seed_fn is not None:
+                r = ik(T, seed_fn(q_prev), model, iters=60)
+                q_to = r.q_deg
+                if not r.ok[0]:
+                    problems.append(Infeasibility("unreachable", i, workpiece=m.workpiece,
+                                                  detail=f"MoveJ target {_fmt(m.target.pos_mm)} mm"))
+            else:
+                try:
+                    q_to = solve_target(m.target, q_prev, model, move_index=i)
+                except InfeasibleError as exc:
+                    for p in exc.problems:
+                        p.workpiece = m.workpiece
+                    problems.extend(exc.problems)
+                    q_to = q_prev
+            qj = movej_joints(q_prev, q_to, step_deg)
+            qs.append(qj)
+            idx.append(np.full(len(qj), i))
+            oks.append(np.ones(len(qj), dtype=bool))
+            man.append(np.full(len(qj), np.inf))  # joint interpolation has no Cartesian singularity
+            target_q[i] = q_to
+            q_prev, T_prev = q_to, T
+            i += 1
+            continue
+        # a run of consecutive Cartesian moves: one batched IK walk
+        j = i
+        poses: list[Array] = []
+        counts: list[int] = []
+        vias: list[tuple[int, int]] = []
+        T_start = T_prev
+        while j < n and moves[j].kind != "MoveJ":
+            P = move_poses(T_start, moves[j], step_mm, step_deg)
+            via = moves[j].via
+            if via is not None:
+                d = np.linalg.norm(P[:, :3, 3] - np.asarray(via.pos_mm), axis=1)
+                vias.append((j, sum(counts) + int(np.argmin(d))))
+            poses.append(P)
+            counts.append(len(P))
+            T_start = pose_from_robtarget(moves[j].target)
+            j += 1
+        r = ik_path(np.concatenate(poses), q_prev, model, block=_IK_BLOCK)
+        qs.append(r.q_deg)
+        idx.append(np.repeat(np.arange(i, j), counts))
+        oks.append(r.ok)
+        man.append(r.manipulability)
+        ends = np.cumsum(counts) - 1
+        target_q[i:j] = r.q_deg[ends]
+        for mi, k in vias:
+            via_q[mi] = r.q_deg[k]
+        q_prev, T_prev = r.q_deg[-1], T_start
+        i = j
+    return Simulation(np.concatenate(qs), np.concatenate(idx), np.concatenate(oks), np.concatenate(man),
+                      target_q, via_q, problems)
+
+
+@dataclass(frozen=True)
+class FeasibilityReport:
+    """Outcome of :func:`check_program`. ``ok`` is True when ``problems`` is empty."""
+
+    ok: bool
+    problems: tuple[Infeasibility, ...]
+    #: (M, 6) deg, sample 0 is home
+    joint_trajectory_deg: Array
+    #: (M,) index of the move each sample belongs to (-1: home)
+    move_index: NDArray[np.int64]
+    #: (min, max) of J6 over the whole program, deg
+    j6_range_deg: tuple[float, float]
+    #: workpiece -> (min, max) of J6 over its moves
+    j6_range_by_workpiece: dict[int, tuple[float, float]] = field(default_factory=dict)
+    target_q_deg: Array = field(default_factory=lambda: np.zeros((0, 6)))
+    via_q_deg: dict[int, Array] = field(default_factory=dict)
+    min_manipulability: float = float("inf")
+
+    def summary(self) -> str:
+        lo, hi = self.j6_range_deg
+        head = "feasible" if self.ok else f"INFEASIBLE ({len(self.problems)} problem(s))"
+        return f"{head}; J6 {lo:.0f}..{hi:.0f} deg; {len(self.move_index)} samples"
+
+
+def _fmt(p: Sequence[float]) -> str:
+    return "[" + ", ".join(f"{x:.1f}" for x in p) + "]"
+
+
+def _workspace_problems(ml: MoveList, cfg: Config) -> list[Infeasibility]:
+    ws = cfg.workspace
+    box = (ws.x_mm, ws.y_mm, ws.z_mm)
+    out = []
+    for i, m in enumerate(ml.moves):
+        for name, t in (("target", m.target), ("via", m.via)):
+            if t is None:
+                continue
+            for axis, (v, (lo, hi)) in enumerate(zip(t.pos_mm, box, strict=True)):
+                if not lo <= v <= hi:
+                    out.append(Infeasibility("workspace", i, workpiece=m.workpiece,
+                                             detail=f"{name} {'xyz'[axis]} = {v:.1f} mm outside "
+                                                    f"[{lo:.0f}, {hi:.0f}] mm"))
+    return out
+
+
+def _runs(mask: NDArray[np.bool_]) -> list[tuple[int, int]]:
+    """[start, stop) index ranges where mask is True."""
+    d = np.diff(np.concatenate([[0], mask.astype(np.int8), [0]]))
+    return list(zip(np.flatnonzero(d == 1).tolist(), np.flatnonzero(d == -1).tolist(), strict=True))
+
+
+def assess(ml: MoveList, sim: Simulation, cfg: Config, model: RobotModel, *,
+           check_conf: bool = True) -> FeasibilityReport:
+    """A simulation of ``ml`` -> report: every limit, reach, singularity, box, speed and conf problem."""
+    problems: list[Infeasibility] = list(sim.problems)
+    ws = cfg.workspace
+    if not ws.weld_speed_min_mm_s <= ml.speed_mm_s <= ws.weld_speed_max_mm_s:
+        problems.append(Infeasibility("speed", -1, detail=f"weld speed {ml.speed_mm_s:.2f} mm/s outside "
+                                      f"[{ws.weld_speed_min_mm_s}, {ws.weld_speed_max_mm_s}] mm/s"))
+    problems.extend(_workspace_problems(ml, cfg))
+    q, mi = sim.q_deg, sim.move_index
+    wp_of = np.array([ml.moves[k].workpiece if k >= 0 else 0 for k in mi]) if len(mi) else np.zeros(0, int)
+    lo = np.asarray(model.lower_deg)
+    hi = np.asarray(model.upper_deg)
+    # joint limits: one problem per (move, joint), with the worst value
+    bad = (q < lo - 1e-6) | (q > hi + 1e-6)
+    for j in range(6):
+        for a, b in _runs(bad[:, j]):
+            for k in np.unique(mi[a:b]).tolist():
+                sel = np.flatnonzero((mi == k) & bad[:, j])
+                vals = q[sel, j]
+                worst = float(vals[np.argmax(np.maximum(vals - hi[j], lo[j] - vals))])
+                problems.append(Infeasibility("joint_limit", int(k), joint=j + 1, value_deg=worst,
+                                              limit_deg=(float(lo[j]), float(hi[j])),
+                                              workpiece=int(wp_of[sel[0]]) or None))
+    # unreachable and singular stretches, per move
+    cart = np.array([k >= 0 and ml.moves[k].kind != "MoveJ" for k in mi.tolist()], dtype=bool)
+    step = np.zeros(len(q))
+    if len(q) > 1:
+        step[1:] = np.max(np.abs(np.diff(q, axis=0)), axis=1)
+    jump = cart & (step > cfg.pipeline.feas_max_joint_step_deg)
+    sing = cart & (sim.manipulability < cfg.pipeline.feas_min_manipulability)
+    unreach = cart & ~sim.ok
+    for kind, mask, what in (("unreachable", unreach, "IK did not converge"),
+                             ("singular", sing, "near-singular"), ("singular", jump, "joint jump")):
+        for k in np.unique(mi[mask]).tolist():
+            sel = np.flatnonzero((mi == k) & mask)
+            m = ml.moves[k]
+            if what == "joint jump":
+                j = int(np.argmax(np.abs(q[sel[0]] - q[sel[0] - 1])))
+                problems.append(Infeasibility(kind, int(k), joint=j + 1, workpiece=m.workpiece,
+                                              detail=f"J{j + 1} jumps {step[sel[0]]:.1f} deg in one step "
+                                                     "(wrist flip or singularity)"))
+            elif what == "near-singular":
+                problems.append(Infeasibility(kind, int(k), workpiece=m.workpiece,
+                                              detail=f"{what}: manipulability "
+                                                     f"{float(np.min(sim.manipulability[sel])):.4f} over "
+                                                     f"{len(sel)} sample(s)"))
+            else:
+                problems.append(Infeasibility(kind, int(k), workpiece=m.workpiece,
+                                              detail=f"{what} on {len(sel)} sample(s), target "
+                                                     f"{_fmt(m.target.pos_mm)} mm"))
+    if check_conf and len(ml.moves):
+        reached = confdata(sim.target_q_deg, model)
+        for k, m in enumerate(ml.moves):
+            if m.kind == "MoveJ":
+                continue
+            if tuple(int(c) for c in reached[k, :3]) != tuple(m.target.conf[:3]):
+                problems.append(Infeasibility("conf", k, workpiece=m.workpiece,
+                                              detail=f"reached conf {reached[k].tolist()} but the target "
+                                                     f"says {list(m.target.conf)}"))
+    j6 = q[:, 5]
+    by_wp: dict[int, tuple[float, float]] = {}
+    for w in sorted(set(wp_of.tolist()) - {0}):
+        sel = wp_of == w
+        by_wp[w] = (float(j6[sel].min()), float(j6[sel].max()))
+    finite = sim.manipulability[np.isfinite(sim.manipulability)]
+    return FeasibilityReport(
+        ok=not problems, problems=tuple(problems), joint_trajectory_deg=q, move_index=mi,
+        j6_range_deg=(float(j6.min()), float(j6.max())), j6_range_by_workpiece=by_wp,
+        target_q_deg=sim.target_q_deg, via_q_deg=sim.via_q_deg,
+        min_manipulability=float(finite.min()) if finite.size else float("inf"))
+
+
+def check_program(movelist: MoveList, cfg: Config, model: RobotModel | None = None, *,
+                  check_conf: bool = True) -> FeasibilityReport:
+    """Simulate the whole program from home and report every problem (issue 2 item 5)."""
+    model = cfg.robot.model() if model is None else model
+    sim = simulate(movelist.moves, movelist.home_joints_deg, model, step_mm=cfg.pipeline.feas_step_mm,
+                   step_deg=cfg.pipeline.feas_step_deg)
+    return assess(movelist, sim, cfg, model, check_conf=check_conf)
+
+
+def require_feasible(report: FeasibilityReport) -> FeasibilityReport:
+    """Raise InfeasibleError (exit code 3) listing every problem, or return the report."""
+    if not report.ok:
+        raise InfeasibleError(list(report.problems))
+    return report
