@@ -35,8 +35,8 @@ from smartweldd.api.models import (
     GetStatusRequest,
     MoveListMsg,
     Progress,
-    ReprocessRequest,
     Reply,
+    ReprocessRequest,
     SetPatternRequest,
     Status,
 )
@@ -83,8 +83,11 @@ def api_cfg(port: int, **kw: object) -> ZenohConfig:
                        **kw)  # type: ignore[arg-type]
 
 
+Cell = tuple[ZenohApi, FakeCell, int]
+
+
 @pytest.fixture
-async def cell() -> AsyncIterator[tuple[ZenohApi, FakeCell, int]]:
+async def cell() -> AsyncIterator[Cell]:
     port = free_port()
     fake = FakeCell("cell1")
     async with ZenohApi(api_cfg(port, status_heartbeat_s=0.2), "cell1", fake) as api:
@@ -99,7 +102,7 @@ async def wait_topic(c: ZenohClient, topic: str) -> ClientEvent:
     return await c.next_event(topics=[topic], timeout_s=TIMEOUT)
 
 
-async def test_status_is_published_and_repeated_by_the_heartbeat(cell: tuple[ZenohApi, FakeCell, int]) -> None:
+async def test_status_is_published_and_repeated_by_the_heartbeat(cell: Cell) -> None:
     api, _, port = cell
     async with client(port) as c:
         await wait_topic(c, "alive")
@@ -107,13 +110,14 @@ async def test_status_is_published_and_repeated_by_the_heartbeat(cell: tuple[Zen
         api.publish_status(st)
         first = (await wait_topic(c, "status")).payload
         assert isinstance(first, Status)
-        assert (first.state, first.demo_id, first.cell_id, first.since) == ("recording", "d1", "cell1", st.since)
+        assert (first.state, first.demo_id, first.cell_id) == ("recording", "d1", "cell1")
+        assert first.since == st.since
         beat = (await wait_topic(c, "status")).payload  # the heartbeat, 0.2 s later
         assert isinstance(beat, Status)
         assert beat.state == "recording" and beat.stamp > first.stamp and beat.age_s >= 0.15
 
 
-async def test_payloads_carry_the_schema_in_their_encoding(cell: tuple[ZenohApi, FakeCell, int]) -> None:
+async def test_payloads_carry_the_schema_in_their_encoding(cell: Cell) -> None:
     api, _, port = cell
     got: asyncio.Queue[str] = asyncio.Queue()
     loop = asyncio.get_running_loop()
@@ -144,7 +148,7 @@ async def test_movelist_round_trips_exactly() -> None:
 
 
 @pytest.mark.parametrize("name", list(COMMANDS))
-async def test_each_command_round_trips(cell: tuple[ZenohApi, FakeCell, int], name: str) -> None:
+async def test_each_command_round_trips(cell: Cell, name: str) -> None:
     api, fake, port = cell
     fake.state = "ready"
     model = COMMANDS[name]
@@ -159,7 +163,7 @@ async def test_each_command_round_trips(cell: tuple[ZenohApi, FakeCell, int], na
     assert api.commands_handled == 1
 
 
-async def test_parameters_reach_the_handler(cell: tuple[ZenohApi, FakeCell, int]) -> None:
+async def test_parameters_reach_the_handler(cell: Cell) -> None:
     _, fake, port = cell
     fake.movelist = MoveListMsg.model_validate(MoveListMsg.EXAMPLE)
     async with client(port, subscribe=False) as c:
@@ -168,7 +172,8 @@ async def test_parameters_reach_the_handler(cell: tuple[ZenohApi, FakeCell, int]
         answer = await c.command("get_movelist")
     rep, pat = fake.received[:2]
     assert isinstance(rep, ReprocessRequest) and rep.params == {"fit_tol_mm": 0.5}
-    assert isinstance(pat, SetPatternRequest) and (pat.workpieces[0].y_mm, pat.workpieces[0].rz_deg) == (2.5, -90)
+    assert isinstance(pat, SetPatternRequest)
+    assert (pat.workpieces[0].y_mm, pat.workpieces[0].rz_deg) == (2.5, -90)
     assert MoveListMsg.model_validate(answer["movelist"]) == fake.movelist
 
 
@@ -184,7 +189,7 @@ async def test_parameters_reach_the_handler(cell: tuple[ZenohApi, FakeCell, int]
     ("abort", "[1, 2]", None, "must be a JSON object"),
 ])
 async def test_invalid_payload_gets_a_json_error_naming_the_field(
-        cell: tuple[ZenohApi, FakeCell, int], name: str, payload: object, field: str | None, words: str) -> None:
+        cell: Cell, name: str, payload: object, field: str | None, words: str) -> None:
     _, fake, port = cell
     async with client(port, subscribe=False) as c:
         answer = await c.command(name, payload)  # type: ignore[arg-type]
@@ -194,7 +199,7 @@ async def test_invalid_payload_gets_a_json_error_naming_the_field(
     assert fake.received == []  # the handler never saw it
 
 
-async def test_state_error_becomes_a_rejected_reply_with_its_reason(cell: tuple[ZenohApi, FakeCell, int]) -> None:
+async def test_state_error_becomes_a_rejected_reply_with_its_reason(cell: Cell) -> None:
     _, fake, port = cell
     async with client(port, subscribe=False) as c:
         answer = await c.command("execute", {"confirm": True})
@@ -265,7 +270,7 @@ async def test_two_cells_on_one_network_do_not_interfere() -> None:
             api_a.publish_status(status("cellB"))
 
 
-async def test_path_is_decimated_and_numbered(cell: tuple[ZenohApi, FakeCell, int]) -> None:
+async def test_path_is_decimated_and_numbered(cell: Cell) -> None:
     api, _, port = cell  # path_decimation_hz = 10
     async with client(port) as c:
         await wait_topic(c, "alive")
@@ -304,13 +309,13 @@ async def test_bad_network_config_fails_with_the_endpoint() -> None:
     with pytest.raises(ApiError, match="connect"):  # a client with no router to reach
         async with ZenohClient([f"tcp/127.0.0.1:{free_port()}"]):
             pass
-    with pytest.raises(BadInputError, match="zenoh.prefix"):
+    with pytest.raises(BadInputError, match=r"zenoh\.prefix"):
         ZenohApi(ZenohConfig(prefix="/smartweld"), "cell1", FakeCell("cell1"))
     with pytest.raises(BadInputError, match="cell id"):
         ZenohApi(ZenohConfig(), "cell/1", FakeCell("x"))
 
 
-async def test_command_without_a_daemon_times_out_clearly(cell: tuple[ZenohApi, FakeCell, int]) -> None:
+async def test_command_without_a_daemon_times_out_clearly(cell: Cell) -> None:
     _, _, port = cell
     async with client(port, cell_id="nobody", subscribe=False) as c:
         with pytest.raises(ApiError, match="no answer from smartweld/nobody/cmd/home"):
@@ -347,7 +352,7 @@ def test_sessions_close_and_the_process_exits() -> None:
     assert time.perf_counter() - t0 < 10
 
 
-async def test_loopback_latency(cell: tuple[ZenohApi, FakeCell, int]) -> None:
+async def test_loopback_latency(cell: Cell) -> None:
     """put -> client callback and get -> reply on loopback (median); printed with ``pytest -s``."""
     api, _, port = cell
     arrivals: queue.SimpleQueue[float] = queue.SimpleQueue()  # filled on Zenoh's thread

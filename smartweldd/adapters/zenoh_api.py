@@ -204,7 +204,7 @@ class ZenohApi:
                  connect=self.cfg.connect)
 
     async def close(self) -> None:
-        """Stop taking commands, let in-flight ones answer (bounded), withdraw the token, close the session."""
+        """Stop taking commands, let in-flight ones answer (bounded), withdraw the token, close."""
         if self._session is None or self._closing:
             return
         self._closing = True
@@ -241,7 +241,7 @@ class ZenohApi:
     def publish_status(self, status: Status) -> None:
         """Publish a status now and make it the one the heartbeat repeats."""
         if status.cell_id != self.cell_id:
-            raise ValueError(f"status of cell {status.cell_id!r} published by the API of cell {self.cell_id!r}")
+            raise ValueError(f"status of cell {status.cell_id!r} given to the API of cell {self.cell_id!r}")
         self._status = status
         self._status_since_mono = time.monotonic() - status.age_s
         self._put("status", status.to_json_bytes())
@@ -375,8 +375,9 @@ class ClientEvent:
 class ZenohClient:
     """An HMI's view of one cell (or of every cell, ``cell_id="*"``) as an async context manager.
 
-    Events arrive on :attr:`events` (an asyncio.Queue of :class:`ClientEvent`); :meth:`command` sends a command
-    and returns the daemon's JSON answer as a dict (``{"ok": true, ...}`` or ``{"ok": false, "error": ...}``).
+    Events arrive on :attr:`events` (an asyncio.Queue of :class:`ClientEvent`); :meth:`command` sends a
+    command and returns the daemon's JSON answer as a dict (``{"ok": true, ...}`` or
+    ``{"ok": false, "error": ...}``).
     """
 
     def __init__(self, connect: Sequence[str] = ("tcp/127.0.0.1:7447",), *, prefix: str = "smartweld",
@@ -387,13 +388,14 @@ class ZenohClient:
         self.prefix = prefix
         self.connect = list(connect)
         self.timeout_s = timeout_s
-        self._conf = session_config(mode, listen=listen, connect=connect, multicast_scouting=multicast_scouting)
+        self._conf = session_config(mode, listen=listen, connect=connect,
+                                    multicast_scouting=multicast_scouting)
         self._subscribe = subscribe
         self.events: asyncio.Queue[ClientEvent] = asyncio.Queue(maxsize=max_queue)
         self._session: zenoh.Session | None = None
         self._loop: asyncio.AbstractEventLoop | None = None
         self._subs: list[Any] = []
-        #: samples that did not parse (another API version, a foreign publisher) and events lost to a full queue
+        #: samples that did not parse (another API version, a foreign publisher); events lost to a full queue
         self.invalid = 0
         self.dropped = 0
 
@@ -467,7 +469,8 @@ class ZenohClient:
                     return ev
 
     # ---- commands
-    async def command(self, name: str, payload: dict[str, Any] | CommandRequest | str | bytes | None = None, *,
+    async def command(self, name: str,
+                      payload: dict[str, Any] | CommandRequest | str | bytes | None = None, *,
                       cell_id: str | None = None, timeout_s: float | None = None) -> dict[str, Any]:
         """Send command ``name`` and return the daemon's answer (``ok`` true or false) as a dict.
 
@@ -510,11 +513,11 @@ class ZenohClient:
             self._session.get(key, zenoh.handlers.Callback(on_reply, on_done, indirect=False), payload=body,
                               encoding=zenoh.Encoding.APPLICATION_JSON.with_schema(COMMANDS[name].SCHEMA),
                               timeout=timeout)
-            async with asyncio.timeout(timeout + 1.0):  # Zenoh ends the get at ``timeout``; this is a backstop
+            async with asyncio.timeout(timeout + 1.0):  # Zenoh ends the get at ``timeout``; a backstop
                 got = await done
         except (zenoh.ZError, TimeoutError) as exc:
             raise ApiError(f"{key}: the query failed: {exc}") from exc
-        for ok, data in got:
+        for _ok, data in got:
             try:
                 answer = json.loads(data)
             except (UnicodeDecodeError, json.JSONDecodeError):

@@ -1,4 +1,4 @@
-"""Zenoh key expressions of the HMI API: everything a cell says or answers lives under ``<prefix>/<cell-id>/``.
+"""Zenoh key expressions of the HMI API: all a cell says or answers lives under ``<prefix>/<cell-id>/``.
 
 One cell, ``smartweld/cell1``::
 
@@ -47,8 +47,8 @@ def check_prefix(prefix: str) -> str:
     for chunk in prefix.split("/"):
         if not _CHUNK.match(chunk) or chunk in (".", ".."):
             raise BadInputError(
-                f"the Zenoh prefix {prefix!r} has an invalid chunk {chunk!r}: use letters, digits, '_', '-', '.'"
-                " (no '*', '$', '?', '#')", key="zenoh.prefix")
+                f"the Zenoh prefix {prefix!r} has an invalid chunk {chunk!r}: use letters, digits, '_', '-',"
+                " '.' (no '*', '$', '?', '#')", key="zenoh.prefix")
     return prefix
 
 

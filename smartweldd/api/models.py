@@ -37,21 +37,24 @@ from smartweldd.movelist import VERSION as MOVELIST_VERSION
 from smartweldd.movelist import MoveList
 
 #: the cell states (issue 4, thesis 3.1); the daemon's state machine uses exactly these names
-CellState = Literal["idle", "lead_through", "recording", "processing", "ready", "executing", "homing", "fault"]
+CellState = Literal["idle", "lead_through", "recording", "processing", "ready", "executing", "homing",
+                    "fault"]
 CELL_STATES: tuple[str, ...] = CellState.__args__  # type: ignore[attr-defined]
 
 #: machine-readable error codes of :class:`ErrorInfo`
-ErrorCode = Literal[
-    "invalid_request",  # the payload is not JSON or does not match the command's model (``field`` names it)
-    "rejected",         # the command does not apply in the current state (``state`` names it); nothing changed
-    "bad_input",        # the request is well-formed but unusable (e.g. a pattern off the table)
-    "infeasible",       # the program would leave the joint range / workspace / speed limits
-    "link",             # the controller link is down or failed
-    "timeout",          # the daemon did not finish handling the command in time
-    "shutting_down",    # the daemon is stopping and takes no more commands
-    "failed",           # any other deliberate smartweldd error
-    "internal",         # a bug: an unexpected exception in the daemon
-]
+ErrorCode = Literal["invalid_request", "rejected", "bad_input", "infeasible", "link", "timeout",
+                    "shutting_down", "failed", "internal"]
+ERROR_CODES: dict[str, str] = {
+    "invalid_request": "the payload is not JSON or does not match the command's model (`field` names it)",
+    "rejected": "the command does not apply in the current state (`state` names it); nothing changed",
+    "bad_input": "the request is well-formed but unusable (e.g. a pattern off the table)",
+    "infeasible": "the program would leave the joint range, the workspace or the speed limits",
+    "link": "the controller link is down or failed",
+    "timeout": "the daemon did not finish handling the command within `zenoh.command_timeout_s`",
+    "shutting_down": "the daemon is stopping and takes no more commands",
+    "failed": "any other deliberate smartweldd error",
+    "internal": "a bug: an unexpected exception in the daemon (logged there)",
+}
 
 Finite = Annotated[float, Field(allow_inf_nan=False)]
 Vec3 = tuple[Finite, Finite, Finite]
@@ -86,13 +89,11 @@ class ApiModel(BaseModel):
 class ErrorInfo(ApiModel):
     """Why something failed: a code for programs, a reason for people."""
 
-    code: ErrorCode
-    #: one sentence a person can act on, e.g. "'execute' rejected in state 'idle': no move list to execute"
-    reason: str
-    #: for ``invalid_request``: the offending field, dotted (``workpieces.1.x_mm``); None for the whole payload
-    field: str | None = None
-    #: for ``rejected``: the state the cell was in (unchanged)
-    state: str | None = None
+    code: ErrorCode = Field(description="machine-readable kind of failure, see the error code table")
+    reason: str = Field(description="one sentence a person can act on")
+    field: str | None = Field(None, description="invalid_request: the offending field, dotted "
+                              "(`workpieces.1.x_mm`); null when the whole payload is wrong")
+    state: str | None = Field(None, description="rejected: the state the cell was (and still is) in")
 
 
 # ------------------------------------------------------------------------------------------------ telemetry
@@ -106,14 +107,13 @@ class Progress(ApiModel):
         "demo_id": "20261214T050351Z", "move": 7, "moves": 24, "workpiece": 1, "workpieces": 3,
         "kind": "MoveC", "role": "weld"}
 
-    demo_id: str | None
-    move: int = Field(ge=1)
-    moves: int = Field(ge=1)
-    workpiece: int = Field(ge=1)
-    workpieces: int = Field(ge=1)
-    #: the ABB instruction of the current move
-    kind: Literal["MoveL", "MoveC", "MoveJ"]
-    role: Literal["approach", "weld", "depart"] = "weld"
+    demo_id: str | None = Field(description="the demonstration whose move list runs")
+    move: int = Field(ge=1, description="the move now running, 1-based over the whole program")
+    moves: int = Field(ge=1, description="number of moves in the program (all workpieces)")
+    workpiece: int = Field(ge=1, description="the workpiece now welded, 1-based")
+    workpieces: int = Field(ge=1, description="number of workpieces in the pattern")
+    kind: Literal["MoveL", "MoveC", "MoveJ"] = Field(description="the ABB instruction of the current move")
+    role: Literal["approach", "weld", "depart"] = Field("weld", description="what the move is for")
 
     @model_validator(mode="after")
     def _in_range(self) -> Progress:
@@ -131,8 +131,9 @@ class Progress(ApiModel):
 
 class Status(ApiModel):
     """The cell's state. Published on ``<prefix>/<cell>/status`` on every change and every
-    ``zenoh.status_heartbeat_s`` (the heartbeat refreshes ``stamp`` and ``age_s``; an HMI that sees no status
-    for a few heartbeats should show the cell as stale, and the liveliness token tells it the daemon is gone)."""
+    ``zenoh.status_heartbeat_s`` (the heartbeat refreshes ``stamp`` and ``age_s``; an HMI that sees no
+    status for a few heartbeats should show the cell as stale; the liveliness token tells it the daemon is
+    gone)."""
 
     SCHEMA: ClassVar[str] = "smartweld.Status/1"
     EXAMPLE: ClassVar[dict[str, Any]] = {
@@ -141,32 +142,26 @@ class Status(ApiModel):
         "demo_id": "20261214T050351Z", "controller_link": "up",
         "progress": Progress.EXAMPLE, "last_error": None, "has_movelist": True}
 
-    cell_id: str = Field(pattern=r"^[A-Za-z0-9_\-]+$")
-    #: smartweldd version of the daemon
-    version: str = __version__
-    state: CellState
-    #: wall-clock time the cell entered ``state`` (for display)
-    since: AwareDatetime
-    #: seconds spent in ``state`` at ``stamp``, from the daemon's monotonic clock (immune to clock steps)
-    age_s: float = Field(0.0, ge=0, allow_inf_nan=False)
-    #: when this message was published
-    stamp: AwareDatetime = Field(default_factory=utc_now)
-    #: the demonstration the cell is working on (recording, processing, ready, executing), else None
-    demo_id: str | None = None
-    controller_link: Literal["up", "down"]
-    #: set while executing
-    progress: Progress | None = None
-    #: the last failure (kept until the next successful cycle), so an HMI can show why the cell is in fault
-    last_error: ErrorInfo | None = None
-    #: a move list is waiting for confirmation (state ready) or was the last one executed
-    has_movelist: bool = False
+    cell_id: str = Field(pattern=r"^[A-Za-z0-9_\-]+$", description="the cell, as in the key")
+    version: str = Field(__version__, description="smartweldd version of the daemon")
+    state: CellState = Field(description="the cell state (docs/state-machine.md)")
+    since: AwareDatetime = Field(description="wall-clock time (UTC) the cell entered `state`, for display")
+    age_s: float = Field(0.0, ge=0, allow_inf_nan=False, description="seconds spent in `state` at `stamp`, "
+                         "from the daemon's monotonic clock (immune to wall-clock steps)")
+    stamp: AwareDatetime = Field(default_factory=utc_now, description="when this message was published (UTC)")
+    demo_id: str | None = Field(None, description="the demonstration the cell works on, else null")
+    controller_link: Literal["up", "down"] = Field(description="the link to the robot controller")
+    progress: Progress | None = Field(None, description="set while executing")
+    last_error: ErrorInfo | None = Field(None, description="the last failure (why the cell is in fault), "
+                                         "kept until the next cycle starts")
+    has_movelist: bool = Field(False, description="a move list exists (`get_movelist` returns it)")
 
 
 class PathPoint(ApiModel):
     """One TCP sample: seconds since the recording started, and the position (mm, robot base frame)."""
 
-    t_s: Finite
-    pos_mm: Vec3
+    t_s: Finite = Field(description="seconds since the recording started")
+    pos_mm: Vec3 = Field(description="TCP position [x, y, z] in mm, robot base frame")
 
 
 class LivePath(ApiModel):
@@ -180,9 +175,9 @@ class LivePath(ApiModel):
         "demo_id": "20261214T050351Z", "seq": 41,
         "points": [{"t_s": 4.1, "pos_mm": [512.3, -20.4, 180.2]}]}
 
-    demo_id: str | None
-    seq: int = Field(ge=0)
-    points: list[PathPoint] = Field(min_length=1)
+    demo_id: str | None = Field(description="the demonstration being recorded")
+    seq: int = Field(ge=0, description="message number within the demonstration, from 0")
+    points: list[PathPoint] = Field(min_length=1, description="the points kept since the previous message")
 
 
 # ---------------------------------------------------------------------------------------------- move list
@@ -258,8 +253,8 @@ class MoveListMsg(ApiModel):
                             "conf": [0, 0, -1, 0]}},
             ]}}
 
-    demo_id: str | None
-    movelist: MoveListBody
+    demo_id: str | None = Field(description="the demonstration the move list was made from")
+    movelist: MoveListBody = Field(description="the move list file format (smartweldd/movelist.py)")
 
     @classmethod
     def from_movelist(cls, movelist: MoveList | dict[str, Any], demo_id: str | None) -> MoveListMsg:
@@ -296,7 +291,7 @@ class ExecuteRequest(CommandRequest):
     SCHEMA: ClassVar[str] = "smartweld.cmd.Execute/1"
     EXAMPLE: ClassVar[dict[str, Any]] = {"confirm": True}
 
-    confirm: Literal[True]
+    confirm: Literal[True] = Field(description="must be true: the operator confirmed the move list")
 
 
 class AbortRequest(CommandRequest):
@@ -328,16 +323,16 @@ class ReprocessRequest(CommandRequest):
     SCHEMA: ClassVar[str] = "smartweld.cmd.Reprocess/1"
     EXAMPLE: ClassVar[dict[str, Any]] = {"params": {"fit_tol_mm": 0.5, "corner_min_deg": 25.0}}
 
-    params: dict[str, Finite] = Field(default_factory=dict)
+    params: dict[str, Finite] = Field(default_factory=dict, description="`[pipeline]` keys to override")
 
 
 class Workpiece(ApiModel):
     """Where one copy of the demonstrated seam goes, relative to the demonstrated workpiece: a shift in the
     table plane (mm, base frame) and a rotation about the vertical axis (deg)."""
 
-    x_mm: Finite
-    y_mm: Finite
-    rz_deg: Finite
+    x_mm: Finite = Field(description="shift along the base x axis (mm)")
+    y_mm: Finite = Field(description="shift along the base y axis (mm)")
+    rz_deg: Finite = Field(description="rotation about the vertical axis (deg)")
 
 
 class SetPatternRequest(CommandRequest):
@@ -349,7 +344,7 @@ class SetPatternRequest(CommandRequest):
     EXAMPLE: ClassVar[dict[str, Any]] = {"workpieces": [
         {"x_mm": 0.0, "y_mm": 0.0, "rz_deg": 0.0}, {"x_mm": 0.0, "y_mm": 194.0, "rz_deg": -90.0}]}
 
-    workpieces: list[Workpiece] = Field(min_length=1, max_length=100)
+    workpieces: list[Workpiece] = Field(min_length=1, max_length=100, description="one entry per workpiece")
 
 
 class GetStatusRequest(CommandRequest):
@@ -387,10 +382,10 @@ class Reply(ApiModel):
         "ok": True, "command": "discard", "message": "move list discarded", "status": None, "movelist": None}
 
     ok: Literal[True] = True
-    command: str
-    message: str = ""
-    status: Status | None = None
-    movelist: MoveListMsg | None = None
+    command: str = Field(description="the command answered")
+    message: str = Field("", description="what was done, for people")
+    status: Status | None = Field(None, description="the status after the command")
+    movelist: MoveListMsg | None = Field(None, description="get_movelist: the move list, or null if none")
 
     def to_json_bytes(self) -> bytes:
         data = json.loads(self.model_dump_json(exclude={"movelist"}))
@@ -409,8 +404,8 @@ class ErrorReply(ApiModel):
                   "field": None, "state": "idle"}}
 
     ok: Literal[False] = False
-    command: str
-    error: ErrorInfo
+    command: str = Field(description="the command refused")
+    error: ErrorInfo = Field(description="why")
 
 
 #: every payload model, in the order docs/api.md lists them
@@ -426,7 +421,7 @@ def _loc(err: Any) -> str | None:
 
 
 def validation_reason(exc: ValidationError) -> tuple[str, str | None]:
-    """(reason, field) for the first problem of a pydantic error; ``field`` is dotted (``workpieces.0.x_mm``)."""
+    """(reason, field) of the first problem in a pydantic error; ``field`` is dotted (``workpieces.0.x``)."""
     err = exc.errors(include_url=False)[0]
     field = _loc(err)
     if err["type"] == "extra_forbidden":
@@ -444,8 +439,11 @@ def parse_command(name: str, payload: bytes | str | None) -> CommandRequest:
     raw = payload.decode("utf-8", "replace") if isinstance(payload, bytes) else (payload or "")
     if not raw.strip():
         raw = "{}"
+    def no_constants(word: str) -> Any:  # Python's json takes NaN/Infinity; JSON (and other HMIs) do not
+        raise BadInputError(f"{name}: payload is not valid JSON ({word} is not a JSON value)")
+
     try:
-        data = json.loads(raw)
+        data = json.loads(raw, parse_constant=no_constants)
     except json.JSONDecodeError as exc:
         raise BadInputError(f"{name}: payload is not valid JSON ({exc.msg} at line {exc.lineno} column "
                             f"{exc.colno})") from exc
