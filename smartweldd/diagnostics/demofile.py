@@ -18,7 +18,9 @@ from typing import Any
 
 from smartweldd.adapters.mcap_log import DemoLog, read_demo
 from smartweldd.config import Config, PipelineConfig, load_config, parse_config
-from smartweldd.errors import BadInputError
+from smartweldd.errors import BadInputError, SmartweldError
+from smartweldd.pipeline.pattern import Pattern
+from smartweldd.pipeline.recording import Recording
 
 #: every MCAP file starts with these 8 bytes (MCAP spec, "Magic")
 MCAP_MAGIC = b"\x89MCAP0\r\n"
@@ -100,3 +102,52 @@ def demo_config(demo: DemoLog, config_path: str | Path | None = None, params: Se
     data = apply_params(data, params)
     # no environment overrides here: a replay must not depend on the shell it runs in
     return parse_config(data, source=source, environ={})
+
+
+def record_demo(data_dir: str | Path, demo_id: str, rec: Recording, pattern: Pattern, cfg: Config, *,
+                cell_id: str = "cell1", buttons: bool = True) -> Path:
+    """Write a demonstration MCAP from a recording the way the daemon does, and return its path.
+
+    The button presses and state transitions of one thesis cycle (3.1: up = lead-through on, down = start,
+    down = stop), every joint sample, the processing record (parameters and pattern), the move list of
+    :func:`smartweldd.pipeline.process.process` and its diagnostics. Used by the tests of replay/plot/inspect
+    and to turn a CSV demonstration (e.g. bench-public) into a file Foxglove and these tools open.
+    """
+    import time
+
+    from smartweldd.adapters.mcap_log import DemoWriter
+    from smartweldd.pipeline.process import process
+
+    w = DemoWriter(data_dir, demo_id, meta={"cell_id": cell_id, "source": rec.source,
+                                            "config": cfg.model_dump(mode="json")},
+                   model=cfg.robot.model())
+    t0 = float(rec.t_s[0])
+    end = float(rec.t_s[-1]) - t0  # the demonstration clock starts at the first sample
+    if buttons:
+        w.add_button("up", True, t_s=-2.0)
+        w.add_button("up", False, t_s=-1.9)
+        w.add_transition("idle", "lead_through", "button_up", t_s=-1.9)
+        w.add_button("down", True, t_s=0.0)
+        w.add_button("down", False, t_s=0.1)
+        w.add_transition("lead_through", "recording", "button_down", t_s=0.0)
+    for t, q in zip(rec.t_s, rec.q_deg, strict=True):
+        w.add_joints(float(t) - t0, q)
+    if buttons:
+        w.add_button("down", True, t_s=end)
+        w.add_button("down", False, t_s=end + 0.05)
+        w.add_transition("recording", "processing", "button_down", t_s=end)
+    clock = time.perf_counter()
+    try:
+        result = process(rec, pattern, cfg)
+    except SmartweldError as exc:
+        w.add_processing(params=cfg.pipeline.model_dump(mode="json"), pattern=pattern.to_dict(), ok=False,
+                         error=str(exc), duration_s=time.perf_counter() - clock)
+        w.add_transition("processing", "fault", "processing_failed", reason=str(exc), t_s=end + 0.1)
+        return w.finish()
+    dur = time.perf_counter() - clock
+    w.add_processing(params=cfg.pipeline.model_dump(mode="json"), pattern=pattern.to_dict(), ok=True,
+                     duration_s=dur)
+    w.add_movelist(result.movelist.to_dict())
+    w.add_diagnostics(result.seam.diagnostics)
+    w.add_transition("processing", "ready", "processed", t_s=end + dur)
+    return w.finish()
