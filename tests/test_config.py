@@ -1,0 +1,70 @@
+"""The shipped config files load, document every key, and the validation names what is wrong."""
+
+from __future__ import annotations
+
+import re
+import tomllib
+from pathlib import Path
+
+import pytest
+
+from smartweldd.config import Config, load_config, parse_config
+from smartweldd.errors import ConfigError
+
+REPO = Path(__file__).resolve().parents[1]
+CELL = REPO / "config" / "smartweldd.toml"
+SIM = REPO / "config" / "sim.toml"
+
+
+def test_cell_file_holds_exactly_the_defaults() -> None:
+    # the cell PC file documents the defaults; if a default changes, the file must change with it
+    assert load_config(CELL, environ={}) == Config()
+
+
+def test_every_key_of_the_cell_file_has_a_comment() -> None:
+    lines = CELL.read_text(encoding="utf-8").splitlines()
+    for i, line in enumerate(lines):
+        if re.match(r"^[a-z_0-9]+\s*=", line):
+            above = lines[i - 1].strip() if i else ""
+            assert above.startswith("#") or re.match(r"^[a-z_0-9]+\s*=", above), \
+                f"smartweldd.toml line {i + 1}: {line.split('=')[0].strip()} has no comment"
+
+
+def test_sim_file_stays_on_this_machine() -> None:
+    cfg = load_config(SIM, environ={})
+    assert cfg.sim.enabled and cfg.daemon.auto_confirm
+    assert cfg.link.host == "127.0.0.1"
+    assert cfg.zenoh.listen and all("127.0.0.1" in e for e in cfg.zenoh.listen)
+    assert not cfg.zenoh.multicast_scouting and cfg.zenoh.connect == []
+    assert cfg.daemon.pattern_file is not None
+    assert cfg.daemon.cell_id != Config().daemon.cell_id
+    assert not load_config(CELL, environ={}).daemon.auto_confirm  # only the sim confirms by itself
+
+
+def test_unknown_key_is_rejected_naming_it(tmp_path: Path) -> None:
+    bad = tmp_path / "bad.toml"
+    bad.write_text(SIM.read_text() + "\n[daemon2]\nx = 1\n")
+    with pytest.raises(ConfigError, match=r"unknown config key.*'daemon2'") as ei:
+        load_config(bad, environ={})
+    assert str(bad) in str(ei.value)
+    text = SIM.read_text().replace("auto_confirm = true", "auto_confirm = true\nauto_confrim = true")
+    bad.write_text(text)
+    with pytest.raises(ConfigError, match=r"'daemon\.auto_confrim'"):
+        load_config(bad, environ={})
+
+
+def test_invalid_value_names_the_key() -> None:
+    with pytest.raises(ConfigError, match=r"'daemon\.cell_id'"):
+        parse_config({"daemon": {"cell_id": "cell/1"}}, environ={})
+    with pytest.raises(ConfigError, match=r"'daemon\.shutdown_timeout_s'"):
+        parse_config({"daemon": {"shutdown_timeout_s": -1}}, environ={})
+
+
+def test_environment_overrides_the_file() -> None:
+    env = {"SMARTWELDD__DAEMON__CELL_ID": "cell7", "SMARTWELDD__LINK__PEER_TIMEOUT_S": "3.5",
+           "SMARTWELDD__DAEMON__AUTO_CONFIRM": "false", "PATH": "/usr/bin"}
+    cfg = load_config(SIM, environ=env)
+    assert cfg.daemon.cell_id == "cell7" and cfg.link.peer_timeout_s == 3.5 and not cfg.daemon.auto_confirm
+    assert cfg.zenoh.listen == tomllib.loads(SIM.read_text())["zenoh"]["listen"]  # the rest is the file's
+    with pytest.raises(ConfigError, match=r"daemon\.colour"):
+        load_config(SIM, environ={"SMARTWELDD__DAEMON__COLOUR": "red"})
