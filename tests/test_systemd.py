@@ -15,7 +15,8 @@ UNIT = REPO / "systemd" / "smartweldd.service"
 
 
 def _verify(unit: Path) -> subprocess.CompletedProcess[str]:
-    return subprocess.run(["systemd-analyze", "verify", str(unit)], capture_output=True, text=True, timeout=60)
+    cmd = ["systemd-analyze", "verify", str(unit)]
+    return subprocess.run(cmd, capture_output=True, text=True, timeout=60)
 
 
 def _settings() -> dict[str, list[str]]:
