@@ -6,6 +6,7 @@ always returns (a byte-by-byte feed of N bytes ends after at most N + 1 calls to
 
 from __future__ import annotations
 
+import os
 import struct
 
 from hypothesis import HealthCheck, given, settings
@@ -42,7 +43,9 @@ from smartweldd.protocol.messages import (
     UploadMove,
 )
 
-FUZZ = settings(max_examples=600, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+#: SMARTWELD_FUZZ_EXAMPLES=20000 for a deep run; the default keeps this file at a few seconds
+FUZZ = settings(max_examples=int(os.environ.get("SMARTWELD_FUZZ_EXAMPLES", "600")), deadline=None,
+                suppress_health_check=[HealthCheck.too_slow])
 
 
 def _drain(conn: Connection) -> list[object]:
