@@ -31,6 +31,7 @@ def run(args: argparse.Namespace) -> int:
     if not src.is_file():
         raise BadInputError("no such file", path=str(src))
     name = src.name.lower()
+    plots.pyplot()  # before any work: without matplotlib this is a clear exit 2, not a traceback at the end
     if name.endswith((".mcap", ".mcap.part")):
         data = plots.plot_data_for_demo(src, config_path=args.config)
     else:

@@ -119,7 +119,7 @@ def geometry(movelist: MoveList, model: RobotModel = DEFAULT_MODEL, *,
     return out
 
 
-def _pyplot() -> Any:
+def pyplot() -> Any:
     """matplotlib.pyplot on the Agg backend (no display on a cell PC); a clear error when not installed."""
     try:
         import matplotlib
@@ -270,7 +270,7 @@ def _draw(name: str, ax: Any, d: PlotData, paths: list[MovePath] | None) -> None
 
 def write_plots(d: PlotData, out_dir: str | Path, stem: str, *, dpi: int = 110) -> list[Path]:
     """One PNG per picture the data fills, ``<out_dir>/<stem>.<picture>.png``; returns the paths written."""
-    plt = _pyplot()
+    plt = pyplot()
     out_dir = Path(out_dir)
     paths = geometry(d.movelist, d.model) if d.movelist is not None else None
     written = []
@@ -290,7 +290,7 @@ def write_plots(d: PlotData, out_dir: str | Path, stem: str, *, dpi: int = 110) 
 
 def write_sheet(d: PlotData, out_path: str | Path, *, dpi: int = 100) -> Path:
     """All the pictures the data fills on one sheet (``smartweldd plot -o``)."""
-    plt = _pyplot()
+    plt = pyplot()
     names = d.pictures()
     if not names:
         raise ValueError("nothing to draw")
@@ -377,7 +377,7 @@ def write_demo_plots(mcap_path: str | Path, *, config: Config | None = None) -> 
     to the one recorded in the file. Raises MissingDependencyError (exit 2) when matplotlib is not installed.
     """
     p = Path(mcap_path)
-    _pyplot()  # fail before any work when matplotlib is missing
+    pyplot()  # fail before any work when matplotlib is missing
     data = plot_data_for_demo(p, config=config)
     return write_plots(data, p.parent, stem_of(p))
 
