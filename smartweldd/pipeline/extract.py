@@ -25,11 +25,20 @@ from smartweldd.config import PipelineConfig
 from smartweldd.errors import ProcessingError
 from smartweldd.kinematics import RobotModel
 from smartweldd.pipeline import filtering as flt
-from smartweldd.pipeline.fitting import Circle2, Line2, Primitive, fit_primitive, junction_point, turn_angle_rad
+from smartweldd.pipeline.fitting import (
+    Circle2,
+    Line2,
+    Primitive,
+    Tangency,
+    fit_primitive,
+    junction_point,
+    refine_jointly,
+    turn_angle_rad,
+)
 from smartweldd.pipeline.orientation import heading_rel_rad, segment_headings
 from smartweldd.pipeline.recording import Recording
 from smartweldd.pipeline.seam import Seam, Segment
-from smartweldd.pipeline.segmentation import STEP_MM, SegParams, resample_by_arclength, segment_points
+from smartweldd.pipeline.segmentation import L_CORR_MM, STEP_MM, SegParams, resample_by_arclength, segment_points
 from smartweldd.pipeline.speed import seam_height_mm, shoelace_area_mm2, travel_speed_mm_s
 
 Array = NDArray[np.float64]
@@ -42,6 +51,10 @@ TRIM_MM = 1.0
 MAX_JUNCTION_SHIFT_MM = 6.0
 #: the measured wander is never taken as smaller than this (tremor alone is ~0.02 mm)
 SIGMA_FLOOR_MM = 0.05
+#: a piece keeps at least this many resampled points when its break points move
+MIN_PIECE_PTS = 8
+#: evidence (noise units) above which a junction touching an arc is a kink rather than a tangency
+TANGENCY_MAX_COST = 8.0
 PASS1_PENALTY_BOOST = 8.0
 
 
@@ -113,6 +126,44 @@ def _noise_estimate(pieces: list[_Piece]) -> float:
     order = np.argsort(rms)
     cw = np.cumsum(w[order])
     return float(rms[order][np.searchsorted(cw, 0.5 * cw[-1])])
+
+
+def _tangency_plausible(a: _Piece, b: _Piece, st: list[_Stretch], sigma: float) -> bool:
+    """Is the junction of a and b tangent, or a kink (an arc may also meet a line at 8-25 deg)?
+
+    Fit the pair with and without the tangency: when forcing it costs more than ``TANGENCY_MAX_COST`` in the
+    segmentation's noise units (squared distance integrated over the path / (sigma^2 * L_CORR_MM)), the data
+    say kink. A shaky operator's independent fits can disagree by 20 deg at a true tangent junction, so the
+    fitted angle alone cannot decide.
+    """
+    assert a.prim is not None and b.prim is not None
+    Pa, Pb = _points(a, st, trim=True), _points(b, st, trim=True)
+    free = refine_jointly([Pa, Pb], [a.prim, b.prim], [])
+    tied = refine_jointly([Pa, Pb], free, [Tangency(0, 1)])
+
+    def sse(prims: list[Primitive]) -> float:
+        return float(np.sum(prims[0].distance(Pa) ** 2) + np.sum(prims[1].distance(Pb) ** 2))
+
+    return (sse(tied) - sse(free)) * STEP_MM / (sigma**2 * L_CORR_MM) < TANGENCY_MAX_COST
+
+
+def _move_breaks(pieces: list[_Piece], st: list[_Stretch], joints: list[Array], dwell_before: list[bool]) -> None:
+    """Move each break point inside a stretch to the resampled point nearest the refined junction."""
+    for k in range(1, len(pieces)):
+        if dwell_before[k]:
+            continue
+        a, b = pieces[k - 1], pieces[k]
+        sa, a0, a1 = a.chunks[-1]
+        sb, b0, b1 = b.chunks[0]
+        if sa != sb or a1 != b0:
+            continue
+        lo, hi = a0 + MIN_PIECE_PTS, b1 - MIN_PIECE_PTS
+        if hi <= lo:
+            continue
+        P = st[sa].P[lo:hi + 1]
+        m = lo + int(np.argmin(np.hypot(P[:, 0] - joints[k][0], P[:, 1] - joints[k][1])))
+        a.chunks[-1] = (sa, a0, m)
+        b.chunks[0] = (sb, m, b1)
 
 
 def _join_chunks(ch: list[tuple[int, int, int]]) -> list[tuple[int, int, int]]:
@@ -213,43 +264,72 @@ def extract_seam(rec: Recording, cfg: PipelineConfig, model: RobotModel) -> Seam
             tied = True
             pieces[0].prim = pieces[-1].prim = m.prim
 
-    # junctions: J[k] is between piece k-1 and k; open seams project the ends, closed ones close the loop
-    n = len(pieces)
     heading = tp.heading_rad
-    joints: list[Array] = [np.zeros(2)] * (n + 1)
-    is_corner = [False] * (n + 1)
-    turns = [0.0] * (n + 1)
-    for k in range(1, n + 1):
-        if k == n and not closed:
-            break
-        a, b = pieces[k - 1], pieces[k % n]
-        assert a.prim is not None and b.prim is not None
-        if k == n and tied:
-            joints[k] = a.prim.project(start_xy)
-            continue
-        if dwell_before[k % n] or k == n:
-            s_prev = a.chunks[-1][0]
-            s_next = b.chunks[0][0]
-            i_end = stretches[s_prev].sample_range[1] - 1
-            i_beg = stretches[s_next].sample_range[0]
-            near = pf[i_end:i_beg + 1, :2].mean(axis=0) if k < n else 0.5 * (start_xy + end_xy)
-            reorient = abs(float(np.degrees(heading[i_beg] - heading[i_end]))) if k < n else 0.0
+    n = len(pieces)
+
+    def junctions(corner_flags: list[bool] | None) -> tuple[list[Array], list[bool], list[float]]:
+        """J[k] between piece k-1 and k (J[0], J[n] the seam ends); corner flags; signed turns (rad)."""
+        joints: list[Array] = [np.zeros(2)] * (n + 1)
+        is_corner = [False] * (n + 1)
+        turns = [0.0] * (n + 1)
+        for k in range(1, n + 1):
+            if k == n and not closed:
+                break
+            a, b = pieces[k - 1], pieces[k % n]
+            assert a.prim is not None and b.prim is not None
+            if k == n and tied:
+                joints[k] = a.prim.project(start_xy)
+                continue
+            if dwell_before[k % n] or k == n:
+                i_end = stretches[a.chunks[-1][0]].sample_range[1] - 1
+                i_beg = stretches[b.chunks[0][0]].sample_range[0]
+                near = pf[i_end:i_beg + 1, :2].mean(axis=0) if k < n else 0.5 * (start_xy + end_xy)
+                reorient = abs(float(np.degrees(heading[i_beg] - heading[i_end]))) if k < n else 0.0
+            else:
+                near = _end_point(a, stretches, first=False)
+                reorient = 0.0
+            J = junction_point(a.prim, b.prim, near, max_shift_mm=MAX_JUNCTION_SHIFT_MM)
+            turns[k] = turn_angle_rad(a.prim, b.prim, J)
+            tdeg = abs(np.degrees(turns[k]))
+            is_corner[k] = bool(tdeg >= cfg.corner_min_deg or
+                                (reorient >= cfg.reorient_min_deg and tdeg >= cfg.kink_min_deg))
+            if corner_flags is not None:
+                is_corner[k] = corner_flags[k]
+            joints[k] = J
+        if closed:
+            joints[0] = joints[n]
         else:
-            near = _end_point(a, stretches, first=False)
-            reorient = 0.0
-        J = junction_point(a.prim, b.prim, near, max_shift_mm=MAX_JUNCTION_SHIFT_MM)
-        turn = turn_angle_rad(a.prim, b.prim, J)
-        turns[k] = turn
-        tdeg = abs(np.degrees(turn))
-        is_corner[k] = bool(tdeg >= cfg.corner_min_deg or
-                            (reorient >= cfg.reorient_min_deg and tdeg >= cfg.kink_min_deg))
-        joints[k] = J
-    if closed:
-        joints[0] = joints[n]
-    else:
-        assert pieces[0].prim is not None and pieces[-1].prim is not None
-        joints[0] = pieces[0].prim.project(start_xy)
-        joints[n] = pieces[-1].prim.project(end_xy)
+            assert pieces[0].prim is not None and pieces[-1].prim is not None
+            joints[0] = pieces[0].prim.project(start_xy)
+            joints[n] = pieces[-1].prim.project(end_xy)
+        return joints, is_corner, turns
+
+    joints, is_corner, turns = junctions(None)
+    # smooth junctions touching an arc are tangent (line-arc, S-curves); fit everything together with that
+    # constraint, move the break points to where the refined primitives meet, and fit once more
+    block = list(range(n))
+    if tied:
+        block[n - 1] = 0
+    tangencies = []
+    for k in range(1, n + 1 if closed else n):
+        if (k == n and tied) or is_corner[k]:
+            continue
+        a, b = pieces[k - 1], pieces[k % n]
+        if "arc" in (a.kind, b.kind) and abs(np.degrees(turns[k])) < cfg.corner_min_deg and \
+                _tangency_plausible(a, b, stretches, sigma):
+            tangencies.append(Tangency(block[k - 1], block[k % n]))
+    for it in range(2):
+        pts: list[list[Array]] = [[] for _ in range(n)]
+        for k, pc in enumerate(pieces):
+            pts[block[k]].append(_points(pc, stretches, trim=True))
+        nb = max(block) + 1
+        prims = [pieces[block.index(i)].prim for i in range(nb)]
+        refined = refine_jointly([np.vstack(pts[i]) for i in range(nb)], prims, tangencies)  # type: ignore[arg-type]
+        for k, pc in enumerate(pieces):
+            pc.prim = refined[block[k]]
+        joints, _, turns = junctions(is_corner)
+        if it == 0:
+            _move_breaks(pieces, stretches, joints, dwell_before)
 
     z = seam_height_mm(pos[:, 2], moving)
     v = travel_speed_mm_s(speed, moving)

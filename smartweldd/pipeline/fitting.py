@@ -205,3 +205,118 @@ def turn_angle_rad(a: Primitive, b: Primitive, at: Array) -> float:
     """Signed tangent turn (rad, in (-pi, pi], + is a left turn) from a to b at point ``at``."""
     ta, tb = a.tangent_at(at), b.tangent_at(at)
     return float(np.arctan2(ta[0] * tb[1] - ta[1] * tb[0], ta @ tb))
+
+
+# ------------------------------------------------------------------------------------------- joint refinement
+@dataclass(frozen=True)
+class Tangency:
+    """Primitives ``a`` and ``b`` (block indices) must touch tangentially (a smooth junction)."""
+
+    a: int
+    b: int
+
+
+def refine_jointly(points: list[Array], prims: list[Primitive], tangencies: list[Tangency],
+                   *, weight: float = 50.0) -> list[Primitive]:
+    """Fit all primitives at once: point-to-primitive distances plus tangency at the smooth junctions.
+
+    Independent fits of a line and the arc it runs into leave a kink of several degrees at a shaky operator's
+    tangent junction (bench-public c001: 21 deg); fitting them together with the tangency as a (heavily
+    weighted) residual shares the evidence of both sides, which is how the noise floor of independent fits is
+    beaten (issue 2). Lines are (theta, d) with normal n = (-sin, cos): n.p = d; circles (cx, cy, r). Corners
+    need no constraint: their position is the intersection of the refined primitives.
+    """
+    nb = len(prims)
+    offs = np.zeros(nb + 1, dtype=int)
+    x0: list[float] = []
+    for i, p in enumerate(prims):
+        if isinstance(p, Line2):
+            th = float(np.arctan2(p.direction[1], p.direction[0]))
+            nrm = np.array([-np.sin(th), np.cos(th)])
+            x0 += [th, float(nrm @ p.point)]
+        else:
+            x0 += [float(p.center[0]), float(p.center[1]), float(p.radius)]
+        offs[i + 1] = len(x0)
+    # side signs fixed at the start: which side of the line the centre lies, which tangency (in/external)
+    signs = []
+    for tg in tangencies:
+        pa, pb = prims[tg.a], prims[tg.b]
+        if isinstance(pa, Line2) and isinstance(pb, Line2):
+            signs.append(0.0)
+        elif isinstance(pa, Circle2) and isinstance(pb, Circle2):
+            signs.append(0.0 if pa.ccw != pb.ccw else float(np.sign(pa.radius - pb.radius) or 1.0))
+        else:
+            ln, ci = (pa, pb) if isinstance(pa, Line2) else (pb, pa)
+            assert isinstance(ln, Line2) and isinstance(ci, Circle2)
+            nrm = np.array([-ln.direction[1], ln.direction[0]])
+            signs.append(float(np.sign(nrm @ (ci.center - ln.point)) or 1.0))
+    n_pts = sum(len(P) for P in points)
+    m = n_pts + len(tangencies)
+    is_line = [isinstance(p, Line2) for p in prims]
+
+    def fun_jac(x: Array) -> tuple[Array, Array]:
+        r = np.empty(m)
+        J = np.zeros((m, len(x)))
+        row = 0
+        for i, P in enumerate(points):
+            o = offs[i]
+            k = len(P)
+            if is_line[i]:
+                th, d = x[o], x[o + 1]
+                u = np.array([np.cos(th), np.sin(th)])
+                nrm = np.array([-u[1], u[0]])
+                r[row:row + k] = P @ nrm - d
+                J[row:row + k, o] = -(P @ u)
+                J[row:row + k, o + 1] = -1.0
+            else:
+                dx, dy = P[:, 0] - x[o], P[:, 1] - x[o + 1]
+                dist = np.maximum(np.hypot(dx, dy), 1e-12)
+                r[row:row + k] = dist - x[o + 2]
+                J[row:row + k, o] = -dx / dist
+                J[row:row + k, o + 1] = -dy / dist
+                J[row:row + k, o + 2] = -1.0
+            row += k
+        for tg, s in zip(tangencies, signs, strict=True):
+            a, b = tg.a, tg.b
+            oa, ob = offs[a], offs[b]
+            if is_line[a] and is_line[b]:
+                r[row] = 0.0
+            elif is_line[a] != is_line[b]:
+                ol, oc = (oa, ob) if is_line[a] else (ob, oa)
+                th, d = x[ol], x[ol + 1]
+                u = np.array([np.cos(th), np.sin(th)])
+                nrm = np.array([-u[1], u[0]])
+                c = x[oc:oc + 2]
+                r[row] = weight * (s * (nrm @ c - d) - x[oc + 2])
+                J[row, ol] = weight * s * -(u @ c)
+                J[row, ol + 1] = weight * -s
+                J[row, oc:oc + 2] = weight * s * nrm
+                J[row, oc + 2] = -weight
+            else:
+                dc = x[oa:oa + 2] - x[ob:ob + 2]
+                D = max(float(np.hypot(dc[0], dc[1])), 1e-12)
+                if s == 0.0:  # external: bending opposite ways (S-curve)
+                    r[row] = weight * (D - x[oa + 2] - x[ob + 2])
+                    J[row, oa + 2] = J[row, ob + 2] = -weight
+                else:
+                    r[row] = weight * (D - s * (x[oa + 2] - x[ob + 2]))
+                    J[row, oa + 2] = -weight * s
+                    J[row, ob + 2] = weight * s
+                J[row, oa:oa + 2] = weight * dc / D
+                J[row, ob:ob + 2] = -weight * dc / D
+            row += 1
+        return r, J
+
+    sol = least_squares(lambda x: fun_jac(x)[0], np.asarray(x0), jac=lambda x: fun_jac(x)[1], method="lm", xtol=1e-10, ftol=1e-10,
+                        max_nfev=200)
+    out: list[Primitive] = []
+    for i, p in enumerate(prims):
+        o = offs[i]
+        if is_line[i]:
+            th, d = sol.x[o], sol.x[o + 1]
+            u = np.array([np.cos(th), np.sin(th)])
+            out.append(Line2(point=d * np.array([-u[1], u[0]]), direction=u))
+        else:
+            assert isinstance(p, Circle2)
+            out.append(Circle2(center=sol.x[o:o + 2].copy(), radius=float(abs(sol.x[o + 2])), ccw=p.ccw))
+    return out
