@@ -27,7 +27,13 @@ from smartweldd.config import Config
 from smartweldd.errors import Infeasibility, InfeasibleError
 from smartweldd.kinematics import RobotModel, confdata, fk, ik, ik_path
 from smartweldd.movelist import Move, MoveList
-from smartweldd.pipeline.interpolate import move_poses, movej_joints, pose_from_robtarget, solve_target
+from smartweldd.pipeline.interpolate import (
+    conf_matches,
+    move_poses,
+    movej_joints,
+    pose_from_robtarget,
+    solve_target,
+)
 
 Array = NDArray[np.float64]
 #: for a MoveJ: maps the joints before the move to the IK seed (program building, before confdata exists)
@@ -236,7 +242,7 @@ def assess(ml: MoveList, sim: Simulation, cfg: Config, model: RobotModel, *,
         for k, m in enumerate(ml.moves):
             if m.kind == "MoveJ":
                 continue
-            if tuple(int(c) for c in reached[k, :3]) != tuple(m.target.conf[:3]):
+            if not conf_matches(sim.target_q_deg[k], m.target.conf):
                 problems.append(Infeasibility("conf", k, workpiece=m.workpiece,
                                               detail=f"reached conf {reached[k].tolist()} but the target "
                                                      f"says {list(m.target.conf)}"))

@@ -145,6 +145,19 @@ def shift_to_conf(q_deg: Array, conf: tuple[int, ...] | Array) -> Array:
     return q
 
 
+def conf_matches(q_deg: Array, conf: tuple[int, ...] | Array, tol_deg: float = 0.5) -> bool:
+    """Joints (6,) lie in the cf1/cf4/cf6 quadrants of ``conf``, allowing ``tol_deg`` at a quadrant edge.
+
+    The tolerance matters: a symmetric pose puts J4 at 0 +- 1e-14, where floor(q/90) flips between -1 and 0
+    on round-off alone.
+    """
+    q = np.asarray(q_deg, dtype=float)
+    for j, cf in zip((0, 3, 5), conf[:3], strict=True):
+        if not (math.floor((q[j] - tol_deg) / 90.0) <= int(cf) <= math.floor((q[j] + tol_deg) / 90.0)):
+            return False
+    return True
+
+
 def solve_target(target: RobTarget, q_seed_deg: Array, model: RobotModel, *, move_index: int = -1,
                  check_cfx: bool = True) -> Array:
     """Joints (6,) deg reaching ``target`` on the branch its confdata selects (what a MoveJ goes to).

@@ -1,0 +1,73 @@
+"""One demonstration in, one checked move list out: extract -> plan/build -> check. Pure orchestration.
+
+The daemon (off its event loop), ``smartweldd process``, ``replay`` and the benchmark all call
+:func:`process`, so they cannot disagree about what a demonstration means.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass, field
+
+from smartweldd.config import Config
+from smartweldd.errors import InfeasibleError
+from smartweldd.kinematics import RobotModel
+from smartweldd.movelist import MoveList
+from smartweldd.pipeline.extract import extract_seam
+from smartweldd.pipeline.feasibility import FeasibilityReport, check_program
+from smartweldd.pipeline.pattern import Pattern
+from smartweldd.pipeline.planning import plan_program
+from smartweldd.pipeline.program import assemble
+from smartweldd.pipeline.recording import Recording
+from smartweldd.pipeline.seam import Seam
+
+
+@dataclass(frozen=True)
+class ProcessResult:
+    """The seam, the planned move list, its feasibility report and the stage timings (s)."""
+
+    seam: Seam
+    movelist: MoveList
+    report: FeasibilityReport
+    timings: dict[str, float] = field(default_factory=dict)
+
+
+class ProcessInfeasibleError(InfeasibleError):
+    """No plan is feasible. Carries the best result found, so callers can still show or log it."""
+
+    def __init__(self, result: ProcessResult) -> None:
+        super().__init__(list(result.report.problems))
+        self.result = result
+
+
+def program_for_seam(seam: Seam, pattern: Pattern, cfg: Config,
+                     model: RobotModel | None = None) -> tuple[MoveList, FeasibilityReport, dict[str, float]]:
+    """Plan, build and check the program for an extracted seam (no extraction); does not raise on problems."""
+    model = cfg.robot.model() if model is None else model
+    t0 = time.perf_counter()
+    outcome = plan_program(seam, pattern, cfg, model)
+    ml = assemble(seam, outcome.parts, cfg)
+    t1 = time.perf_counter()
+    # the final word: the whole program, from home, honouring every conf, as the controller will run it
+    report = check_program(ml, cfg, model)
+    t2 = time.perf_counter()
+    return ml, report, {"plan_s": t1 - t0, "check_s": t2 - t1,
+                        "full_simulations": float(outcome.full_simulations + 1)}
+
+
+def process(rec: Recording, pattern: Pattern, cfg: Config) -> ProcessResult:
+    """extract_seam -> plan and build for every workpiece -> full feasibility check.
+
+    Raises RecordingError/ProcessingError (exit 2) for unusable demonstrations and ProcessInfeasibleError
+    (an InfeasibleError, exit 3) when no plan keeps the program executable; its ``result`` holds the best one.
+    """
+    model = cfg.robot.model()
+    t0 = time.perf_counter()
+    seam = extract_seam(rec, cfg.pipeline, model)
+    t1 = time.perf_counter()
+    ml, report, timings = program_for_seam(seam, pattern, cfg, model)
+    timings = {"extract_s": t1 - t0, **timings, "total_s": time.perf_counter() - t0}
+    result = ProcessResult(seam, ml, report, timings)
+    if not report.ok:
+        raise ProcessInfeasibleError(result)
+    return result
