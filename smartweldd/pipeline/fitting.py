@@ -189,16 +189,28 @@ def junction_point(a: Primitive, b: Primitive, near: Array, *, max_shift_mm: flo
         best = min(cands, key=lambda p: float(np.hypot(*(p - near))))
         if float(np.hypot(*(best - near))) <= max_shift_mm:
             return np.asarray(best)
-    # closest approach: iterate projections (converges for tangent-ish configurations)
-    p = np.asarray(near, dtype=float)
-    for _ in range(20):
-        pa = a.project(p)
-        pb = b.project(pa)
-        p_new = 0.5 * (pa + pb)
-        if float(np.hypot(*(p_new - p))) < 1e-9:
-            break
-        p = p_new
-    return p
+    return _closest_approach(a, b, np.asarray(near, dtype=float))
+
+
+def _closest_approach(a: Primitive, b: Primitive, near: Array) -> Array:
+    """Mid-point of the closest points of two primitives that do not meet (or meet far from the data)."""
+    if isinstance(a, Line2) and isinstance(b, Line2):
+        return 0.5 * (a.project(near) + b.project(near))
+    if isinstance(a, Circle2) and isinstance(b, Circle2):
+        d = b.center - a.center
+        dist = float(np.hypot(d[0], d[1]))
+        if dist < 1e-9:
+            return 0.5 * (a.project(near) + b.project(near))
+        u = d / dist
+        pa = a.center + a.radius * u
+        if dist < abs(a.radius - b.radius):  # one inside the other: closest on the same side
+            s = 1.0 if a.radius > b.radius else -1.0
+            pa = a.center + s * a.radius * u
+        return 0.5 * (pa + b.project(pa))
+    ln, ci = (a, b) if isinstance(a, Line2) else (b, a)
+    assert isinstance(ln, Line2) and isinstance(ci, Circle2)
+    foot = ln.project(ci.center)
+    return 0.5 * (foot + ci.project(foot))
 
 
 def turn_angle_rad(a: Primitive, b: Primitive, at: Array) -> float:
