@@ -1,0 +1,41 @@
+"""``smartweldd run --config FILE``: the always-on cell daemon (docs/daemon.md).
+
+SIGTERM and SIGINT stop it gracefully within ``daemon.shutdown_timeout_s`` (motion aborted, MCAP finished).
+Exit codes: 0 stopped cleanly, 2 bad config, 4 the controller link or Zenoh could not be used.
+"""
+
+from __future__ import annotations
+
+import argparse
+import asyncio
+import logging
+import signal
+
+from smartweldd.adapters.logging import configure_logging
+from smartweldd.config import load_config
+from smartweldd.daemon import Daemon, check_config
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("--config", metavar="FILE", help="config file (config/smartweldd.toml documents it)")
+
+
+async def serve(daemon: Daemon) -> None:
+    """Run ``daemon`` until SIGTERM or SIGINT."""
+    stop = asyncio.Event()
+    loop = asyncio.get_running_loop()
+    for sig in (signal.SIGTERM, signal.SIGINT):
+        loop.add_signal_handler(sig, stop.set)
+    try:
+        await daemon.run(stop.wait)
+    finally:
+        for sig in (signal.SIGTERM, signal.SIGINT):
+            loop.remove_signal_handler(sig)
+
+
+def run(args: argparse.Namespace) -> int:
+    cfg = load_config(args.config)
+    check_config(cfg)
+    configure_logging(cfg.daemon.log_format, level=getattr(logging, cfg.daemon.log_level.upper()))
+    asyncio.run(serve(Daemon(cfg)))
+    return 0
