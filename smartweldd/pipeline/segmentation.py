@@ -42,8 +42,8 @@ class SegParams:
     """Model-selection knobs (from PipelineConfig)."""
 
     sigma_mm: float = 0.35
-    penalty_line: float = 1.0
-    penalty_arc: float = 4.0
+    penalty_line: float = 8.0
+    penalty_arc: float = 12.0
     min_arc_radius_mm: float = 8.0
     max_arc_radius_mm: float = 2000.0
     min_arc_sweep_deg: float = 15.0
