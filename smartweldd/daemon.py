@@ -22,6 +22,7 @@ WATCHDOG=1 from the event loop at half of WATCHDOG_USEC (a stalled loop stops th
 from __future__ import annotations
 
 import asyncio
+import collections
 import contextlib
 import itertools
 import time
@@ -135,7 +136,7 @@ class Daemon:
         self._proc_job = 0
         self._reprocess_n = 0
         self._motion_gen = 0
-        self._last_edge_no: int | None = None
+        self._seen_edges: collections.deque[int] = collections.deque(maxlen=64)
         self._robot_q: asyncio.Queue[tuple[int, list[m.Action]]] = asyncio.Queue()
         self._path_decimator = PathDecimator(cfg.zenoh.path_decimation_hz)
         self._background: set[asyncio.Task[Any]] = set()
@@ -343,7 +344,7 @@ class Daemon:
             self._on_button(ev)
         elif isinstance(ev, LinkUp):
             log.info("controller_connected", session=ev.session)
-            self._last_edge_no = None
+            self._seen_edges.clear()  # a new session numbers its edges afresh
             self._try_dispatch(m.ControllerConnected())
             self._spawn(self._after_connect(link), "link-after-connect")
         elif isinstance(ev, LinkDown):
@@ -383,10 +384,12 @@ class Daemon:
             self.api.publish_path(t_s, pos, demo_id=self._demo_id)
 
     def _on_button(self, ev: ButtonEdge) -> None:
-        if self._last_edge_no is not None and ev.edge_no <= self._last_edge_no:
+        # an edge number seen before is a resent frame or a bouncing contact; order is not assumed (a
+        # reordered release may arrive before its press), so remember recent numbers, not the highest one
+        if ev.edge_no in self._seen_edges:
             log.info("button_duplicate_ignored", edge_no=ev.edge_no)
             return
-        self._last_edge_no = ev.edge_no
+        self._seen_edges.append(ev.edge_no)
         name = "up" if ev.button == Button.UP else "down"
         if self._writer is not None:
             self._writer.add_button(name, ev.pressed)
