@@ -4,6 +4,7 @@ Zenoh on loopback (in-process, and as a real ``smartweldd watch`` process fed on
 from __future__ import annotations
 
 import asyncio
+import contextlib
 import io
 import json
 import socket
@@ -281,3 +282,44 @@ async def test_watch_cli_as_a_process_on_piped_stdin() -> None:
 def test_watch_cli_without_a_daemon_exits_with_a_link_error(capsys: pytest.CaptureFixture[str]) -> None:
     assert main(["watch", "--connect", f"tcp/127.0.0.1:{free_port()}"]) == 4
     assert "cannot open the Zenoh session" in capsys.readouterr().err
+
+
+async def test_watch_on_a_terminal_reacts_to_single_keys() -> None:
+    """On a tty the keys act without Enter and the screen is redrawn (ANSI clear + full render)."""
+    import os
+    import pty
+
+    port = free_port()
+    daemon = FakeDaemon()
+    cfg = ZenohConfig(mode="router", listen=[f"tcp/127.0.0.1:{port}"])
+    master, slave = pty.openpty()
+    try:
+        async with ZenohApi(cfg, "cell1", daemon) as api:
+            api.publish_status(status("ready"))
+            proc = await asyncio.create_subprocess_exec(
+                sys.executable, "-m", "smartweldd.cli", "watch", "--connect", f"tcp/127.0.0.1:{port}",
+                stdin=slave, stdout=slave, stderr=asyncio.subprocess.PIPE)
+            try:
+                await asyncio.wait_for(wait_commands(daemon, 2), 20)  # started: asked for status, move list
+                os.write(master, b"h")
+                await asyncio.wait_for(wait_commands(daemon, 3), 5)
+                os.write(master, b"q")
+                _, stderr = await asyncio.wait_for(proc.communicate(), 10)
+            finally:
+                if proc.returncode is None:
+                    proc.kill()
+                    await proc.wait()
+        os.close(slave)
+        slave = -1
+        screen = b""
+        with contextlib.suppress(OSError):  # EIO once the child's side is closed
+            while chunk := os.read(master, 65536):
+                screen += chunk
+    finally:
+        os.close(master)
+        if slave >= 0:
+            os.close(slave)
+    assert proc.returncode == 0, stderr.decode()
+    assert [c.NAME for c in daemon.received] == ["get_status", "get_movelist", "home"]
+    text = screen.decode("utf-8", "replace")
+    assert "\x1b[H\x1b[2J" in text and "> home: ok" in text and HELP in text

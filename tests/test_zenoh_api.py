@@ -315,6 +315,17 @@ async def test_bad_network_config_fails_with_the_endpoint() -> None:
         ZenohApi(ZenohConfig(), "cell/1", FakeCell("x"))
 
 
+async def test_a_second_daemon_for_the_same_cell_is_refused(cell: Cell) -> None:
+    _, _, port = cell
+    for mode in ("client", "peer"):
+        cfg = ZenohConfig(mode=mode, listen=[], connect=[f"tcp/127.0.0.1:{port}"])  # type: ignore[arg-type]
+        with pytest.raises(ApiError, match="another daemon already serves cell 'cell1'"):
+            async with ZenohApi(cfg, "cell1", FakeCell("twin")):
+                pass
+    async with client(port) as c:  # the first daemon is untouched
+        assert (await c.command("home"))["ok"] is True
+
+
 async def test_command_without_a_daemon_times_out_clearly(cell: Cell) -> None:
     _, _, port = cell
     async with client(port, cell_id="nobody", subscribe=False) as c:
@@ -368,13 +379,21 @@ async def test_loopback_latency(cell: Cell) -> None:
             api.publish_progress(p)
             put_ms.append((arrivals.get(timeout=TIMEOUT) - t0) * 1e3)  # blocks the loop: nothing else runs
         sub.undeclare()
-    async with client(port, subscribe=False) as c:
-        get_ms = []
-        for _ in range(100):
+    async with client(port) as c:
+        await wait_topic(c, "alive")
+        event_ms = []  # put -> validated ClientEvent on the client's event loop
+        for i in range(200):
+            p = Progress(demo_id="d", move=i % 10 + 1, moves=10, workpiece=1, workpieces=1, kind="MoveL")
+            t0 = time.perf_counter()
+            api.publish_progress(p)
+            await wait_topic(c, "progress")
+            event_ms.append((time.perf_counter() - t0) * 1e3)
+        get_ms = []  # command -> answer dict, through both asyncio bridges, pydantic and the handler
+        for _ in range(200):
             t0 = time.perf_counter()
             await c.command("get_status")
             get_ms.append((time.perf_counter() - t0) * 1e3)
-    put_med, get_med = statistics.median(put_ms), statistics.median(get_ms)
-    print(f"\nloopback: put->callback median {put_med:.3f} ms, command get->reply median {get_med:.3f} ms "
-          f"(through asyncio bridge and pydantic on both ends)")
-    assert put_med < 5.0 and get_med < 20.0
+    put_med, event_med, get_med = (statistics.median(x) for x in (put_ms, event_ms, get_ms))
+    print(f"\nloopback medians: put->Zenoh callback {put_med:.3f} ms, put->asyncio ClientEvent "
+          f"{event_med:.3f} ms, command get->reply {get_med:.3f} ms")
+    assert put_med < 5.0 and event_med < 10.0 and get_med < 20.0

@@ -187,6 +187,7 @@ class ZenohApi:
         self._session = await open_session(daemon_session_config(self.cfg), what)
         try:
             s = self._session
+            await self._check_cell_is_free(s)
             for topic in TOPICS:
                 self._pubs[topic] = s.declare_publisher(self.keys.topic(topic),
                                                         encoding=encoding(TOPIC_MODELS[topic]))
@@ -202,6 +203,22 @@ class ZenohApi:
         self._heartbeat = asyncio.create_task(self._heartbeat_loop(), name=f"zenoh-heartbeat-{self.cell_id}")
         log.info("zenoh_api_open", key=self.keys.base, mode=self.cfg.mode, listen=self.cfg.listen,
                  connect=self.cfg.connect)
+
+    async def _check_cell_is_free(self, s: zenoh.Session) -> None:
+        """Refuse to start when another daemon already holds this cell's liveliness token: two daemons
+        answering ``execute`` for one cell id would move two robots on one click."""
+        if self.cfg.connect and self.cfg.mode != "client":
+            # a router/peer connects in the background (a client connects inside open); give it a moment to
+            # reach the network so the check can see the other daemon. Zenoh offers no awaitable for this,
+            # hence the short bounded poll; a plant router that is down costs 1 s of start-up, no more.
+            loop = asyncio.get_running_loop()
+            deadline = loop.time() + 1.0
+            while not (s.info.routers_zid() or s.info.peers_zid()) and loop.time() < deadline:
+                await asyncio.sleep(0.02)
+        replies = await asyncio.to_thread(lambda: list(s.liveliness().get(self.keys.alive, timeout=0.5)))
+        if any(r.ok is not None for r in replies):
+            raise ApiError(f"another daemon already serves cell {self.cell_id!r} on this Zenoh network "
+                           f"({self.keys.alive} is alive); give each cell its own daemon.cell_id")
 
     async def close(self) -> None:
         """Stop taking commands, let in-flight ones answer (bounded), withdraw the token, close."""
@@ -267,11 +284,13 @@ class ZenohApi:
         if demo_id != self._path_demo:
             self._path_demo, self._path_seq = demo_id, 0
             self._decimator.reset()
+        times: list[float]
+        positions: list[Any]
         if isinstance(t_s, int | float):
             times, positions = [float(t_s)], [pos_mm]
         else:
             times, positions = [float(t) for t in t_s], list(pos_mm)
-        kept = [PathPoint(t_s=t, pos_mm=tuple(float(v) for v in p))  # type: ignore[arg-type]
+        kept = [PathPoint(t_s=t, pos_mm=(float(p[0]), float(p[1]), float(p[2])))
                 for t, p in zip(times, positions, strict=True) if self._decimator.keep(t)]
         if not kept:
             return 0
@@ -304,6 +323,8 @@ class ZenohApi:
         if self._closing:
             self._answer(name, query, ErrorReply(command=name, error=ErrorInfo(
                 code="shutting_down", reason="the daemon is shutting down")))
+            with contextlib.suppress(zenoh.ZError):
+                query.drop()
             return
         task = asyncio.get_running_loop().create_task(self._serve(name, query), name=f"zenoh-cmd-{name}")
         self._tasks.add(task)
@@ -326,7 +347,8 @@ class ZenohApi:
                 code="shutting_down", reason="the daemon stopped while handling the command")))
             raise
         finally:
-            query.drop()
+            with contextlib.suppress(zenoh.ZError):
+                query.drop()
 
     async def _handle(self, name: str, request: CommandRequest) -> Reply | ErrorReply:
         t0 = time.perf_counter()
@@ -344,7 +366,7 @@ class ZenohApi:
                 log.exception("zenoh_command_crashed", command=name)
         self.commands_handled += 1
         log.info("zenoh_command", command=name, ok=result.ok,
-                 error=None if result.ok else result.error.code,  # type: ignore[union-attr]
+                 error=result.error.code if isinstance(result, ErrorReply) else None,
                  ms=round((time.perf_counter() - t0) * 1e3, 2))
         return result
 

@@ -254,27 +254,38 @@ async def _stdin_lines() -> AsyncIterator[str]:
         yield line
 
 
-async def _tty_keys() -> AsyncIterator[str]:
-    """Single key presses from a terminal in cbreak mode (restored on exit)."""
-    import termios
-    import tty
+class _TtyKeys:
+    """Single key presses from a terminal in cbreak mode. Entered before connecting, so keys typed during
+    start-up are kept (TCSANOW: switching modes must not flush typed input); the mode is restored on exit."""
 
-    fd = sys.stdin.fileno()
-    saved = termios.tcgetattr(fd)
-    loop = asyncio.get_running_loop()
-    queue: asyncio.Queue[str] = asyncio.Queue()
-    tty.setcbreak(fd)
-    loop.add_reader(fd, lambda: queue.put_nowait(os.read(fd, 64).decode("utf-8", "replace")))
-    try:
-        while True:
-            chunk = await queue.get()
-            if not chunk or "\x04" in chunk:  # EOF / Ctrl-D
-                return
-            for ch in chunk:
-                yield ch
-    finally:
-        loop.remove_reader(fd)
-        termios.tcsetattr(fd, termios.TCSADRAIN, saved)
+    def __enter__(self) -> _TtyKeys:
+        import termios
+        import tty
+
+        self._fd = sys.stdin.fileno()
+        self._saved = termios.tcgetattr(self._fd)
+        tty.setcbreak(self._fd, termios.TCSANOW)
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        import termios
+
+        termios.tcsetattr(self._fd, termios.TCSADRAIN, self._saved)
+
+    async def keys(self) -> AsyncIterator[str]:
+        loop = asyncio.get_running_loop()
+        queue: asyncio.Queue[str] = asyncio.Queue()
+        fd = self._fd
+        loop.add_reader(fd, lambda: queue.put_nowait(os.read(fd, 64).decode("utf-8", "replace")))
+        try:
+            while True:
+                chunk = await queue.get()
+                if not chunk or "\x04" in chunk:  # EOF / Ctrl-D
+                    return
+                for ch in chunk:
+                    yield ch
+        finally:
+            loop.remove_reader(fd)
 
 
 async def watch(client: ZenohClient, keys: AsyncIterator[str], out: TextIO, *, screen: bool,
@@ -365,10 +376,12 @@ def run(args: argparse.Namespace, *, stdin_is_tty: Callable[[], bool] | None = N
     connect = args.connect or ["tcp/127.0.0.1:7447"]
     is_tty = (stdin_is_tty or (lambda: sys.stdin.isatty() and sys.stdout.isatty()))()
 
-    async def main() -> int:
+    async def main(keys: AsyncIterator[str]) -> int:
         async with ZenohClient(connect, prefix=args.prefix, cell_id=args.cell, timeout_s=args.timeout) as c:
-            keys = _tty_keys() if is_tty else _stdin_lines()
             await watch(c, keys, sys.stdout, screen=is_tty, cell_id=args.cell, prefix=args.prefix)
         return 0
 
-    return asyncio.run(main())
+    if not is_tty:
+        return asyncio.run(main(_stdin_lines()))
+    with _TtyKeys() as tty_keys:
+        return asyncio.run(main(tty_keys.keys()))
