@@ -1,0 +1,598 @@
+"""The simulated GoFa controller: the controller side of the smartweld protocol as an asyncio server.
+
+It behaves like the RAPID program of ``rapid/`` (docs/protocol.md), so the daemon can be built, tested and
+shown without a robot::
+
+    async with SimController(cfg, scenario, ports=(0, 0)) as sim:     # 127.0.0.1, ephemeral ports
+        async with ControllerLink(sim.link_config()) as link: ...
+
+- **Two channels**, as the two RAPID tasks: the *command* socket of the motion task and the *stream* socket of
+  the background task. Each serves one daemon at a time; a new connection replaces the old one (RAPID closes
+  and listens again in its ERROR handler).
+- **Like the motion task**, the command channel does not read or write while a move list or homing runs
+  (RAPID is inside MoveL): commands sent meanwhile wait until EXEC_DONE, and no HEARTBEAT goes out. ABORT goes
+  to the stream channel, which the background task reads during motion; it stops the motion at the next servo
+  tick (an ``IPers`` interrupt + ``StopMove``/``ClearPath`` in RAPID).
+- **The servo loop** (``sim-servo``) ticks at the stream period (4 ms = 250 Hz of wall time). Each tick
+  advances the simulated clock by the period times ``speed_factor``, moves the arm (a running move, or the
+  scripted operator of :class:`~smartweldd.sim.scenario.Scenario`) and sends one JOINTS sample with the TCP
+  pose (CRobT) while streaming. JOINTS ``t_ms`` is the simulated clock, so a sped-up run looks real.
+- **Execution** (:mod:`smartweldd.sim.motion`): MoveL/MoveC in Cartesian space with orientation
+  interpolation, MoveJ in joint space, IK along the path, joint limits and reach enforced. An error stops the
+  list with ERROR (code, move index, joint, value) then EXEC_DONE(ERROR); PROGRESS frames mark every move.
+- **Faults** (:mod:`smartweldd.sim.faults`): declarative ones in ``Faults``; at a chosen moment
+  :meth:`SimController.drop_connections`, :meth:`SimController.stall`, :meth:`SimController.send_garbage`.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import contextlib
+import os
+import struct
+from collections.abc import Sequence
+from dataclasses import dataclass, field
+from types import TracebackType
+
+import numpy as np
+from numpy.typing import NDArray
+
+from smartweldd.config import Config, LinkConfig
+from smartweldd.errors import ProtocolError
+from smartweldd.kinematics import fk_pose
+from smartweldd.movelist import KINDS, Move, RobTarget
+from smartweldd.protocol.codec import Connection
+from smartweldd.protocol.constants import (
+    MAGIC,
+    MAX_MOVES,
+    AckStatus,
+    Button,
+    Channel,
+    ErrorCode,
+    ExecStatus,
+    MoveRole,
+    MsgType,
+    OpMode,
+    ProgressPhase,
+    Role,
+)
+from smartweldd.protocol.messages import (
+    Abort,
+    Ack,
+    ButtonEdge,
+    ConnectionClosed,
+    ControllerError,
+    ControllerState,
+    ExecDone,
+    Execute,
+    Heartbeat,
+    Hello,
+    Home,
+    HomeDone,
+    Joints,
+    LeadThrough,
+    Light,
+    Message,
+    Progress,
+    StreamControl,
+    UploadBegin,
+    UploadEnd,
+    UploadMove,
+)
+from smartweldd.sim.faults import Faults
+from smartweldd.sim.motion import MotionError, Trajectory, plan_joint_move, plan_move
+from smartweldd.sim.scenario import Scenario
+
+Array = NDArray[np.float64]
+_READ_CHUNK = 65536
+#: STATE is sent on every change and at least this often (wall seconds)
+STATE_PERIOD_S = 1.0
+
+
+class _Peer:
+    """One daemon connection on one channel."""
+
+    def __init__(self, channel: Channel, reader: asyncio.StreamReader, writer: asyncio.StreamWriter) -> None:
+        self.channel = channel
+        self.reader = reader
+        self.writer = writer
+        self.conn = Connection(Role.CONTROLLER, channel)
+        self.hello: Hello | None = None
+
+    @property
+    def open(self) -> bool:
+        return not self.writer.is_closing()
+
+    def write(self, msg: Message) -> None:
+        if self.open:
+            self.writer.write(self.conn.send(msg))
+
+    def abort(self) -> None:
+        self.writer.transport.abort()
+
+
+@dataclass
+class _Motion:
+    kind: str  # "list" | "home"
+    moves: list[UploadMove]
+    index: int
+    traj: Trajectory | None = None
+    t0: float = 0.0
+    n_done: int = 0
+    target_deg: Array | None = None
+
+
+@dataclass
+class SimLog:
+    """What the simulator did, for tests and the CLI."""
+
+    protocol_errors: list[str] = field(default_factory=list)
+    errors_sent: list[ControllerError] = field(default_factory=list)
+    exec_done: list[ExecDone] = field(default_factory=list)
+    moves_done: list[int] = field(default_factory=list)
+    connections: int = 0
+    samples_sent: int = 0
+
+
+class SimController:
+    """The simulated controller; an async context manager. See the module docstring."""
+
+    def __init__(self, cfg: Config, scenario: Scenario | None = None, *, faults: Faults | None = None,
+                 host: str = "127.0.0.1", ports: tuple[int, int] | None = None,
+                 speed_factor: float | None = None, q_start_deg: Sequence[float] | None = None,
+                 autostart_scenario: bool = True) -> None:
+        self.cfg = cfg
+        self.model = cfg.robot.model()
+        self.scenario = scenario
+        self.faults = faults or Faults()
+        self.host = host
+        self._want_ports = ports if ports is not None else (cfg.link.command_port, cfg.link.stream_port)
+        self.speed_factor = float(speed_factor if speed_factor is not None else cfg.sim.speed_factor)
+        self.q_deg = np.asarray(q_start_deg if q_start_deg is not None else cfg.robot.home_deg, dtype=float)
+        self.autostart_scenario = autostart_scenario
+        self.log = SimLog()
+        self.lead_through = False
+        self.light: tuple[int, bool] = (0, False)
+        self.t_sim = 0.0
+        self._peers: dict[Channel, _Peer] = {}
+        self._servers: list[asyncio.Server] = []
+        self._tg: asyncio.TaskGroup | None = None
+        self._period_s = 0.004
+        self._stream_on = False
+        self._sample = 0
+        self._edge_no = 0
+        self._stalled_until = 0.0
+        self._program: list[UploadMove] = []
+        self._upload: list[UploadMove] | None = None
+        self._upload_refused = False
+        self._motion: _Motion | None = None
+        self._abort = False
+        self._deferred: list[tuple[Message, int]] = []
+        self._scenario_t0: float | None = None
+        self._scenario_next = 0
+        self._held_press: ButtonEdge | None = None
+        self._state_due = 0.0
+        self._dropped_once = False
+        self.scenario_done = asyncio.Event()
+        self.connected = asyncio.Event()
+
+    # ------------------------------------------------------------------------------------------ lifecycle
+    async def __aenter__(self) -> SimController:
+        for channel, port in zip((Channel.COMMAND, Channel.STREAM), self._want_ports, strict=True):
+            srv = await asyncio.start_server(lambda r, w, c=channel: self._serve(c, r, w), self.host, port)
+            self._servers.append(srv)
+        self._tg = asyncio.TaskGroup()
+        await self._tg.__aenter__()
+        self._servo_task = self._tg.create_task(self._servo_loop(), name="sim-servo")
+        return self
+
+    async def __aexit__(self, exc_type: type[BaseException] | None, exc: BaseException | None,
+                        tb: TracebackType | None) -> bool | None:
+        self._servo_task.cancel()
+        for srv in self._servers:
+            srv.close()
+        for p in list(self._peers.values()):
+            p.abort()
+        assert self._tg is not None
+        result = await self._tg.__aexit__(exc_type, exc, tb)
+        for srv in self._servers:
+            with contextlib.suppress(TimeoutError):
+                async with asyncio.timeout(1.0):
+                    await srv.wait_closed()
+        return result
+
+    @property
+    def ports(self) -> tuple[int, int]:
+        """The bound (command, stream) ports (useful with port 0)."""
+        return tuple(s.sockets[0].getsockname()[1] for s in self._servers)  # type: ignore[return-value]
+
+    def link_config(self, **overrides: object) -> LinkConfig:
+        """The daemon's link config pointing at this simulator."""
+        cmd, st = self.ports
+        return self.cfg.link.model_copy(update={"host": self.host, "command_port": cmd, "stream_port": st,
+                                                **overrides})
+
+    @property
+    def tcp_pose(self) -> tuple[Array, Array]:
+        """Current TCP position (3,) mm and quaternion (4,) [w, x, y, z]."""
+        p, q = fk_pose(self.q_deg, self.model)
+        return p[0], q[0]
+
+    @property
+    def executing(self) -> bool:
+        return self._motion is not None
+
+    # ------------------------------------------------------------------------------------- fault injection
+    def drop_connections(self) -> None:
+        """Close both sockets at once, as a controller restart or a pulled cable would (RST, no goodbye)."""
+        for p in list(self._peers.values()):
+            p.abort()
+        self._peers.clear()
+        self._stream_on = False
+        self.connected.clear()
+
+    def stall(self, seconds: float) -> None:
+        """Send nothing at all (no JOINTS, no HEARTBEAT, no answers) for ``seconds`` of wall time."""
+        self._stalled_until = asyncio.get_running_loop().time() + seconds
+
+    def send_garbage(self, nbytes: int = 64, channel: Channel = Channel.STREAM) -> None:
+        """Write random bytes into a channel (a corrupted stream)."""
+        p = self._peers.get(channel)
+        if p is not None and p.open:
+            p.writer.write(b"\xff\xfe" + os.urandom(max(0, nbytes - 2)))
+
+    def start_scenario(self) -> None:
+        """Start the scripted operator now (otherwise it starts when the daemon first starts the stream)."""
+        if self.scenario is not None and self._scenario_t0 is None:
+            self._scenario_t0 = self.t_sim
+            self._q_rest = self.q_deg.copy()
+
+    @property
+    def _stalled(self) -> bool:
+        return asyncio.get_running_loop().time() < self._stalled_until
+
+    def _send(self, channel: Channel, msg: Message) -> None:
+        p = self._peers.get(channel)
+        if p is None or self._stalled:
+            return
+        if channel == Channel.COMMAND and self._motion is not None and not isinstance(
+                msg, Progress | ExecDone | HomeDone | ControllerError | Ack):
+            return  # the motion task is inside a move: only what RAPID writes between moves goes out
+        p.write(msg)
+
+    # --------------------------------------------------------------------------------------- connections
+    async def _serve(self, channel: Channel, reader: asyncio.StreamReader,
+                     writer: asyncio.StreamWriter) -> None:
+        old = self._peers.pop(channel, None)
+        if old is not None:
+            old.abort()
+        peer = _Peer(channel, reader, writer)
+        self.log.connections += 1
+        try:
+            if not await self._handshake(peer):
+                return
+            self._peers[channel] = peer
+            if channel == Channel.STREAM:
+                self._stream_on = False
+                self._sample = 0
+            if len(self._peers) == 2:
+                self.connected.set()
+                self._send_state()
+            async with asyncio.TaskGroup() as tg:
+                tg.create_task(self._heartbeat_loop(peer), name=f"sim-{channel.name.lower()}-heartbeat")
+                await self._receive_loop(peer)
+                raise _PeerGone
+        except* _PeerGone:
+            pass
+        except* ProtocolError as eg:
+            self.log.protocol_errors.append(str(eg.exceptions[0]))
+        except* (OSError, TimeoutError):
+            pass
+        finally:
+            if self._peers.get(channel) is peer:
+                del self._peers[channel]
+                self.connected.clear()
+                if channel == Channel.STREAM:
+                    self._stream_on = False
+            peer.abort()
+
+    async def _handshake(self, peer: _Peer) -> bool:
+        async with asyncio.timeout(self.cfg.link.connect_timeout_s):
+            while True:
+                ev = peer.conn.next_event()
+                if ev is None:
+                    peer.conn.receive_data(await peer.reader.read(_READ_CHUNK))
+                    continue
+                if isinstance(ev, ConnectionClosed):
+                    return False
+                assert isinstance(ev, Hello)  # the codec lets nothing else through first
+                peer.hello = ev
+                break
+        if self.faults.hello_version is not None:
+            v = self.faults.hello_version
+            peer.writer.write(struct.pack("<HBBHH", MAGIC, v, int(MsgType.HELLO), 10, 0)
+                              + struct.pack("<HBBHHH", v, int(Role.CONTROLLER), int(peer.channel), 0, 0, 0))
+            await peer.writer.drain()
+            return False
+        peer.write(Hello(Role.CONTROLLER, peer.channel, MAX_MOVES, ev.heartbeat_ms, ev.timeout_ms))
+        return True
+
+    async def _heartbeat_loop(self, peer: _Peer) -> None:
+        assert peer.hello is not None
+        period = max(peer.hello.heartbeat_ms, 50) / 1000.0
+        loop = asyncio.get_running_loop()
+        while peer.open:
+            self._send_to(peer, Heartbeat(int(loop.time() * 1000) % (1 << 32)))
+            await asyncio.sleep(period)
+
+    def _send_to(self, peer: _Peer, msg: Message) -> None:
+        if self._peers.get(peer.channel) is peer:
+            self._send(peer.channel, msg)
+
+    async def _receive_loop(self, peer: _Peer) -> None:
+        assert peer.hello is not None
+        timeout = max(peer.hello.timeout_ms, 100) / 1000.0
+        while True:
+            try:
+                async with asyncio.timeout(timeout):
+                    data = await peer.reader.read(_READ_CHUNK)
+            except TimeoutError:
+                if peer.channel == Channel.COMMAND and self._motion is not None:
+                    continue  # RAPID's motion task is not reading either
+                return  # the daemon is silent: drop it and wait for the next connection
+            peer.conn.receive_data(data)
+            while (ev := peer.conn.next_event()) is not None:
+                if isinstance(ev, ConnectionClosed):
+                    return
+                seq = peer.conn.last_received_seq
+                assert seq is not None
+                if peer.channel == Channel.COMMAND:
+                    if self._motion is not None and not isinstance(ev, Heartbeat):
+                        self._deferred.append((ev, seq))
+                    else:
+                        self._on_command(ev, seq)
+                else:
+                    self._on_stream(ev, seq)
+
+    # ------------------------------------------------------------------------------------------ commands
+    def _ack(self, channel: Channel, t: MsgType, seq: int, status: AckStatus = AckStatus.OK,
+             value: int = 0) -> None:
+        self._send(channel, Ack(t, status, seq, value))
+
+    def _error(self, code: ErrorCode, move_index: int = -1, joint: int = 0, value: float = 0.0,
+               channel: Channel = Channel.COMMAND) -> None:
+        err = ControllerError(code, move_index, joint, value, _ERRNO.get(code, 0))
+        self.log.errors_sent.append(err)
+        self._send(channel, err)
+
+    def _on_stream(self, msg: Message, seq: int) -> None:
+        if isinstance(msg, StreamControl):
+            self._stream_on = msg.on
+            if msg.on:
+                self._sample = 0
+                self._period_s = min(max(msg.period_ms, 4), 10) / 1000.0
+                if self.autostart_scenario:
+                    self.start_scenario()
+            self._ack(Channel.STREAM, msg.TYPE, seq)
+        elif isinstance(msg, Light):
+            self.light = (int(msg.colour), msg.blink)
+            self._ack(Channel.STREAM, msg.TYPE, seq)
+        elif isinstance(msg, Abort):
+            self._ack(Channel.STREAM, msg.TYPE, seq)
+            if self._motion is not None:
+                self._abort = True
+
+    def _on_command(self, msg: Message, seq: int) -> None:
+        t = msg.TYPE
+        if isinstance(msg, Heartbeat):
+            return
+        if isinstance(msg, LeadThrough):
+            self.lead_through = msg.on
+            self._ack(Channel.COMMAND, t, seq)
+            self._send_state()
+        elif isinstance(msg, UploadBegin):
+            if msg.n_moves > MAX_MOVES:
+                self._upload, self._upload_refused = [], True
+                self._ack(Channel.COMMAND, t, seq, AckStatus.TOO_MANY, MAX_MOVES)
+            else:
+                self._upload, self._upload_refused = [], False
+        elif isinstance(msg, UploadMove):
+            assert self._upload is not None  # the codec enforces UPLOAD_BEGIN first
+            problem = self._refuse_reason(msg)
+            if problem is not None and not self._upload_refused:
+                self._upload_refused = True
+                self._error(ErrorCode.BAD_MOVE, msg.index)
+                self._ack(Channel.COMMAND, t, seq, AckStatus.BAD_MOVE, msg.index)
+            self._upload.append(msg)
+        elif isinstance(msg, UploadEnd):
+            if self._upload_refused or self._upload is None:
+                self._ack(Channel.COMMAND, t, seq, AckStatus.BAD_UPLOAD, 0)
+            else:
+                self._program = self._upload
+                self._ack(Channel.COMMAND, t, seq, AckStatus.OK, len(self._program))
+            self._upload = None
+            self._send_state()
+        elif isinstance(msg, Execute):
+            if not self._program or msg.from_index >= len(self._program):
+                self._error(ErrorCode.NO_PROGRAM)
+                self._ack(Channel.COMMAND, t, seq, AckStatus.REFUSED)
+                return
+            self._ack(Channel.COMMAND, t, seq)
+            self._start_motion(_Motion("list", list(self._program), msg.from_index))
+        elif isinstance(msg, Home):
+            home = np.asarray(self.cfg.robot.home_deg, dtype=float).copy()
+            home[5] = 180.0 * msg.j6_sign
+            self._ack(Channel.COMMAND, t, seq)
+            self._start_motion(_Motion("home", [], 0, target_deg=home))
+        elif isinstance(msg, Abort):
+            self._ack(Channel.COMMAND, t, seq)  # nothing runs: the command channel is read only when idle
+
+    def _refuse_reason(self, m: UploadMove) -> str | None:
+        if self.faults.refuse_move is not None and m.index == self.faults.refuse_move:
+            return "refused by fault injection"
+        if not m.speed_mm_s > 0:
+            return f"speed {m.speed_mm_s}"
+        for rt in (m.target, m.via):
+            if rt is not None and abs(float(np.linalg.norm(rt.quat_wxyz)) - 1.0) > 1e-3:
+                return "quaternion not normalised"
+        return None
+
+    def _start_motion(self, motion: _Motion) -> None:
+        motion.t0 = self.t_sim
+        self._motion = motion
+        self._abort = False
+        self._scenario_t0 = None  # the operator lets go: the program moves the arm now
+        self._send_state()
+
+    def _finish_motion(self, status: ExecStatus) -> None:
+        m = self._motion
+        assert m is not None
+        self._motion = None
+        if m.kind == "home":
+            self._send(Channel.COMMAND, HomeDone(status, float(self.q_deg[5])))
+        else:
+            done = ExecDone(status, m.n_done)
+            self.log.exec_done.append(done)
+            self._send(Channel.COMMAND, done)
+        self._send_state()
+        deferred, self._deferred = self._deferred, []
+        for msg, seq in deferred:  # what the daemon sent while the motion task was busy, in order
+            if self._motion is None:
+                self._on_command(msg, seq)
+            else:
+                self._deferred.append((msg, seq))
+
+    # ----------------------------------------------------------------------------------------- servo loop
+    async def _servo_loop(self) -> None:
+        loop = asyncio.get_running_loop()
+        deadline = loop.time()
+        while True:
+            deadline += self._period_s
+            delay = deadline - loop.time()
+            if delay > 0:
+                await asyncio.sleep(delay)
+            elif -delay > 5 * self._period_s:
+                deadline = loop.time()  # far behind (a blocked loop): resume the rhythm, do not burst
+            self._tick(self._period_s * self.speed_factor)
+
+    def _tick(self, dt_sim: float) -> None:
+        self.t_sim += dt_sim
+        if self._motion is not None:
+            self._advance_motion()
+        elif self._scenario_t0 is not None and self.scenario is not None:
+            self._advance_scenario()
+        if self._stream_on and Channel.STREAM in self._peers and not self._stalled:
+            pos, quat = fk_pose(self.q_deg, self.model)
+            self._send(Channel.STREAM, Joints(self._sample, int(self.t_sim * 1000) % (1 << 32),
+                                              tuple(float(x) for x in self.q_deg),  # type: ignore[arg-type]
+                                              tuple(float(x) for x in pos[0]),  # type: ignore[arg-type]
+                                              tuple(float(x) for x in quat[0])))  # type: ignore[arg-type]
+            self._sample += 1
+            self.log.samples_sent += 1
+            n = self.faults.drop_after_samples
+            if n is not None and not self._dropped_once and self.log.samples_sent >= n:
+                self._dropped_once = True
+                self.drop_connections()
+        now = asyncio.get_running_loop().time()
+        if now >= self._state_due:
+            self._send_state()
+
+    def _send_state(self) -> None:
+        self._state_due = asyncio.get_running_loop().time() + STATE_PERIOD_S
+        self._send(Channel.STREAM, ControllerState(True, self.lead_through, OpMode.AUTO, True,
+                                                   self._motion is not None, len(self._program),
+                                                   int(self.t_sim * 1000) % (1 << 32)))
+
+    def _plan(self, m: _Motion) -> Trajectory:
+        if m.kind == "home":
+            assert m.target_deg is not None
+            return plan_joint_move(self.q_deg, m.target_deg, self.model,
+                                   speed_mm_s=self.cfg.workspace.travel_speed_mm_s,
+                                   joint_speed_deg_s=self.cfg.robot.joint_speed_max_deg_s)
+        um = m.moves[m.index]
+        move = Move(KINDS[int(um.code)], MoveRole(um.role).name.lower(), um.workpiece,  # type: ignore[arg-type]
+                    RobTarget(um.target.pos_mm, um.target.quat_wxyz, um.target.conf), um.via)
+        return plan_move(self.q_deg, move, m.index, self.model, speed_mm_s=um.speed_mm_s,
+                         joint_speed_deg_s=self.cfg.robot.joint_speed_max_deg_s)
+
+    def _advance_motion(self) -> None:
+        m = self._motion
+        assert m is not None
+        if self._abort:
+            self._abort = False
+            self._finish_motion(ExecStatus.ABORTED)  # StopMove + ClearPath: the arm stays where it is
+            return
+        while True:
+            if m.traj is None:
+                try:
+                    m.traj = self._plan(m)
+                except MotionError as exc:
+                    self._error(exc.code, exc.move_index, exc.joint, exc.value_deg)
+                    self._finish_motion(ExecStatus.ERROR)
+                    return
+                if m.kind == "list":
+                    self._send(Channel.COMMAND, Progress(m.index, ProgressPhase.STARTED, int(m.t0 * 1000)))
+            t = self.t_sim - m.t0
+            if t < m.traj.duration_s:
+                self.q_deg = m.traj.at(t)
+                return
+            self.q_deg = m.traj.q_deg[-1].copy()
+            if m.kind == "home":
+                self._finish_motion(ExecStatus.OK)
+                return
+            m.t0 += m.traj.duration_s
+            self._send(Channel.COMMAND, Progress(m.index, ProgressPhase.DONE, int(m.t0 * 1000)))
+            self.log.moves_done.append(m.index)
+            m.n_done += 1
+            m.index += 1
+            m.traj = None
+            if m.index >= len(m.moves):
+                self._finish_motion(ExecStatus.OK)
+                return
+
+    def _advance_scenario(self) -> None:
+        sc = self.scenario
+        assert sc is not None and self._scenario_t0 is not None
+        ts = self.t_sim - self._scenario_t0
+        self.q_deg = sc.joints_at(ts, self._q_rest)
+        actions = sc.actions()
+        while self._scenario_next < len(actions) and actions[self._scenario_next].t_s <= ts:
+            a = actions[self._scenario_next]
+            self._scenario_next += 1
+            self._button(a.button, a.pressed)
+        if self._scenario_next >= len(actions) and ts >= sc.duration_s:
+            self._scenario_t0 = None
+            self._scenario_next = 0
+            self.scenario_done.set()
+
+    def _button(self, button: Button, pressed: bool) -> None:
+        edge = ButtonEdge(button, pressed, self._edge_no, int(self.t_sim * 1000) % (1 << 32))
+        self._edge_no = (self._edge_no + 1) % 65536
+        if pressed and button == Button.UP:
+            # RAPID: the motion task toggles SetLeadThrough on the Up button (thesis 3.1)
+            self.lead_through = not self.lead_through
+        if self.faults.reorder_buttons:
+            if pressed:
+                self._held_press = edge
+                return
+            self._send(Channel.STREAM, edge)
+            if self._held_press is not None:
+                self._send(Channel.STREAM, self._held_press)
+                self._held_press = None
+        else:
+            self._send(Channel.STREAM, edge)
+            if self.faults.duplicate_buttons:
+                self._send(Channel.STREAM, edge)
+        self._send_state()
+
+
+class _PeerGone(Exception):
+    """The daemon closed or went silent: end this connection's tasks."""
+
+
+#: RAPID ERRNO / event log numbers the real controller reports for these codes (0: none specific)
+_ERRNO: dict[ErrorCode, int] = {
+    ErrorCode.JOINT_LIMIT: 50027,  # "Joint Out of Range"
+    ErrorCode.OUT_OF_REACH: 50050,  # "Position outside reach"
+    ErrorCode.SINGULARITY: 50026,  # "Close to singularity"
+}
