@@ -2,12 +2,24 @@
 
 from __future__ import annotations
 
+import asyncio
 import dataclasses
 import math
+import socket
+import time
+from pathlib import Path
 
+import numpy as np
 import pytest
 
+from smartweldd.adapters.mcap_log import read_demo
+from smartweldd.adapters.pattern_io import load_pattern
+from smartweldd.adapters.recording_io import load_csv
+from smartweldd.adapters.zenoh_api import ZenohClient
+from smartweldd.cli import main
+from smartweldd.config import Config
 from smartweldd.diagnostics.compare import diff_movelists
+from smartweldd.diagnostics.demofile import record_demo
 from smartweldd.movelist import Move, MoveList, RobTarget
 
 DOWN = (0.0, 1.0, 0.0, 0.0)  # tool z along base -z
@@ -129,3 +141,138 @@ def test_alignment_is_fast_enough(n: int) -> None:
     d = diff_movelists(_ml(old), _ml(new))
     assert time.perf_counter() - t0 < 2.0
     assert d.counts["changed"] == n
+
+
+# ----------------------------------------------------------- replay on recordings made like the daemon's
+BENCH = Path(__file__).parent / "data" / "bench"
+CASES = ("c001_slot", "c004_polygon", "c006_open")
+
+
+@pytest.fixture(scope="module")
+def demos(tmp_path_factory: pytest.TempPathFactory) -> dict[str, Path]:
+    """One MCAP per bench fixture, written with the daemon's DemoWriter (diagnostics.demofile.record_demo)."""
+    out = tmp_path_factory.mktemp("demos")
+    cfg = Config()
+    return {c: record_demo(out, c, load_csv(BENCH / c / "demo.csv"), load_pattern(BENCH / c / "pattern.json"),
+                           cfg) for c in CASES}
+
+
+@pytest.mark.parametrize("case", CASES)
+def test_replay_reproduces_the_recorded_movelist_exactly(demos: dict[str, Path], case: str,
+                                                         capsys: pytest.CaptureFixture[str]) -> None:
+    assert main(["replay", str(demos[case])]) == 0
+    out = capsys.readouterr().out
+    assert "move lists are equal" in out and "largest difference 0.0000 mm / 0.0000 deg" in out
+
+
+def test_replay_writes_the_reprocessed_movelist(demos: dict[str, Path], tmp_path: Path) -> None:
+    out = tmp_path / "again.json"
+    assert main(["replay", str(demos["c001_slot"]), "-o", str(out)]) == 0
+    recorded = MoveList.from_dict(read_demo(demos["c001_slot"]).movelist)
+    again = MoveList.load(out)
+    assert again.to_dict() == recorded.to_dict()
+    assert len(again.workpieces) == 3  # the pattern came from the file, not from the command line
+
+
+def test_changed_param_that_changes_the_result_exits_1_with_a_diff(
+        demos: dict[str, Path], capsys: pytest.CaptureFixture[str]) -> None:
+    assert main(["replay", str(demos["c004_polygon"]), "--param", "pipeline.filter_window_s=1.5"]) == 1
+    out = capsys.readouterr().out
+    assert out.startswith("move lists differ")
+    assert "speed 6.9" in out and "target moved" in out
+    # the bare form of the key is the same key
+    assert main(["replay", str(demos["c004_polygon"]), "--param", "filter_window_s=1.5"]) == 1
+
+
+def test_param_that_does_not_change_the_result_exits_0(demos: dict[str, Path]) -> None:
+    # the polygon's corners turn by far more than 50 deg: raising the corner threshold changes nothing
+    assert main(["replay", str(demos["c004_polygon"]), "--param", "corner_min_deg=50"]) == 0
+
+
+def test_config_file_replaces_the_recorded_config(demos: dict[str, Path], tmp_path: Path) -> None:
+    cfg = tmp_path / "c.toml"
+    cfg.write_text("[pipeline]\nfilter_window_s = 1.5\n")
+    assert main(["replay", str(demos["c004_polygon"]), "--config", str(cfg)]) == 1
+    assert main(["replay", str(demos["c004_polygon"]), "--config", str(cfg),
+                 "--param", "filter_window_s=0.4"]) == 0  # --param overrides the file, back to the default
+
+
+@pytest.mark.parametrize(("param", "message"), [
+    ("filter_windo=1", "unknown pipeline key 'filter_windo' (did you mean 'filter_window_s'?"),
+    ("pipeline.nope=1", "unknown pipeline key 'pipeline.nope'"),
+    ("robot.nope=1", "unknown robot key 'robot.nope'"),
+    ("filter_window_s", "expected KEY=VALUE"),
+    ("filter_window_s=-1", "filter_window_s"),
+    ("filter_window_s=abc", "filter_window_s"),
+])
+def test_bad_param_exits_2_naming_it(demos: dict[str, Path], capsys: pytest.CaptureFixture[str], param: str,
+                                     message: str) -> None:
+    assert main(["replay", str(demos["c006_open"]), "--param", param]) == 2
+    assert message in capsys.readouterr().err
+
+
+def test_replay_bad_input_exits_2(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    assert main(["replay", str(tmp_path / "none.mcap")]) == 2
+    assert "none.mcap: no such file" in capsys.readouterr().err
+    fake = tmp_path / "fake.mcap"
+    fake.write_bytes(b"t,j1,j2\n0,1,2\n")
+    assert main(["replay", str(fake)]) == 2
+    assert "not an MCAP file" in capsys.readouterr().err
+    assert main(["replay", str(BENCH / "c001_slot" / "demo.csv")]) == 2
+    assert "not an MCAP demonstration file" in capsys.readouterr().err
+
+
+# ---------------------------------------------------------------------- --publish: playback over Zenoh
+def _free_port() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return int(s.getsockname()[1])
+
+
+async def test_publish_plays_the_demo_back_as_a_live_cell(demos: dict[str, Path]) -> None:
+    """An HMI (a Zenoh router on loopback) sees the statuses in order, the decimated path, the move list."""
+    ep = f"tcp/127.0.0.1:{_free_port()}"
+    demo = read_demo(demos["c004_polygon"])  # 43 s at 50 Hz
+    async with ZenohClient([], mode="router", listen=[ep], cell_id="hmi_test", timeout_s=2.0) as hmi:
+        t0 = time.monotonic()
+        rc = await asyncio.to_thread(main, ["replay", str(demos["c004_polygon"]), "--publish", "--rate", "20",
+                                            "--connect", ep, "--cell-id", "hmi_test", "--hold", "0.2"])
+        wall = time.monotonic() - t0
+        assert rc == 0
+        events = []
+        while not hmi.events.empty():
+            events.append(hmi.events.get_nowait())
+    states: list[str] = []
+    for e in events:
+        if e.topic == "status" and e.payload is not None and (not states or states[-1] != e.payload.state):
+            states.append(e.payload.state)
+    assert states == ["idle", "lead_through", "recording", "processing", "ready"]
+    paths = [e.payload for e in events if e.topic == "path"]
+    points = [p for msg in paths for p in msg.points]
+    duration = float(demo.t_s[-1])
+    # decimated to zenoh.path_decimation_hz (10 Hz) of demonstration time, not the 50 Hz of the samples
+    assert 0.8 * duration * 10 <= len(points) <= 1.2 * duration * 10 + 2
+    assert [m.seq for m in paths] == list(range(len(paths)))
+    np.testing.assert_allclose(points[0].pos_mm, demo.tcp_mm[0], atol=1e-6)
+    mls = [e.payload for e in events if e.topic == "movelist"]
+    assert len(mls) == 1 and mls[0].demo_id == demo.demo_id
+    assert mls[0].to_movelist().to_dict() == MoveList.from_dict(demo.movelist).to_dict()
+    # 43 s at 20x is about 2.2 s of playback (plus session set-up and the 0.2 s hold)
+    assert duration / 20 * 0.9 < wall < duration / 20 + 3.0
+
+
+async def test_publish_refuses_commands_and_answers_status(demos: dict[str, Path]) -> None:
+    ep = f"tcp/127.0.0.1:{_free_port()}"
+    async with ZenohClient([], mode="router", listen=[ep], cell_id="hmi_cmd", timeout_s=2.0) as hmi:
+        task = asyncio.create_task(asyncio.to_thread(
+            main, ["replay", str(demos["c006_open"]), "--publish", "--rate", "50", "--connect", ep,
+                   "--cell-id", "hmi_cmd", "--hold", "1.5"]))
+        await hmi.wait_for(lambda e: e.topic == "status" and e.payload.state == "ready", timeout_s=10.0)
+        execute = await hmi.command("execute", {"confirm": True})
+        status = await hmi.command("get_status")
+        movelist = await hmi.command("get_movelist")
+        assert await asyncio.wait_for(task, 10.0) == 0
+    assert execute["ok"] is False and execute["error"]["code"] == "rejected"
+    assert "replay" in execute["error"]["reason"]
+    assert status["ok"] is True and status["status"]["state"] == "ready"
+    assert movelist["ok"] is True and len(movelist["movelist"]["movelist"]["moves"]) > 0

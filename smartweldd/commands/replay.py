@@ -43,6 +43,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     pub.add_argument("--connect", action="append", default=[], metavar="ENDPOINT",
                      help="connect to this Zenoh router/peer (repeatable)")
     pub.add_argument("--cell-id", help="publish as this cell (default: the cell recorded in the file)")
+    pub.add_argument("--wait-hmi", type=float, default=5.0, metavar="S",
+                     help="wait at most S seconds for a subscriber before playing (default 5)")
     pub.add_argument("--hold", type=float, default=1.0,
                      help="keep answering get_status/get_movelist this many seconds after the end")
 
@@ -56,7 +58,7 @@ def run(args: argparse.Namespace) -> int:
         from smartweldd.diagnostics.playback import play
 
         play(demo, cfg, rate=args.rate, listen=args.listen, connect=args.connect, cell_id=args.cell_id,
-             hold_s=args.hold)
+             hold_s=args.hold, wait_hmi_s=args.wait_hmi)
         return EXIT_OK
 
     from smartweldd.pipeline.pattern import Pattern

@@ -47,7 +47,9 @@ class MoveChange:
             return f"+ new move {self.new_index}: {what} to {_fmt_pos(m.target)}"
         if self.change == "removed":
             return f"- old move {self.old_index}: {what} to {_fmt_pos(m.target)}"
-        return f"~ move {self.old_index} -> {self.new_index}: {what}: {'; '.join(self.details)}"
+        where = f"move {self.old_index}" if self.old_index == self.new_index else \
+            f"move {self.old_index} -> {self.new_index}"
+        return f"~ {where}: {what}: {'; '.join(self.details)}"
 
 
 @dataclass(frozen=True)

@@ -11,6 +11,7 @@ KEY=VALUE`` overrides single keys on top of either.
 
 from __future__ import annotations
 
+import difflib
 import tomllib
 from collections.abc import Sequence
 from pathlib import Path
@@ -78,9 +79,11 @@ def apply_params(data: dict[str, Any], params: Sequence[str]) -> dict[str, Any]:
         model_fields = type(getattr(Config(), section)).model_fields
         if not rest or rest[0] not in model_fields or (len(rest) > 1 and rest[0] != "extra") \
                 or (rest[0] == "extra" and len(rest) != 2):
-            known = ", ".join(sorted(PipelineConfig.model_fields)) if section == "pipeline" else \
-                ", ".join(sorted(model_fields))
-            raise BadInputError(f"--param {item!r}: unknown {section} key {key!r} (known: {known})", key=key)
+            names = sorted(PipelineConfig.model_fields if section == "pipeline" else model_fields)
+            close = difflib.get_close_matches(rest[-1] if rest else "", names, n=1)
+            hint = f"did you mean {close[0]!r}? " if close else ""
+            raise BadInputError(f"--param {item!r}: unknown {section} key {key!r} ({hint}known: "
+                                f"{', '.join(names)})")
         node = data.setdefault(section, {})
         if rest[0] == "extra":
             node = node.setdefault("extra", {})

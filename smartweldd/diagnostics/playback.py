@@ -116,8 +116,13 @@ def _tcp_mm(demo: DemoLog, cfg: Config) -> np.ndarray:
 
 
 async def play_async(demo: DemoLog, cfg: Config, *, rate: float = 1.0, listen: Sequence[str] = (),
-                     connect: Sequence[str] = (), cell_id: str | None = None, hold_s: float = 1.0) -> int:
-    """Publish the demonstration; returns the number of status messages published (heartbeats excluded)."""
+                     connect: Sequence[str] = (), cell_id: str | None = None, hold_s: float = 1.0,
+                     wait_hmi_s: float = 5.0) -> int:
+    """Publish the demonstration; returns the number of status messages published (heartbeats excluded).
+
+    Playback starts once something subscribes to the status (at most ``wait_hmi_s`` later): Zenoh drops
+    puts made before the routes to a subscriber exist, and an HMI must see the first states too.
+    """
     cell = cell_id or str(demo.meta.get("cell_id") or cfg.daemon.cell_id)
     zcfg = playback_zenoh_config(cfg.zenoh, listen, connect)
     player = _Player(demo, cell)
@@ -129,6 +134,9 @@ async def play_async(demo: DemoLog, cfg: Config, *, rate: float = 1.0, listen: S
     t_begin = min([s.t_s for s in steps] + ([float(t_s[0])] if len(t_s) else []))
     published = 0
     async with ZenohApi(zcfg, cell, player.handle) as api:
+        if wait_hmi_s > 0:
+            seen = await _wait_for_subscriber(api, wait_hmi_s)
+            log.info("replay_hmi", subscribed=seen, waited_max_s=wait_hmi_s)
         log.info("replay_publish", demo=demo.demo_id, cell_id=cell, rate=rate, samples=len(t_s),
                  steps=len(steps))
         wall0 = time.monotonic()
@@ -162,6 +170,26 @@ async def play_async(demo: DemoLog, cfg: Config, *, rate: float = 1.0, listen: S
             player.published_movelist = True
         await asyncio.sleep(max(0.0, hold_s))
     return published
+
+
+async def _wait_for_subscriber(api: ZenohApi, timeout_s: float) -> bool:
+    """True once the status publisher has a matching subscriber, False after ``timeout_s``.
+
+    Uses zenoh's public ``Publisher.matching_status`` on the API's status publisher (``ZenohApi`` does not
+    expose a waiter of its own; reading its publisher table is the one reach into it).
+    """
+    pub = getattr(api, "_pubs", {}).get("status")
+    if pub is None:
+        await asyncio.sleep(min(timeout_s, 0.5))
+        return False
+    deadline = time.monotonic() + timeout_s
+    while time.monotonic() < deadline:
+        if pub.matching_status.matching:
+            # the subscriber is known; give its routing entry one tick to settle on both sides
+            await asyncio.sleep(0.05)
+            return True
+        await asyncio.sleep(0.02)
+    return False
 
 
 def play(demo: DemoLog, cfg: Config, **kwargs: Any) -> int:
