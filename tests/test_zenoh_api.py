@@ -134,6 +134,17 @@ async def test_payloads_carry_the_schema_in_their_encoding(cell: Cell) -> None:
         sub.undeclare()
 
 
+async def test_wait_for_subscriber_sees_an_hmi_arrive(cell: Cell) -> None:
+    api, _, port = cell
+    assert await api.wait_for_subscriber("status", timeout_s=0.1) is False
+    waiter = asyncio.create_task(api.wait_for_subscriber("movelist", timeout_s=TIMEOUT))
+    await asyncio.sleep(0.05)
+    assert not waiter.done()
+    async with client(port):
+        assert await waiter is True
+        assert await api.wait_for_subscriber("progress", timeout_s=0.5) is True  # already there
+
+
 async def test_movelist_round_trips_exactly() -> None:
     port = free_port()
     ml = MoveListMsg.model_validate(MoveListMsg.EXAMPLE).to_movelist()

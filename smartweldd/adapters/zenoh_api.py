@@ -208,13 +208,27 @@ class ZenohApi:
         """Refuse to start when another daemon already holds this cell's liveliness token: two daemons
         answering ``execute`` for one cell id would move two robots on one click."""
         if self.cfg.connect and self.cfg.mode != "client":
-            # a router/peer connects in the background (a client connects inside open); give it a moment to
-            # reach the network so the check can see the other daemon. Zenoh offers no awaitable for this,
-            # hence the short bounded poll; a plant router that is down costs 1 s of start-up, no more.
+            # a router/peer connects in the background (a client connects inside open): wait (bounded) for
+            # the first transport, so the check can see the other daemon; a plant router that is down costs
+            # 1 s of start-up, no more
             loop = asyncio.get_running_loop()
-            deadline = loop.time() + 1.0
-            while not (s.info.routers_zid() or s.info.peers_zid()) and loop.time() < deadline:
-                await asyncio.sleep(0.02)
+            connected = asyncio.Event()
+
+            def on_transport(event: zenoh.TransportEvent) -> None:  # Zenoh thread
+                if event.kind == zenoh.SampleKind.PUT:
+                    with contextlib.suppress(RuntimeError):
+                        loop.call_soon_threadsafe(connected.set)
+
+            listener = s.info.declare_transport_events_listener(
+                zenoh.handlers.Callback(on_transport, indirect=False), history=True)
+            try:
+                async with asyncio.timeout(1.0):
+                    await connected.wait()
+            except TimeoutError:
+                log.warning("zenoh_not_connected_yet", connect=self.cfg.connect)
+            finally:
+                with contextlib.suppress(zenoh.ZError):
+                    listener.undeclare()
         replies = await asyncio.to_thread(lambda: list(s.liveliness().get(self.keys.alive, timeout=0.5)))
         if any(r.ok is not None for r in replies):
             raise ApiError(f"another daemon already serves cell {self.cell_id!r} on this Zenoh network "
@@ -227,8 +241,7 @@ class ZenohApi:
         self._closing = True
         if self._heartbeat is not None:
             self._heartbeat.cancel()
-            with contextlib.suppress(asyncio.CancelledError):
-                await self._heartbeat
+            await asyncio.wait([self._heartbeat])  # (unlike awaiting it, never swallows our own cancellation)
         for q in self._queryables:
             with contextlib.suppress(zenoh.ZError):
                 q.undeclare()
@@ -298,6 +311,33 @@ class ZenohApi:
         self._path_seq += 1
         self._put("path", msg.to_json_bytes())
         return len(kept)
+
+    async def wait_for_subscriber(self, topic: str = "status", timeout_s: float = 5.0) -> bool:
+        """True once some HMI subscribes to ``topic`` of this cell, False after ``timeout_s`` (e.g. a replay
+        that should not publish into the void). Event-driven through Zenoh's matching listener."""
+        pub = self._pubs.get(topic)
+        if pub is None:
+            raise ApiError("the Zenoh API is not open")
+        loop = asyncio.get_running_loop()
+        matched = asyncio.Event()
+
+        def on_status(status: zenoh.MatchingStatus) -> None:  # Zenoh thread
+            if status.matching:
+                with contextlib.suppress(RuntimeError):
+                    loop.call_soon_threadsafe(matched.set)
+
+        listener = pub.declare_matching_listener(zenoh.handlers.Callback(on_status, indirect=False))
+        try:
+            if pub.matching_status.matching:  # checked after declaring, so a match in between is not lost
+                return True
+            async with asyncio.timeout(timeout_s):
+                await matched.wait()
+            return True
+        except TimeoutError:
+            return False
+        finally:
+            with contextlib.suppress(zenoh.ZError):
+                listener.undeclare()
 
     async def _heartbeat_loop(self) -> None:
         while True:
