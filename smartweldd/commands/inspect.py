@@ -37,7 +37,8 @@ def run(args: argparse.Namespace) -> int:
         status = "ok" if proc.get("ok") else f"FAILED: {proc.get('error')}"
         dur = proc.get("duration_s")
         notes.append(f"processing {status}" + (f" in {dur * 1000:.0f} ms" if isinstance(dur, float) else "")
-                     + ("; pattern recorded" if proc.get("pattern") else "; single workpiece"))
+                     + f"; pattern of {len((proc.get('pattern') or {}).get('workpieces') or [None])} "
+                       "workpiece(s)")
     elif not demo.partial:
         notes.append("processing not recorded")
     if demo.recovered:
