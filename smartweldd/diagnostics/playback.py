@@ -135,7 +135,9 @@ async def play_async(demo: DemoLog, cfg: Config, *, rate: float = 1.0, listen: S
     published = 0
     async with ZenohApi(zcfg, cell, player.handle) as api:
         if wait_hmi_s > 0:
-            seen = await _wait_for_subscriber(api, wait_hmi_s)
+            seen = await api.wait_for_subscriber("status", wait_hmi_s)
+            if seen:
+                await asyncio.sleep(0.05)  # the match is known here; let the route settle on the far side too
             log.info("replay_hmi", subscribed=seen, waited_max_s=wait_hmi_s)
         log.info("replay_publish", demo=demo.demo_id, cell_id=cell, rate=rate, samples=len(t_s),
                  steps=len(steps))
@@ -170,26 +172,6 @@ async def play_async(demo: DemoLog, cfg: Config, *, rate: float = 1.0, listen: S
             player.published_movelist = True
         await asyncio.sleep(max(0.0, hold_s))
     return published
-
-
-async def _wait_for_subscriber(api: ZenohApi, timeout_s: float) -> bool:
-    """True once the status publisher has a matching subscriber, False after ``timeout_s``.
-
-    Uses zenoh's public ``Publisher.matching_status`` on the API's status publisher (``ZenohApi`` does not
-    expose a waiter of its own; reading its publisher table is the one reach into it).
-    """
-    pub = getattr(api, "_pubs", {}).get("status")
-    if pub is None:
-        await asyncio.sleep(min(timeout_s, 0.5))
-        return False
-    deadline = time.monotonic() + timeout_s
-    while time.monotonic() < deadline:
-        if pub.matching_status.matching:
-            # the subscriber is known; give its routing entry one tick to settle on both sides
-            await asyncio.sleep(0.05)
-            return True
-        await asyncio.sleep(0.02)
-    return False
 
 
 def play(demo: DemoLog, cfg: Config, **kwargs: Any) -> int:
