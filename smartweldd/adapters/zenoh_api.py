@@ -328,7 +328,9 @@ class ZenohApi:
 
         listener = pub.declare_matching_listener(zenoh.handlers.Callback(on_status, indirect=False))
         try:
-            if pub.matching_status.matching:  # checked after declaring, so a match in between is not lost
+            # checked after declaring, so a match in between is not lost (the 1.10 stub says bool; at run
+            # time it is a MatchingStatus)
+            if bool(getattr(pub.matching_status, "matching", pub.matching_status)):
                 return True
             async with asyncio.timeout(timeout_s):
                 await matched.wait()

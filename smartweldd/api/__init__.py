@@ -8,6 +8,7 @@ from smartweldd.api.keys import DEFAULT_PREFIX, TOPICS, CellKeys, cell_id_of, ch
 from smartweldd.api.models import (
     CELL_STATES,
     COMMANDS,
+    ERROR_CODES,
     PAYLOADS,
     AbortRequest,
     ApiModel,
@@ -36,9 +37,10 @@ from smartweldd.api.models import (
 )
 
 __all__ = [
-    "CELL_STATES", "COMMANDS", "DEFAULT_PREFIX", "PAYLOADS", "TOPICS", "AbortRequest", "ApiModel", "CellKeys",
-    "CellState", "Command", "CommandRequest", "DiscardRequest", "ErrorInfo", "ErrorReply", "ExecuteRequest",
-    "GetMovelistRequest", "GetStatusRequest", "HomeRequest", "LivePath", "MoveListMsg", "PathPoint",
-    "Progress", "Reply", "ReprocessRequest", "SetPatternRequest", "Status", "Workpiece", "cell_id_of",
-    "check_cell_id", "check_prefix", "error_reply", "parse_command", "parse_reply",
+    "CELL_STATES", "COMMANDS", "DEFAULT_PREFIX", "ERROR_CODES", "PAYLOADS", "TOPICS", "AbortRequest",
+    "ApiModel", "CellKeys", "CellState", "Command", "CommandRequest", "DiscardRequest", "ErrorInfo",
+    "ErrorReply", "ExecuteRequest", "GetMovelistRequest", "GetStatusRequest", "HomeRequest", "LivePath",
+    "MoveListMsg", "PathPoint", "Progress", "Reply", "ReprocessRequest", "SetPatternRequest", "Status",
+    "Workpiece", "cell_id_of", "check_cell_id", "check_prefix", "error_reply", "parse_command",
+    "parse_reply",
 ]

@@ -91,9 +91,9 @@ class ErrorInfo(ApiModel):
 
     code: ErrorCode = Field(description="machine-readable kind of failure, see the error code table")
     reason: str = Field(description="one sentence a person can act on")
-    field: str | None = Field(None, description="invalid_request: the offending field, dotted "
+    field: str | None = Field(default=None, description="invalid_request: the offending field, dotted "
                               "(`workpieces.1.x_mm`); null when the whole payload is wrong")
-    state: str | None = Field(None, description="rejected: the state the cell was (and still is) in")
+    state: str | None = Field(default=None, description="rejected: the state the cell was (and still is) in")
 
 
 # ------------------------------------------------------------------------------------------------ telemetry
@@ -113,7 +113,7 @@ class Progress(ApiModel):
     workpiece: int = Field(ge=1, description="the workpiece now welded, 1-based")
     workpieces: int = Field(ge=1, description="number of workpieces in the pattern")
     kind: Literal["MoveL", "MoveC", "MoveJ"] = Field(description="the ABB instruction of the current move")
-    role: Literal["approach", "weld", "depart"] = Field("weld", description="what the move is for")
+    role: Literal["approach", "weld", "depart"] = Field(default="weld", description="what the move is for")
 
     @model_validator(mode="after")
     def _in_range(self) -> Progress:
@@ -143,18 +143,20 @@ class Status(ApiModel):
         "progress": Progress.EXAMPLE, "last_error": None, "has_movelist": True}
 
     cell_id: str = Field(pattern=r"^[A-Za-z0-9_\-]+$", description="the cell, as in the key")
-    version: str = Field(__version__, description="smartweldd version of the daemon")
+    version: str = Field(default=__version__, description="smartweldd version of the daemon")
     state: CellState = Field(description="the cell state (docs/state-machine.md)")
     since: AwareDatetime = Field(description="wall-clock time (UTC) the cell entered `state`, for display")
-    age_s: float = Field(0.0, ge=0, allow_inf_nan=False, description="seconds spent in `state` at `stamp`, "
+    age_s: float = Field(default=0.0, ge=0, allow_inf_nan=False,
+                         description="seconds spent in `state` at `stamp`, "
                          "from the daemon's monotonic clock (immune to wall-clock steps)")
     stamp: AwareDatetime = Field(default_factory=utc_now, description="when this message was published (UTC)")
-    demo_id: str | None = Field(None, description="the demonstration the cell works on, else null")
+    demo_id: str | None = Field(default=None, description="the demonstration the cell works on, else null")
     controller_link: Literal["up", "down"] = Field(description="the link to the robot controller")
-    progress: Progress | None = Field(None, description="set while executing")
-    last_error: ErrorInfo | None = Field(None, description="the last failure (why the cell is in fault), "
+    progress: Progress | None = Field(default=None, description="set while executing")
+    last_error: ErrorInfo | None = Field(default=None,
+                                         description="the last failure (why the cell is in fault), "
                                          "kept until the next cycle starts")
-    has_movelist: bool = Field(False, description="a move list exists (`get_movelist` returns it)")
+    has_movelist: bool = Field(default=False, description="a move list exists (`get_movelist` returns it)")
 
 
 class PathPoint(ApiModel):
@@ -383,9 +385,10 @@ class Reply(ApiModel):
 
     ok: Literal[True] = True
     command: str = Field(description="the command answered")
-    message: str = Field("", description="what was done, for people")
-    status: Status | None = Field(None, description="the status after the command")
-    movelist: MoveListMsg | None = Field(None, description="get_movelist: the move list, or null if none")
+    message: str = Field(default="", description="what was done, for people")
+    status: Status | None = Field(default=None, description="the status after the command")
+    movelist: MoveListMsg | None = Field(default=None,
+                                         description="get_movelist: the move list, or null if none")
 
     def to_json_bytes(self) -> bytes:
         data = json.loads(self.model_dump_json(exclude={"movelist"}))

@@ -311,10 +311,17 @@ async def watch(client: ZenohClient, keys: AsyncIterator[str], out: TextIO, *, s
         show(apply_answer(state, answer))
 
     async def events() -> None:
+        last_status_line = None
         while True:
             ev = await client.events.get()
             apply_event(state, ev)
-            show(event_line(ev))
+            line = event_line(ev)
+            if ev.topic == "status":  # the heartbeat repeats the status every second: log changes only
+                if line == last_status_line:
+                    line = None
+                else:
+                    last_status_line = line
+            show(line)
 
     async def ticker() -> None:  # keeps "for N s" and staleness current on the screen
         while True:
