@@ -581,13 +581,18 @@ class ZenohClient:
                 got = await done
         except (zenoh.ZError, TimeoutError) as exc:
             raise ApiError(f"{key}: the query failed: {exc}") from exc
+        answers = []
         for _ok, data in got:
             try:
                 answer = json.loads(data)
             except (UnicodeDecodeError, json.JSONDecodeError):
                 continue  # Zenoh's own error replies ("Timeout") are not JSON
             if isinstance(answer, dict) and "ok" in answer:
-                return answer
+                answers.append(answer)
+        if len(answers) > 1:  # two daemons claim this cell id (ZenohApi refuses that at start-up)
+            log.warning("zenoh_several_answers", key=key, answers=len(answers))
+        if answers:
+            return answers[0]
         raise ApiError(f"no answer from {key} within {timeout} s: is the daemon of cell {keys.cell_id!r} "
                        f"running and reachable via {self.connect}?")
 
