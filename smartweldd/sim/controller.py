@@ -471,8 +471,10 @@ class SimController:
             delay = deadline - loop.time()
             if delay > 0:
                 await asyncio.sleep(delay)
-            elif -delay > 5 * self._period_s:
-                deadline = loop.time()  # far behind (a blocked loop): resume the rhythm, do not burst
+            elif -delay > 25 * self._period_s:
+                # more than 100 ms behind (a blocked loop): resume the rhythm rather than burst; shorter
+                # delays are caught up, so the mean rate stays the configured one
+                deadline = loop.time()
             self._tick(self._period_s * self.speed_factor)
 
     def _tick(self, dt_sim: float) -> None:
