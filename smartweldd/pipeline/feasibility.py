@@ -38,7 +38,8 @@ from smartweldd.pipeline.interpolate import (
 Array = NDArray[np.float64]
 #: for a MoveJ: maps the joints before the move to the IK seed (program building, before confdata exists)
 SeedFn = Callable[[Array], Array]
-_IK_BLOCK = 24
+#: points per batched IK call along a path; a branch hop within a block would show as a joint jump (flagged)
+_IK_BLOCK = 48
 
 
 @dataclass(frozen=True)

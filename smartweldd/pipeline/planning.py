@@ -43,8 +43,10 @@ from smartweldd.pipeline.program import (
     estimate_j6,
     home_joints,
     place,
+    program_steps,
     seam_moves,
     seam_variant,
+    step_points,
 )
 from smartweldd.pipeline.seam import Seam
 
@@ -94,11 +96,10 @@ def rate(seam: Seam, pose: WorkpiecePose, plan: WorkpiecePlan, cfg: Config, mode
 
     The approach J6 is the reference IK solution ``ref`` moved by the analytic J6 ~ const - heading + J1.
     """
-    built = place(seam_moves(seam_variant(seam, plan), cfg, 1), pose, seam.origin_mm)
-    rel = estimate_j6(built, 0.0)
-    p = built.moves[0].target.pos_mm
-    dj1 = (math.degrees(math.atan2(p[1], p[0])) - ref[1] + 180.0) % 360.0 - 180.0
-    j6 = ref[0] + dj1 - (math.degrees(built.heading_rad[0]) - ref[2])
+    pos, hs = step_points(program_steps(seam_variant(seam, plan), cfg), pose, seam.origin_mm)
+    rel = estimate_j6(pos, hs, 0.0)
+    dj1 = (math.degrees(math.atan2(pos[0, 1], pos[0, 0])) - ref[1] + 180.0) % 360.0 - 180.0
+    j6 = ref[0] + dj1 - (math.degrees(hs[0]) - ref[2])
     return best_j6_branch(rel, j6, model)[1]
 
 

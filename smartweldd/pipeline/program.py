@@ -94,32 +94,31 @@ class _Built:
     via_heading_rad: dict[int, float]
 
 
-def seam_moves(seam: Seam, cfg: Config, workpiece: int) -> _Built:
-    """Approach, weld and depart moves of one seam, in its own placement (confdata not yet set)."""
+@dataclass(frozen=True)
+class _Step:
+    """One move before it becomes a Move: position (mm) and unwrapped heading (rad), via for MoveC."""
+
+    kind: str
+    role: str
+    pos: Array
+    heading: float
+    via: tuple[Array, float] | None = None
+    extras: dict[str, object] | None = None
+
+
+def program_steps(seam: Seam, cfg: Config) -> list[_Step]:
+    """Approach, weld and depart steps of one seam, in its own placement (no quaternions yet: cheap)."""
     pc = cfg.pipeline
     up = np.array([0.0, 0.0, pc.approach_offset_mm])
     segs = seam.segments
-    moves: list[Move] = []
-    heads: list[float] = []
-    vias: dict[int, float] = {}
-
-    def add(kind: str, role: str, p: Sequence[float] | Array, h: float,
-            via: tuple[Array, float] | None = None, **extras: object) -> None:
-        v = None
-        if via is not None:
-            v = _rt(via[0], via[1])
-            vias[len(moves)] = via[1]
-        moves.append(Move(kind, role, workpiece, _rt(p, h), v, dict(extras)))  # type: ignore[arg-type]
-        heads.append(h)
-
-    first = np.asarray(segs[0].start_mm)
+    first = np.asarray(segs[0].start_mm, dtype=float)
     h0 = segs[0].heading_start_rad
-    add("MoveJ", "approach", first + up, h0)
-    add("MoveL", "approach", first, h0)
+    steps = [_Step("MoveJ", "approach", first + up, h0), _Step("MoveL", "approach", first, h0)]
     max_sweep = math.radians(pc.max_arc_sweep_deg)
     for i, s in enumerate(segs):
         if s.kind == "line":
-            add("MoveL", "weld", s.end_mm, s.heading_end_rad, segment=i)
+            steps.append(_Step("MoveL", "weld", np.asarray(s.end_mm, dtype=float), s.heading_end_rad,
+                               extras={"segment": i}))
         else:
             assert s.sweep_rad is not None
             n = max(1, math.ceil(abs(s.sweep_rad) / max_sweep - 1e-9))
@@ -127,12 +126,38 @@ def seam_moves(seam: Seam, cfg: Config, workpiece: int) -> _Built:
             pts = s.point_at(f)
             hs = s.heading_at(f)
             for j in range(n):
-                add("MoveC", "weld", pts[n + j], float(hs[n + j]), via=(pts[j], float(hs[j])), segment=i)
+                steps.append(_Step("MoveC", "weld", pts[n + j], float(hs[n + j]), via=(pts[j], float(hs[j])),
+                                   extras={"segment": i}))
         if i < len(segs) - 1 and seam.corner_after[i]:
             # the operator's re-orientation: the corner itself, with the next segment's heading
-            add("MoveJ", "weld", s.end_mm, segs[i + 1].heading_start_rad, corner=True, segment=i)
-    last = np.asarray(segs[-1].end_mm)
-    add("MoveL", "depart", last + up, segs[-1].heading_end_rad)
+            steps.append(_Step("MoveJ", "weld", np.asarray(s.end_mm, dtype=float),
+                               segs[i + 1].heading_start_rad, extras={"corner": True, "segment": i}))
+    last = np.asarray(segs[-1].end_mm, dtype=float)
+    steps.append(_Step("MoveL", "depart", last + up, segs[-1].heading_end_rad))
+    return steps
+
+
+def step_points(steps: Sequence[_Step], pose: WorkpiecePose,
+                origin_mm: tuple[float, float, float]) -> tuple[Array, Array]:
+    """Placed positions (K, 3) and headings (K,) of every target, then every via point (for J6 estimates)."""
+    pos = [st.pos for st in steps] + [st.via[0] for st in steps if st.via is not None]
+    hs = [st.heading for st in steps] + [st.via[1] for st in steps if st.via is not None]
+    return pose.transform_points(np.asarray(pos), origin_mm), np.asarray(hs) + math.radians(pose.rz_deg)
+
+
+def seam_moves(seam: Seam, cfg: Config, workpiece: int) -> _Built:
+    """Approach, weld and depart moves of one seam, in its own placement (confdata not yet set)."""
+    moves: list[Move] = []
+    heads: list[float] = []
+    vias: dict[int, float] = {}
+    for st in program_steps(seam, cfg):
+        v = None
+        if st.via is not None:
+            v = _rt(st.via[0], st.via[1])
+            vias[len(moves)] = st.via[1]
+        moves.append(Move(st.kind, st.role, workpiece, _rt(st.pos, st.heading), v,  # type: ignore[arg-type]
+                          dict(st.extras or {})))
+        heads.append(st.heading)
     return _Built(moves, heads, vias)
 
 
@@ -147,20 +172,26 @@ def _wrap180(a: Array) -> Array:
     return (np.asarray(a) + 180.0) % 360.0 - 180.0
 
 
-def estimate_j6(built: _Built, j6_approach_deg: float) -> Array:
-    """J6 (deg) estimated at every target and via point from the headings alone, given J6 at the approach.
+def estimate_j6(pos_mm: Array, heading_rad: Array, j6_approach_deg: float) -> Array:
+    """J6 (deg) estimated at every point from the headings alone, given J6 at point 0 (the approach).
 
     For a vertical torch, turning the tool about base z is a J6 turn the other way plus what J1 turns:
-    J6 ~ const - heading + J1, with J1 ~ atan2(y, x) of the TCP. Verified against IK on the bench demos to
-    about +-15 deg (the wrist offsets make J1 not exactly the TCP azimuth), which the planner keeps as margin.
+    J6 ~ const - heading + J1, with J1 ~ atan2(y, x) of the TCP. Checked against the full simulation on the
+    bench demos to a few degrees (the wrist offsets make J1 not exactly the TCP azimuth); the planner keeps
+    ``plan_j6_margin_deg`` of margin for that before it simulates.
     """
-    pts = [m.target.pos_mm for m in built.moves] + [built.moves[k].via.pos_mm  # type: ignore[union-attr]
-                                                   for k in built.via_heading_rad]
-    hs = np.degrees(np.array(built.heading_rad + list(built.via_heading_rad.values())))
-    p = np.asarray(pts)
+    p = np.asarray(pos_mm, dtype=float)
+    hs = np.degrees(np.asarray(heading_rad, dtype=float))
     j1 = np.degrees(np.arctan2(p[:, 1], p[:, 0]))
     j1 = j1[0] + _wrap180(j1 - j1[0])
     return j6_approach_deg - (hs - hs[0]) + (j1 - j1[0])
+
+
+def _built_points(built: _Built) -> tuple[Array, Array]:
+    pos = [m.target.pos_mm for m in built.moves] + [built.moves[k].via.pos_mm  # type: ignore[union-attr]
+                                                   for k in built.via_heading_rad]
+    hs = built.heading_rad + list(built.via_heading_rad.values())
+    return np.asarray(pos), np.asarray(hs)
 
 
 def approach_solution(built: _Built, seed_deg: Array, model: RobotModel) -> tuple[Array, bool]:
@@ -254,7 +285,7 @@ def build_workpiece(seam: Seam, pose: WorkpiecePose, workpiece: int, plan: Workp
     workpieces runs in joint space between in-range ends, so the workpieces do not interact)."""
     built = place(seam_moves(seam_variant(seam, plan), cfg, workpiece), pose, seam.origin_mm)
     q_app, _ok = approach_solution(built, demo_seed(seam, built), model)
-    rel = estimate_j6(built, 0.0)
+    rel = estimate_j6(*_built_points(built), 0.0)
     if plan.j6_approach_deg is None:
         j6, _margin = best_j6_branch(rel, float(q_app[5]), model)
     else:
