@@ -21,6 +21,8 @@ from smartweldd.config import Config
 from smartweldd.diagnostics.compare import diff_movelists
 from smartweldd.diagnostics.demofile import record_demo
 from smartweldd.movelist import Move, MoveList, RobTarget
+from smartweldd.pipeline.pattern import Pattern
+from smartweldd.pipeline.recording import validate_recording
 
 DOWN = (0.0, 1.0, 0.0, 0.0)  # tool z along base -z
 
@@ -276,3 +278,18 @@ async def test_publish_refuses_commands_and_answers_status(demos: dict[str, Path
     assert "replay" in execute["error"]["reason"]
     assert status["ok"] is True and status["status"]["state"] == "ready"
     assert movelist["ok"] is True and len(movelist["movelist"]["movelist"]["moves"]) > 0
+
+
+def test_replay_when_processing_fails(demos: dict[str, Path], tmp_path: Path,
+                                      capsys: pytest.CaptureFixture[str]) -> None:
+    # a recorded move list that the new parameters cannot reproduce at all: that differs (exit 1)
+    assert main(["replay", str(demos["c004_polygon"]), "--param", "dwell_speed_mm_s=1000"]) == 1
+    assert "reprocessing now fails (ProcessingError)" in capsys.readouterr().out
+    # a demonstration whose processing failed at the time (the torch never moved) fails the same way: exit 0
+    t = np.arange(0.0, 3.0, 0.01)
+    q = np.tile([-18.96, 18.16, 47.85, -12.46, 25.27, -124.95], (len(t), 1))
+    rec = validate_recording(t, q, source="still")
+    still = record_demo(tmp_path, "still", rec, Pattern.single(), Config())
+    assert read_demo(still).movelist is None
+    assert main(["replay", str(still)]) == 0
+    assert "fails as it did at the time" in capsys.readouterr().out
