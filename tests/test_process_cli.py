@@ -130,3 +130,22 @@ def test_all_seven_public_cases_are_processed(tmp_path: Path, capsys) -> None:  
         assert rc == 0, f"{case.name}: {err}"
         ml = MoveList.load(out)
         assert check_program(ml, Config()).ok, case.name
+
+
+def test_mcap_recording_written_by_the_daemon_logger_is_processed(tmp_path: Path, capsys) -> None:  # type: ignore[no-untyped-def]
+    from smartweldd.adapters.mcap_log import DemoWriter
+    from smartweldd.adapters.recording_io import load_csv
+
+    case = BENCH / "c004_polygon"
+    rec = load_csv(case / "demo.csv")
+    w = DemoWriter(tmp_path, "demo1")
+    for t, q in zip(rec.t_s, rec.q_deg, strict=True):
+        w.add_joints(float(t - rec.t_s[0]), q.tolist())
+    path = w.finish()
+    out_mcap, out_csv = tmp_path / "from_mcap.json", tmp_path / "from_csv.json"
+    assert main(["process", str(path), "-o", str(out_mcap)]) == 0
+    assert main(["process", str(case / "demo.csv"), "-o", str(out_csv)]) == 0
+    capsys.readouterr()
+    a, b = MoveList.load(out_mcap), MoveList.load(out_csv)
+    assert [m.kind for m in a.moves] == [m.kind for m in b.moves]
+    assert a.speed_mm_s == pytest.approx(b.speed_mm_s, rel=1e-6)
