@@ -63,6 +63,7 @@ from smartweldd.errors import ConfigError, LinkError, SmartweldError, StateError
 from smartweldd.kinematics import fk_pose
 from smartweldd.movelist import MoveList
 from smartweldd.pipeline.pattern import Pattern
+from smartweldd.pipeline.process import ProcessInfeasibleError, process
 from smartweldd.pipeline.recording import validate_recording
 from smartweldd.protocol.constants import Button, Colour, ExecStatus
 from smartweldd.protocol.messages import ButtonEdge, ControllerError, Joints
@@ -472,8 +473,6 @@ class Daemon:
         self._spawn(self._process(self._proc_job, params), f"process-{self._proc_job}")
 
     async def _process(self, job: int, params: dict[str, Any]) -> None:
-        from smartweldd.pipeline.process import ProcessInfeasibleError, process
-
         t, q = self._rec_t, self._rec_q
         demo_id = self._demo_id
         writer = self._writer

@@ -1,0 +1,182 @@
+"""``make run``: one full weld cycle on the simulated cell, end to end, in one process.
+
+``python -m smartweldd.commands.demo_cycle --config config/sim.toml`` starts the simulated controller
+(:class:`smartweldd.sim.controller.SimController`, real TCP on 127.0.0.1) and the daemon
+(:class:`smartweldd.daemon.Daemon`, Zenoh router on loopback), then watches the cell as an HMI would,
+through a Zenoh client: the scripted operator turns lead-through on, records a demonstration of the sample
+seam (``sim.family``), stops, turns lead-through off; the daemon processes it, homes, auto-confirms (the sim
+config only), executes on every workpiece of ``daemon.pattern_file`` and homes again. It prints each state,
+the move list, the progress per workpiece and where the MCAP file and its plots are, and exits 0 (1 on a
+fault or a timeout, 2 on bad config).
+
+Both servers use free ports chosen at start (the ports in the config are for a separately started daemon), so
+a second run or a test running alongside cannot collide with it.
+"""
+
+from __future__ import annotations
+
+import argparse
+import asyncio
+import logging
+import socket
+import sys
+import time
+from collections import Counter
+
+from smartweldd.adapters.logging import configure_logging
+from smartweldd.adapters.recording_io import load_recording
+from smartweldd.adapters.zenoh_api import ZenohClient
+from smartweldd.api.models import MoveListMsg, Progress, Status
+from smartweldd.config import Config, load_config
+from smartweldd.daemon import Daemon
+from smartweldd.errors import SmartweldError
+from smartweldd.sim.controller import SimController
+from smartweldd.sim.demo import demo_for_scenario
+from smartweldd.sim.scenario import Scenario
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("--config", default="config/sim.toml", metavar="FILE", help="the sim config")
+    parser.add_argument("--data-dir", metavar="DIR", help="where the MCAP goes (default: daemon.data_dir)")
+    parser.add_argument("--timeout", type=float, default=110.0, metavar="S", help="give up after S seconds")
+    parser.add_argument("--verbose", action="store_true", help="show the daemon's log lines")
+
+
+def free_port() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return int(s.getsockname()[1])
+
+
+def scenario_for(cfg: Config) -> Scenario:
+    """The scripted operator's demonstration: ``sim.recording`` if set, else a synthetic ``sim.family``."""
+    rec = (load_recording(cfg.sim.recording) if cfg.sim.recording
+           else demo_for_scenario(cfg.sim.family, cfg.sim.seed, rate_hz=250.0))
+    return Scenario(rec)
+
+
+def cell_config(cfg: Config, sim: SimController, zenoh_port: int, data_dir: str | None) -> Config:
+    """The daemon's config: the file's, pointed at this simulator and a free loopback Zenoh port."""
+    daemon = cfg.daemon if data_dir is None else cfg.daemon.model_copy(update={"data_dir": data_dir})
+    return cfg.model_copy(update={
+        "link": sim.link_config(),
+        "zenoh": cfg.zenoh.model_copy(update={"listen": [f"tcp/127.0.0.1:{zenoh_port}"], "connect": []}),
+        "daemon": daemon})
+
+
+TOPICS = ("status", "movelist", "progress")
+
+
+class CycleReport:
+    """What the HMI side saw, in order."""
+
+    def __init__(self) -> None:
+        self.states: list[str] = []
+        self.movelist: MoveListMsg | None = None
+        self.workpieces_started: list[int] = []
+        self.fault: str | None = None
+        self.t0 = time.monotonic()
+
+    def say(self, text: str) -> None:
+        print(f"[{time.monotonic() - self.t0:6.2f} s] {text}", flush=True)
+
+    def on_status(self, st: Status) -> None:
+        if self.states and self.states[-1] == st.state:
+            return
+        self.states.append(st.state)
+        extra = f" ({st.last_error.reason})" if st.state == "fault" and st.last_error else ""
+        self.say(f"state {st.state}{extra}")
+        if st.state == "fault":
+            self.fault = st.last_error.reason if st.last_error else "fault"
+
+    def on_movelist(self, msg: MoveListMsg) -> None:
+        self.movelist = msg
+        ml = msg.to_movelist()
+        kinds = ", ".join(f"{n} {k}" for k, n in sorted(Counter(m.kind for m in ml.moves).items()))
+        self.say(f"move list: {len(ml.moves)} moves ({kinds}), {ml.speed_mm_s:.1f} mm/s, "
+                 f"{len(ml.workpieces)} workpieces, direction {ml.direction}")
+
+    def on_progress(self, p: Progress) -> None:
+        if not self.workpieces_started or self.workpieces_started[-1] != p.workpiece:
+            self.workpieces_started.append(p.workpiece)
+            self.say(f"executing workpiece {p.workpiece} of {p.workpieces} (move {p.move} of {p.moves})")
+
+    @property
+    def complete(self) -> bool:
+        """Executed, then homed, then back at rest (ready for the next batch, or idle)."""
+        s = self.states
+        if "executing" not in s:
+            return False
+        after = s[len(s) - 1 - s[::-1].index("executing"):]
+        return "homing" in after and after[-1] in ("ready", "idle")
+
+
+async def run_cycle(cfg: Config, *, data_dir: str | None = None,
+                    timeout_s: float = 110.0) -> tuple[int, Daemon]:
+    report = CycleReport()
+    async with SimController(cfg, scenario_for(cfg), ports=(0, 0)) as sim:
+        daemon = Daemon(cell_config(cfg, sim, free_port(), data_dir))
+        stop = asyncio.Event()
+        task = asyncio.create_task(daemon.run(stop.wait), name="daemon")
+        code = 1
+        try:
+            await daemon.started()
+            endpoint = daemon.cfg.zenoh.listen[0]
+            report.say(f"sim controller on 127.0.0.1:{sim.ports[0]}/{sim.ports[1]}, daemon {daemon.cell_id} "
+                       f"on {endpoint}, speed x{sim.speed_factor:g}")
+            async with ZenohClient([endpoint], prefix=cfg.zenoh.prefix, cell_id=daemon.cell_id) as hmi:
+                async with asyncio.timeout(timeout_s):
+                    while not report.complete and report.fault is None:
+                        ev = await hmi.next_event(topics=TOPICS, timeout_s=timeout_s)
+                        if task.done():
+                            break
+                        if isinstance(ev.payload, Status):
+                            report.on_status(ev.payload)
+                        elif isinstance(ev.payload, MoveListMsg):
+                            report.on_movelist(ev.payload)
+                        elif isinstance(ev.payload, Progress):
+                            report.on_progress(ev.payload)
+            code = 0 if report.complete else 1
+        except TimeoutError:
+            report.say(f"timed out after {timeout_s:.0f} s in state {report.states[-1:] or ['?']}")
+        finally:
+            stop.set()
+            await asyncio.wait_for(task, timeout=daemon.cfg.daemon.shutdown_timeout_s + 5)
+    m = daemon.metrics
+    if m.demos:
+        mcap = m.demos[0]
+        report.say(f"MCAP file: {mcap.resolve()}")
+        pngs = sorted(mcap.parent.glob(f"{mcap.name[:-len('.mcap')]}*.png"))
+        if pngs:
+            report.say(f"plots: {', '.join(p.name for p in pngs)}")
+    if m.stop_to_movelist_s is not None:
+        report.say(f"stop-recording press -> move list published: {m.stop_to_movelist_s * 1000:.0f} ms "
+                   f"({m.samples_recorded} samples)")
+    if code == 0:
+        report.say(f"cycle complete: {' -> '.join(report.states)}; "
+                   f"{len(report.workpieces_started)} workpieces executed")
+    elif report.fault:
+        report.say(f"cycle failed: {report.fault}")
+    return code, daemon
+
+
+def run(args: argparse.Namespace) -> int:
+    cfg = load_config(args.config)
+    configure_logging("console", level=logging.INFO if args.verbose else logging.WARNING)
+    code, _ = asyncio.run(run_cycle(cfg, data_dir=args.data_dir, timeout_s=args.timeout))
+    return code
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(prog="smartweldd-demo-cycle", description=__doc__.splitlines()[0])
+    add_arguments(parser)
+    args = parser.parse_args(argv)
+    try:
+        return run(args)
+    except SmartweldError as exc:
+        print(f"demo cycle: error: {exc}", file=sys.stderr)
+        return exc.exit_code
+
+
+if __name__ == "__main__":
+    sys.exit(main())
