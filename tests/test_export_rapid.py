@@ -117,6 +117,18 @@ def test_speeds_and_zones() -> None:
     assert zones[:8] == ["fine", "fine", "z1", "z1", "fine", "fine", "fine", "fine"]
 
 
+def test_per_move_speed_gets_its_own_speeddata() -> None:
+    ml = two_workpieces()
+    moves = list(ml.moves)
+    m = moves[2]
+    moves[2] = Move(m.kind, m.role, m.workpiece, m.target, m.via, {"speed_mm_s": 5.5})
+    text = export_module(MoveList(ml.speed_mm_s, ml.direction, ml.home_joints_deg, tuple(moves)))
+    assert "CONST speeddata vWeld2 := [5.5,500,5000,1000];" in text
+    speeds = [mv[3] for mv in main_moves(text)]
+    assert speeds[2] == "vWeld2" and speeds[3] == "vWeld"
+    assert_rapid_ok(text)
+
+
 def test_rapid_name() -> None:
     assert rapid_name("WELD") == "WELD"
     assert rapid_name("1st-weld program") == "M_1st_weld_program"

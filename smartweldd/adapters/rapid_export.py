@@ -100,6 +100,17 @@ def zone_names(moves: Sequence[Move]) -> list[str]:
     return zones
 
 
+def weld_speeds(ml: MoveList) -> dict[float, str]:
+    """speeddata names for the weld speeds: ``vWeld`` for the list's speed, ``vWeld2``... for moves that carry
+    their own ``speed_mm_s`` in their extras (the codec uploads that per-move speed too)."""
+    names = {float(ml.speed_mm_s): "vWeld"}
+    for m in ml.moves:
+        v = float(m.extras.get("speed_mm_s", ml.speed_mm_s))
+        if m.role == "weld" and v not in names:
+            names[v] = f"vWeld{len(names) + 1}"
+    return names
+
+
 def target_names(moves: Sequence[Move]) -> list[tuple[str, str | None]]:
     """RAPID names of each move's target and via: ``pW<workpiece>_<index>`` and the same with ``_via``.
 
@@ -123,6 +134,7 @@ def export_module(ml: MoveList, *, module_name: str = "SmartWeldProgram", travel
     moves = list(ml.moves)
     names = target_names(moves)
     zones = zone_names(moves)
+    speeds = weld_speeds(ml)
     kinds = {k: sum(1 for m in moves if m.kind == k) for k in ("MoveL", "MoveC", "MoveJ")}
 
     out: list[str] = [f"MODULE {module_name}"]
@@ -135,7 +147,8 @@ def export_module(ml: MoveList, *, module_name: str = "SmartWeldProgram", travel
     out.append("  ! Positions are mm in the robot base frame (wobj0), quaternions w-first; zones are fine at")
     out.append("  ! segment ends and z1 inside a segment. Names pW<workpiece>_<move index> (0-based).")
     out.append(f"  PERS tooldata tWeldTorch := {tool.rapid_value()};")
-    out.append(f"  CONST speeddata vWeld := {speeddata_value(ml.speed_mm_s)};")
+    for v, vname in speeds.items():
+        out.append(f"  CONST speeddata {vname} := {speeddata_value(v)};")
     out.append(f"  CONST speeddata vTravel := {speeddata_value(travel_speed_mm_s)};")
     out.append(f"  CONST jointtarget jHome := {jointtarget_value(ml.home_joints_deg)};")
     for (tname, vname), m in zip(names, moves, strict=True):
@@ -156,7 +169,7 @@ def export_module(ml: MoveList, *, module_name: str = "SmartWeldProgram", travel
         if m.workpiece != workpiece:
             out.append(f"    ! workpiece {m.workpiece}")
             workpiece = m.workpiece
-        speed = "vWeld" if m.role == "weld" else "vTravel"
+        speed = speeds[float(m.extras.get("speed_mm_s", ml.speed_mm_s))] if m.role == "weld" else "vTravel"
         comment = f" ! {i} {m.role}"
         if m.kind == "MoveC":
             out.append(f"    MoveC {vname}, {tname}, {speed}, {zone}, tWeldTorch\\WObj:=wobj0;{comment}")
