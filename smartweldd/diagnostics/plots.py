@@ -169,8 +169,17 @@ def _draw_moves(ax: Any, paths: list[MovePath], title: str, *, label_workpieces:
         label = p.kind if p.kind not in seen else None
         seen.add(p.kind)
         if p.kind == "MoveJ":
-            ax.plot(xy[:, 0], xy[:, 1], color=COLORS["MoveJ"], lw=1.0, ls="--", label=label)
-            ax.plot(xy[-1, 0], xy[-1, 1], color=COLORS["MoveJ"], marker="o", ms=6, ls="none", zorder=4)
+            if p.index == 0:
+                # the first MoveJ comes from home, far away: added as a bare artist it does not count for
+                # the autoscaling, so the seam fills the picture and the dashed line leaving the frame
+                # still says where it comes from
+                from matplotlib.lines import Line2D
+
+                ax.add_artist(Line2D(xy[:, 0], xy[:, 1], color=COLORS["MoveJ"], lw=1.0, ls="--"))
+            else:
+                ax.plot(xy[:, 0], xy[:, 1], color=COLORS["MoveJ"], lw=1.0, ls="--")
+            ax.plot(xy[-1, 0], xy[-1, 1], color=COLORS["MoveJ"], marker="o", ms=6, ls="none", zorder=4,
+                    label=label)
         else:
             lw = 2.2 if p.role == "weld" else 1.0
             ax.plot(xy[:, 0], xy[:, 1], color=COLORS[p.kind], lw=lw, label=label)
