@@ -55,7 +55,15 @@ SIGMA_FLOOR_MM = 0.05
 MIN_PIECE_PTS = 8
 #: evidence (noise units) above which a junction touching an arc is a kink rather than a tangency
 TANGENCY_MAX_COST = 8.0
-PASS1_PENALTY_BOOST = 8.0
+#: an arc bending less than this over its length, or this large, is a line
+MIN_ARC_SWEEP_DEG = 12.0
+MAX_ARC_RADIUS_MM = 2000.0
+#: weights (as a number of path points) of the anchors in the joint fit: the first TCP sample, which the
+#: operator places on the first weld point before pressing record (bench-public README; 0.02-0.12 mm there),
+#: and the mean TCP of a corner dwell, where the operator holds the torch on the corner
+START_ANCHOR_WEIGHT = 100.0
+DWELL_ANCHOR_WEIGHT = 20.0
+PASS1_PENALTY_BOOST = 3.0
 
 
 @dataclass
@@ -94,8 +102,12 @@ def _sample_indices(pc: _Piece, st: list[_Stretch]) -> Array:
 def _fit(pc: _Piece, st: list[_Stretch]) -> None:
     P = _points(pc, st, trim=True)
     prim = fit_primitive(pc.kind, P)
-    if isinstance(prim, Circle2) and not (np.isfinite(prim.radius) and prim.radius > 0):
-        pc.kind, prim = "line", fit_primitive("line", P)
+    if isinstance(prim, Circle2):
+        # the DP judged arcs by Kasa's radius; the unbiased one may show a barely bent line: call it a line
+        length = float(np.sum(np.hypot(*np.diff(P, axis=0).T)))
+        if not (np.isfinite(prim.radius) and prim.radius > 0) or \
+                np.degrees(length / prim.radius) < MIN_ARC_SWEEP_DEG or prim.radius > MAX_ARC_RADIUS_MM:
+            pc.kind, prim = "line", fit_primitive("line", P)
     pc.prim = prim
     pc.rms = float(np.sqrt(np.mean(prim.distance(P) ** 2)))
 
@@ -252,7 +264,7 @@ def extract_seam(rec: Recording, cfg: PipelineConfig, model: RobotModel) -> Seam
 
     first_moving = int(np.flatnonzero(moving)[0])
     last_moving = int(np.flatnonzero(moving)[-1])
-    start_xy = pf[first_moving, :2]
+    start_xy = pos[0, :2]  # the operator put the torch on the first weld point, then pressed record
     end_xy = pf[last_moving, :2]
     closed = bool(np.hypot(*(start_xy - end_xy)) <= cfg.closed_tol_mm) and len(pieces) >= 2
 
@@ -318,13 +330,33 @@ def extract_seam(rec: Recording, cfg: PipelineConfig, model: RobotModel) -> Seam
         if "arc" in (a.kind, b.kind) and abs(np.degrees(turns[k])) < cfg.corner_min_deg and \
                 _tangency_plausible(a, b, stretches, sigma):
             tangencies.append(Tangency(block[k - 1], block[k % n]))
+    # anchors: (block, point, weight)
+    anchors: list[tuple[int, Array, float]] = [(block[0], pos[0, :2], START_ANCHOR_WEIGHT)]
+    if closed and not tied:
+        anchors.append((block[n - 1], pos[0, :2], START_ANCHOR_WEIGHT))
+    if not closed and last_moving + 1 < len(t):
+        anchors.append((block[n - 1], pos[last_moving + 1:, :2].mean(axis=0), DWELL_ANCHOR_WEIGHT))
+    for k in range(1, n):
+        if dwell_before[k] and is_corner[k]:
+            i_end = stretches[pieces[k - 1].chunks[-1][0]].sample_range[1]
+            i_beg = stretches[pieces[k].chunks[0][0]].sample_range[0]
+            if i_beg > i_end:
+                dm = pos[i_end:i_beg, :2].mean(axis=0)
+                anchors += [(block[k - 1], dm, DWELL_ANCHOR_WEIGHT), (block[k], dm, DWELL_ANCHOR_WEIGHT)]
     for it in range(2):
         pts: list[list[Array]] = [[] for _ in range(n)]
+        wts: list[list[Array]] = [[] for _ in range(n)]
         for k, pc in enumerate(pieces):
-            pts[block[k]].append(_points(pc, stretches, trim=True))
+            P = _points(pc, stretches, trim=True)
+            pts[block[k]].append(P)
+            wts[block[k]].append(np.ones(len(P)))
+        for bi, pt, w in anchors:
+            pts[bi].append(pt[None])
+            wts[bi].append(np.array([np.sqrt(w)]))
         nb = max(block) + 1
         prims = [pieces[block.index(i)].prim for i in range(nb)]
-        refined = refine_jointly([np.vstack(pts[i]) for i in range(nb)], prims, tangencies)  # type: ignore[arg-type]
+        refined = refine_jointly([np.vstack(pts[i]) for i in range(nb)], prims, tangencies,  # type: ignore[arg-type]
+                                 point_weights=[np.concatenate(wts[i]) for i in range(nb)])
         for k, pc in enumerate(pieces):
             pc.prim = refined[block[k]]
         joints, _, turns = junctions(is_corner)

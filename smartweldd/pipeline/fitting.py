@@ -181,15 +181,20 @@ def junction_point(a: Primitive, b: Primitive, near: Array, *, max_shift_mm: flo
     """Where segment a (fitted primitive) hands over to b, nearest the data junction ``near``.
 
     The intersection of the primitives when there is one within ``max_shift_mm`` of the data (corners, kinks,
-    crossing primitives); otherwise (tangent or nearly tangent primitives that miss each other by a little) the
-    mid-point of the two projections of the closest approach.
+    crossing primitives); otherwise, for nearly tangent primitives that miss each other by a little, the
+    mid-point of their closest approach if that is near the data, else of the projections of ``near`` (along
+    a tangent the data locate the junction better than the geometry does).
     """
+    near = np.asarray(near, dtype=float)
     cands = _intersections(a, b)
     if cands:
         best = min(cands, key=lambda p: float(np.hypot(*(p - near))))
         if float(np.hypot(*(best - near))) <= max_shift_mm:
             return np.asarray(best)
-    return _closest_approach(a, b, np.asarray(near, dtype=float))
+    ca = _closest_approach(a, b, near)
+    if float(np.hypot(*(ca - near))) <= max_shift_mm:
+        return ca
+    return np.asarray(0.5 * (a.project(near) + b.project(near)))
 
 
 def _closest_approach(a: Primitive, b: Primitive, near: Array) -> Array:
@@ -229,15 +234,18 @@ class Tangency:
 
 
 def refine_jointly(points: list[Array], prims: list[Primitive], tangencies: list[Tangency],
-                   *, weight: float = 50.0) -> list[Primitive]:
+                   *, weight: float = 50.0, point_weights: list[Array] | None = None) -> list[Primitive]:
     """Fit all primitives at once: point-to-primitive distances plus tangency at the smooth junctions.
 
     Independent fits of a line and the arc it runs into leave a kink of several degrees at a shaky operator's
     tangent junction (bench-public c001: 21 deg); fitting them together with the tangency as a (heavily
     weighted) residual shares the evidence of both sides, which is how the noise floor of independent fits is
     beaten (issue 2). Lines are (theta, d) with normal n = (-sin, cos): n.p = d; circles (cx, cy, r). Corners
-    need no constraint: their position is the intersection of the refined primitives.
+    need no constraint: their position is the intersection of the refined primitives. ``point_weights``
+    (per point, multiplying the residual) let a few trusted anchor points count like many path points.
     """
+    if point_weights is None:
+        point_weights = [np.ones(len(P)) for P in points]
     nb = len(prims)
     offs = np.zeros(nb + 1, dtype=int)
     x0: list[float] = []
@@ -277,16 +285,18 @@ def refine_jointly(points: list[Array], prims: list[Primitive], tangencies: list
                 th, d = x[o], x[o + 1]
                 u = np.array([np.cos(th), np.sin(th)])
                 nrm = np.array([-u[1], u[0]])
-                r[row:row + k] = P @ nrm - d
-                J[row:row + k, o] = -(P @ u)
-                J[row:row + k, o + 1] = -1.0
+                w = point_weights[i]
+                r[row:row + k] = w * (P @ nrm - d)
+                J[row:row + k, o] = -w * (P @ u)
+                J[row:row + k, o + 1] = -w
             else:
                 dx, dy = P[:, 0] - x[o], P[:, 1] - x[o + 1]
                 dist = np.maximum(np.hypot(dx, dy), 1e-12)
-                r[row:row + k] = dist - x[o + 2]
-                J[row:row + k, o] = -dx / dist
-                J[row:row + k, o + 1] = -dy / dist
-                J[row:row + k, o + 2] = -1.0
+                w = point_weights[i]
+                r[row:row + k] = w * (dist - x[o + 2])
+                J[row:row + k, o] = -w * dx / dist
+                J[row:row + k, o + 1] = -w * dy / dist
+                J[row:row + k, o + 2] = -w
             row += k
         for tg, s in zip(tangencies, signs, strict=True):
             a, b = tg.a, tg.b
