@@ -140,7 +140,7 @@ def test_abort_is_accepted_in_every_state_and_context(state: State) -> None:
     for ctx in _all_contexts():
         m = CellMachine(state, ctx)
         actions = m.handle(AbortCmd())
-        moving = state in (S.EXECUTING, S.HOMING)
+        moving = state in (S.EXECUTING, S.HOMING, S.FAULT)  # in fault the robot may still be moving
         assert any(isinstance(a, Abort) for a in actions) == moving
         assert not any(isinstance(a, (Upload, Execute, Home, StartRecording)) for a in actions)
 
@@ -234,7 +234,7 @@ def test_controller_lost_while_recording_then_recover() -> None:
     assert not m.context.link_up
     with pytest.raises(StateError, match="link"):
         m.handle(HomeCmd())
-    m.handle(ControllerConnected())
+    assert m.handle(ControllerConnected())[0] == Abort()  # first make sure nothing still moves
     assert m.state is S.FAULT and m.context.link_up and m.context.fault_reason
     acts = m.handle(HomeCmd())
     assert m.state is S.HOMING and m.context.fault_reason is None and Home() in acts

@@ -28,10 +28,10 @@ Context flags besides the state:
 - ``home_pending``: lead-through was turned off during processing; home when processing finishes.
 - ``fault_reason``: why the cell is in ``fault`` (cleared on leaving it).
 
-Abort is accepted in every state: it stops motion where something moves (execution, homing), cancels a
-running recording, and is a safe no-op elsewhere. Execute is accepted only in ``ready``, with link up,
-lead-through off and an explicit confirmation (the daemon auto-confirms only when ``daemon.auto_confirm``
-is set: the sim config).
+Abort is accepted in every state: it stops motion where something moves or may move (execution, homing,
+fault), cancels a running recording, and is a safe no-op elsewhere. Execute is accepted only in
+``ready``, with link up, lead-through off and an explicit confirmation (the daemon auto-confirms only
+when ``daemon.auto_confirm`` is set: the sim config).
 """
 
 from __future__ import annotations
@@ -490,7 +490,9 @@ TABLE: Mapping[tuple[State, type[Event]], Rule] = MappingProxyType({
     (S.FAULT, UpButton): _FAULT_CLEAR,
     (S.FAULT, DownButton): _FAULT_CLEAR,
     (S.FAULT, ExecuteCmd): _FAULT_CLEAR,
-    (S.FAULT, AbortCmd): (_go(None),),
+    # after a fault nobody knows whether the controller still moves (a list keeps running when only the link
+    # dropped): abort is sent, never assumed, and reconnecting sends one before anything else
+    (S.FAULT, AbortCmd): (_go(None, Abort),),
     (S.FAULT, HomeCmd): (_no(_LINK, LINK_DOWN), _go(S.HOMING, LeadThroughOff, Home, fault_reason=None)),
     (S.FAULT, DiscardCmd): (
         _no(_LINK, LINK_DOWN),
@@ -506,7 +508,7 @@ TABLE: Mapping[tuple[State, type[Event]], Rule] = MappingProxyType({
     (S.FAULT, MotionError): _NOT_EXEC,
     (S.FAULT, HomingDone): _NOT_HOME,
     (S.FAULT, ControllerLost): (_no(_ALREADY_DOWN, LINK_DOWN), _go(None, link_up=False)),
-    (S.FAULT, ControllerConnected): (_no(_ALREADY_UP, LINK_UP), _go(None, link_up=True)),
+    (S.FAULT, ControllerConnected): (_no(_ALREADY_UP, LINK_UP), _go(None, Abort, link_up=True)),
 })
 
 _CONTEXT_KEYS = frozenset(f.name for f in fields(Context))
