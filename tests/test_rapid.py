@@ -230,9 +230,6 @@ def test_codes_used_where_handled(enum_name: str) -> None:
     skip = _NOT_FROM_RAPID.get(enum_name, set())
     missing = [m.name for m in getattr(C, enum_name)
                if m.name not in skip and not re.search(rf"\b{prefix}_{m.name}\b", code)]
-    if enum_name == "Role":
-        missing = [m for m in missing if m != "DAEMON" and m != "CONTROLLER"] + [
-            m for m in ("DAEMON", "CONTROLLER") if f"SW_ROLE_{m}" not in code]
     assert not missing, f"{enum_name} members not handled in RAPID: {missing}"
 
 
