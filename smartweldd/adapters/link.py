@@ -213,7 +213,8 @@ class ControllerLink:
                         tb: TracebackType | None) -> bool | None:
         self._connect_task.cancel()
         assert self._tg is not None
-        return await self._tg.__aexit__(exc_type, exc, tb)
+        await self._tg.__aexit__(exc_type, exc, tb)
+        return None
 
     @property
     def is_connected(self) -> bool:

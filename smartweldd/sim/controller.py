@@ -28,6 +28,7 @@ from __future__ import annotations
 
 import asyncio
 import contextlib
+import functools
 import os
 import struct
 from collections.abc import Sequence
@@ -130,6 +131,10 @@ class SimLog:
     errors_sent: list[ControllerError] = field(default_factory=list)
     exec_done: list[ExecDone] = field(default_factory=list)
     moves_done: list[int] = field(default_factory=list)
+    #: joints (6,) at the end of each executed move, by move index (the last run)
+    move_end_q: dict[int, Array] = field(default_factory=dict)
+    #: the joint trajectory of each executed move (only with ``record_paths=True``)
+    paths: dict[int, Trajectory] = field(default_factory=dict)
     connections: int = 0
     samples_sent: int = 0
 
@@ -140,7 +145,7 @@ class SimController:
     def __init__(self, cfg: Config, scenario: Scenario | None = None, *, faults: Faults | None = None,
                  host: str = "127.0.0.1", ports: tuple[int, int] | None = None,
                  speed_factor: float | None = None, q_start_deg: Sequence[float] | None = None,
-                 autostart_scenario: bool = True) -> None:
+                 autostart_scenario: bool = True, record_paths: bool = False) -> None:
         self.cfg = cfg
         self.model = cfg.robot.model()
         self.scenario = scenario
@@ -150,6 +155,7 @@ class SimController:
         self.speed_factor = float(speed_factor if speed_factor is not None else cfg.sim.speed_factor)
         self.q_deg = np.asarray(q_start_deg if q_start_deg is not None else cfg.robot.home_deg, dtype=float)
         self.autostart_scenario = autostart_scenario
+        self.record_paths = record_paths
         self.log = SimLog()
         self.lead_through = False
         self.light: tuple[int, bool] = (0, False)
@@ -179,7 +185,7 @@ class SimController:
     # ------------------------------------------------------------------------------------------ lifecycle
     async def __aenter__(self) -> SimController:
         for channel, port in zip((Channel.COMMAND, Channel.STREAM), self._want_ports, strict=True):
-            srv = await asyncio.start_server(lambda r, w, c=channel: self._serve(c, r, w), self.host, port)
+            srv = await asyncio.start_server(functools.partial(self._serve, channel), self.host, port)
             self._servers.append(srv)
         self._tg = asyncio.TaskGroup()
         await self._tg.__aenter__()
@@ -194,17 +200,18 @@ class SimController:
         for p in list(self._peers.values()):
             p.abort()
         assert self._tg is not None
-        result = await self._tg.__aexit__(exc_type, exc, tb)
+        await self._tg.__aexit__(exc_type, exc, tb)
         for srv in self._servers:
             with contextlib.suppress(TimeoutError):
                 async with asyncio.timeout(1.0):
                     await srv.wait_closed()
-        return result
+        return None
 
     @property
     def ports(self) -> tuple[int, int]:
         """The bound (command, stream) ports (useful with port 0)."""
-        return tuple(s.sockets[0].getsockname()[1] for s in self._servers)  # type: ignore[return-value]
+        cmd, st = (int(s.sockets[0].getsockname()[1]) for s in self._servers)
+        return cmd, st
 
     def link_config(self, **overrides: object) -> LinkConfig:
         """The daemon's link config pointing at this simulator."""
@@ -418,6 +425,8 @@ class SimController:
                 self._ack(Channel.COMMAND, t, seq, AckStatus.REFUSED)
                 return
             self._ack(Channel.COMMAND, t, seq)
+            self.log.move_end_q.clear()
+            self.log.paths.clear()
             self._start_motion(_Motion("list", list(self._program), msg.from_index))
         elif isinstance(msg, Home):
             home = np.asarray(self.cfg.robot.home_deg, dtype=float).copy()
@@ -545,6 +554,9 @@ class SimController:
             m.t0 += m.traj.duration_s
             self._send(Channel.COMMAND, Progress(m.index, ProgressPhase.DONE, int(m.t0 * 1000)))
             self.log.moves_done.append(m.index)
+            self.log.move_end_q[m.index] = self.q_deg.copy()
+            if self.record_paths:
+                self.log.paths[m.index] = m.traj
             m.n_done += 1
             m.index += 1
             m.traj = None
