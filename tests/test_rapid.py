@@ -54,11 +54,15 @@ def test_syntax_check_passes(path: Path) -> None:
     assert not errors, f"{path.name}:\n" + "\n".join(str(e) for e in errors)
 
 
-def test_syntax_checker_cli_on_every_file() -> None:
-    # the checker's own entry point, files passed explicitly (a folder argument would pick up *.sys only)
-    r = subprocess.run([sys.executable, "-m", "rapidchecker", *map(str, FILES)], capture_output=True,
-                       text=True, timeout=120)
-    assert r.returncode == 0, r.stdout + r.stderr
+def test_syntax_checker_cli(tmp_path: Path) -> None:
+    # the checker's own entry point (the in-process check above is the same parser, file by file): exit 0 on
+    # a good file, 1 on a broken one. Files are passed explicitly: a folder argument picks up *.sys only.
+    bad = tmp_path / "Bad.sys"
+    bad.write_text(text(CONFIG).replace("SW_CMD_PORT := 11000;", "SW_CMD_PORT := 11000"))
+    for path, rc in ((CONFIG, 0), (bad, 1)):
+        r = subprocess.run([sys.executable, "-m", "rapidchecker", str(path)], capture_output=True, text=True,
+                           timeout=60)
+        assert r.returncode == rc, r.stdout + r.stderr
 
 
 def test_checker_catches_a_broken_module() -> None:
