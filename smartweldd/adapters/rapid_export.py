@@ -147,13 +147,13 @@ def export_module(ml: MoveList, *, module_name: str = "SmartWeldProgram", travel
     out.append("  ! Positions are mm in the robot base frame (wobj0), quaternions w-first; zones are fine at")
     out.append("  ! segment ends and z1 inside a segment. Names pW<workpiece>_<move index> (0-based).")
     out.append(f"  PERS tooldata tWeldTorch := {tool.rapid_value()};")
-    for v, vname in speeds.items():
-        out.append(f"  CONST speeddata {vname} := {speeddata_value(v)};")
+    for v, sname in speeds.items():
+        out.append(f"  CONST speeddata {sname} := {speeddata_value(v)};")
     out.append(f"  CONST speeddata vTravel := {speeddata_value(travel_speed_mm_s)};")
     out.append(f"  CONST jointtarget jHome := {jointtarget_value(ml.home_joints_deg)};")
-    for (tname, vname), m in zip(names, moves, strict=True):
-        if vname is not None and m.via is not None:
-            out.append(f"  CONST robtarget {vname} :=")
+    for (tname, via_name), m in zip(names, moves, strict=True):
+        if via_name is not None and m.via is not None:
+            out.append(f"  CONST robtarget {via_name} :=")
             out.append(f"    {robtarget_value(m.via)};")
         out.append(f"  CONST robtarget {tname} :=")
         out.append(f"    {robtarget_value(m.target)};")
