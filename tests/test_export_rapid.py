@@ -8,7 +8,9 @@ import json
 import re
 import subprocess
 import sys
+from collections.abc import Callable
 from pathlib import Path
+from typing import Any
 
 import pytest
 from rapidchecker.cli import check_file
@@ -162,7 +164,7 @@ def test_cli_writes_module(tmp_path: Path) -> None:
     (lambda d: [1, 2, 3], "JSON object"),
 ])
 def test_bad_input_exits_2_and_writes_nothing(tmp_path: Path, capsys: pytest.CaptureFixture[str],
-                                              mutate, expect: str) -> None:  # type: ignore[no-untyped-def]
+                                              mutate: Callable[[dict[str, Any]], Any], expect: str) -> None:
     src = tmp_path / "bad.json"
     src.write_text(json.dumps(mutate(two_workpieces().to_dict())))
     out = tmp_path / "WELD.mod"
