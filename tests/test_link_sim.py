@@ -294,3 +294,27 @@ async def test_home_sets_j6_to_the_requested_sign() -> None:
         assert np.allclose(sim.q_deg, (0.0, 0.0, 30.0, 0.0, 60.0, 180.0))
         done = await link.home(-1, timeout_s=10.0)
         assert done.j6_deg == -180.0
+
+
+def test_sim_command_serves_and_stops(capsys: pytest.CaptureFixture[str]) -> None:
+    from smartweldd.cli import main
+
+    rc = main(["sim", "--command-port", "0", "--stream-port", "0", "--duration", "0.3", "--no-scenario"])
+    out = capsys.readouterr().out
+    assert rc == 0
+    assert "listening on 127.0.0.1 command port" in out and "scenario off" in out and "stopped after 0" in out
+
+
+def test_sim_command_reports_a_busy_port(capsys: pytest.CaptureFixture[str]) -> None:
+    import socket
+
+    from smartweldd.cli import main
+
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        s.listen()
+        port = s.getsockname()[1]
+        rc = main(["sim", "--command-port", str(port), "--stream-port", "0", "--duration", "0.1",
+                   "--no-scenario"])
+    assert rc == 4
+    assert f"cannot listen on 127.0.0.1 ports ({port}, 0)" in capsys.readouterr().err
