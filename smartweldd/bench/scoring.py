@@ -7,8 +7,8 @@ Every criterion is its own boolean, with the number behind it, for every workpie
   stays within 1.0 mm (in the table plane) of the true seam;
 - ``coverage``: every point of the true seam lies within 1.0 mm of that path;
 - ``height``: every weld target and via is within 1.0 mm of the seam height;
-- ``lines``: each straight segment (a chain of collinear true lines) gets exactly one MoveL, or two when the
-  weld starts inside it on a closed seam;
+- ``lines``: each straight segment (a chain of collinear true lines) gets exactly one MoveL, or two on a
+  closed seam when the weld start, or the demonstration's start, lies inside it;
 - ``arcs``: each arc (a chain of co-circular true arcs) gets between 1 and ceil(sweep / 90 deg) + 1 MoveC, and no
   MoveL; no MoveC lies on a line;
 - ``corners``: a weld MoveJ within 1.5 mm of every junction turning >= 30 deg (except where the weld starts or
@@ -258,6 +258,9 @@ def score_workpiece(moves: list[Move], truth: dict[str, Any], k: int) -> Workpie
         elif m.kind == "MoveC":
             n_c[ch[pi]] += 1
     sp = np.asarray(start.pos_mm[:2])
+    # the demonstration's own start on this workpiece: a closed seam demonstrated from inside a side may keep
+    # that side in two pieces even where the weld starts elsewhere
+    origin_k = prim_start(transform_truth_prims(truth["prims"], np.asarray(truth["origin"]), pose)[0])
     lines_ok, arcs_ok = True, True
     for cid in range(n_ch):
         members = [i for i in range(len(prims)) if ch[i] == cid]
@@ -265,11 +268,11 @@ def score_workpiece(moves: list[Move], truth: dict[str, Any], k: int) -> Workpie
         if kind == "line":
             allowed = 1
             if closed:
-                dd, _ = dist_matrix(sp[None], [prims[i] for i in members])
                 ends = _outer_ends([prims[i] for i in members])
-                interior = all(float(np.linalg.norm(sp - e)) > CORNER_TOL_MM for e in ends)
-                if dd.min() <= PATH_TOL_MM and interior:
-                    allowed = 2
+                for q in (sp, origin_k):
+                    dq, _ = dist_matrix(q[None], [prims[i] for i in members])
+                    if dq.min() <= PATH_TOL_MM and all(float(np.linalg.norm(q - e)) > CORNER_TOL_MM for e in ends):
+                        allowed = 2
             if not (1 <= n_l[cid] <= allowed) or n_c[cid]:
                 lines_ok = False
                 ws.reasons.append(f"wp{k}: line {members} has {n_l[cid]} MoveL (allowed {allowed}), "

@@ -44,9 +44,10 @@ from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
+from scipy.interpolate import CubicSpline
 from scipy.spatial import cKDTree
 
-from smartweldd.kinematics import DEFAULT_MODEL, RobotModel, fk, ik, ik_path
+from smartweldd.kinematics import DEFAULT_MODEL, RobotModel, fk, ik, ik_path, jacobian
 from smartweldd.pipeline.recording import Recording
 from smartweldd.sim.operator import SKILLS, draw_plan, operator_motion
 from smartweldd.sim.seams import (
@@ -136,6 +137,31 @@ def _j6_estimate(T: Array, q0: Array) -> Array:
     return np.asarray(q0[5] - np.degrees(h - h[0]) + np.degrees(j1 - j1[0]))
 
 
+IK_RATE_HZ = 50.0
+
+
+def _joints(t: Array, T: Array, tremor: Array, q0: Array, model: RobotModel) -> Array | None:
+    """Joints (N, 6) for poses T plus a positional tremor, or None when IK fails or jumps branches.
+
+    The slow motion is solved exactly at <= 50 Hz knots (ik_path, warm-started from q0) and interpolated by a
+    cubic spline; the 8-12 Hz tremor (tens of um) is added through the Jacobian (dq = J^-1 [dx; 0]), so a 250 Hz
+    minute-long demonstration costs a fraction of a second.
+    """
+    n = len(t)
+    step = max(1, int(round((1.0 / float(t[1] - t[0])) / IK_RATE_HZ))) if n > 1 else 1
+    knots = np.unique(np.concatenate([np.arange(0, n, step), [n - 1]]))
+    r = ik_path(T[knots], q0, model, block=16)
+    if not np.all(r.ok) or np.max(np.abs(np.diff(r.q_deg, axis=0)), initial=0.0) > 8.0:
+        return None  # unreachable or a branch jump: not a real demonstration
+    q = CubicSpline(t[knots], r.q_deg, axis=0)(t) if step > 1 else r.q_deg.copy()
+    # put the exact poses back (the spline is within um of them), then add the tremor
+    J, Tc = jacobian(q, model)
+    dx = np.zeros((n, 6))
+    dx[:, :3] = T[:, :3, 3] + tremor - Tc[:, :3, 3]
+    dq = np.linalg.solve(J, dx[..., None])[..., 0]
+    return np.asarray(q + np.degrees(dq))
+
+
 def make_case(family: str, seed: int, skill: str = "novice", rate_hz: float = 100.0,
               pattern: list[dict[str, float]] | str | None = None,
               model: RobotModel = DEFAULT_MODEL) -> Case:
@@ -176,11 +202,11 @@ def make_case(family: str, seed: int, skill: str = "novice", rate_hz: float = 10
                 continue
             q0 = q0.copy()
             q0[5] += float(rng.choice(shifts))
-            r = ik_path(T, q0, model, block=24)
-            q = r.q_deg
-            if not (np.all(r.ok) and np.all(q >= lo + 3.0) and np.all(q <= hi - 3.0)):
+            solved = _joints(motion.t_s, T, motion.tremor_mm, q0, model)
+            if solved is None:
                 continue
-            if np.max(np.abs(np.diff(q, axis=0))) > 5.0:  # a branch jump: not a real demonstration
+            q = solved
+            if not (np.all(q >= lo + 3.0) and np.all(q <= hi - 3.0)):
                 continue
             q = np.round(q, 5)
             t = np.round(motion.t_s, 6)

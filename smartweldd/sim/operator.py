@@ -194,7 +194,8 @@ class Motion:
     """What the operator does at every sample, before the torch heading offset (side, phi) is chosen."""
 
     t_s: Array             # (N,) s
-    pos_mm: Array          # (N, 3) TCP in the base frame
+    pos_mm: Array          # (N, 3) TCP in the base frame, without the tremor
+    tremor_mm: Array       # (N, 3) the 8-12 Hz tremor to add on top
     tangent_rad: Array     # (N,) travel direction incl. the operator's wobble and corner re-orientation
     tilt_az_rad: Array     # (N,) azimuth the torch axis is tipped towards
     tilt_rad: float        # tilt magnitude
@@ -250,10 +251,10 @@ def operator_motion(prims: list[Prim], closed: bool, z_mm: float, plan: Plan, ra
     wz = plan.wander_z * smooth_noise(rng, n, dt, 0.2)[:, 0] * env
     trem = plan.tremor * narrowband(rng, t, 8.0, 12.0, 3)
     trem[:, 2] *= 0.8
-    pos = np.column_stack([xy + wxy, np.full(n, z_mm) + wz]) + trem
+    pos = np.column_stack([xy + wxy, np.full(n, z_mm) + wz])
     # tilt: constant magnitude, azimuth fixed in the base frame with a slow +-25 deg wobble (measured)
     az = plan.tilt_az + math.radians(25.0) * smooth_noise(rng, n, dt, 0.2)[:, 0]
-    return Motion(t, pos, tang, az, math.radians(plan.tilt_deg), tl.moving_time_s)
+    return Motion(t, pos, trem, tang, az, math.radians(plan.tilt_deg), tl.moving_time_s)
 
 
 def tilted_tool_matrix(heading: Array, az: Array, tau: float) -> Array:

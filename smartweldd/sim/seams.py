@@ -27,6 +27,7 @@ FAMILIES = ("rounded_rect", "slot", "wp2", "wp3", "polygon", "lshape", "open", "
 
 MIN_LINE_MM = 10.0
 MIN_RADIUS_MM = 8.0
+MIN_ARC_SWEEP_DEG = 30.0
 KINK_DEG = (8.0, 25.0)
 SHARP_DEG = (30.0, 150.0)
 
@@ -233,34 +234,37 @@ def signed_area(prims: list[Prim]) -> float:
     return 0.5 * float(np.sum(x * np.roll(y, -1) - np.roll(x, -1) * y))
 
 
+def _cross2(u: Array, v: Array) -> Array:
+    return np.asarray(u[..., 0] * v[..., 1] - u[..., 1] * v[..., 0])
+
+
 def _self_intersects(prims: list[Prim], closed: bool) -> bool:
     P = sample_prims(prims, 2.0)
     if closed:
         P = np.vstack([P, P[:1]])
     a, b = P[:-1], P[1:]
     n = len(a)
-    # segments i, j intersect if the end points of each straddle the other (skip neighbours)
     d = b - a
-    for i in range(n):
-        j = np.arange(i + 2, n)
-        if closed and i == 0:
-            j = j[j < n - 1]
-        if j.size == 0:
-            continue
-        c1 = np.cross(d[i], a[j] - a[i])
-        c2 = np.cross(d[i], b[j] - a[i])
-        c3 = np.cross(d[j], a[i] - a[j])
-        c4 = np.cross(d[j], b[i] - a[j])
-        if np.any((c1 * c2 < 0) & (c3 * c4 < 0)):
-            return True
-    return False
+    # segments i < j - 1 intersect when the end points of each straddle the other (neighbours skipped)
+    i, j = np.triu_indices(n, k=2)
+    if closed:
+        keep = ~((i == 0) & (j == n - 1))
+        i, j = i[keep], j[keep]
+    c1 = _cross2(d[i], a[j] - a[i])
+    c2 = _cross2(d[i], b[j] - a[i])
+    c3 = _cross2(d[j], a[i] - a[j])
+    c4 = _cross2(d[j], b[i] - a[j])
+    return bool(np.any((c1 * c2 < 0) & (c3 * c4 < 0)))
 
 
 def valid_seam(prims: list[Prim], closed: bool, *, allow_kinks: bool = False) -> bool:
     for p in prims:
         if p["type"] == "line" and prim_length(p) < MIN_LINE_MM - 1e-9:
             return False
-        if p["type"] == "arc" and (p["radius"] < MIN_RADIUS_MM or prim_length(p) < 6.0):
+        # an arc must read as an arc: r >= 8 mm, >= 10 mm long and sweeping >= 30 deg (bench-public arcs sweep
+        # 53-180 deg); a 6 mm fillet of 19 deg is a kink under any operator's wander
+        if p["type"] == "arc" and (p["radius"] < MIN_RADIUS_MM or prim_length(p) < MIN_LINE_MM
+                                   or abs(p["sweep"]) < math.radians(MIN_ARC_SWEEP_DEG)):
             return False
     for t in junction_turns_deg(prims, closed):
         a = abs(t)
@@ -339,17 +343,21 @@ def _kinks(rng: np.random.Generator) -> list[Prim] | None:
     n = int(rng.integers(3, 6))
     V = _convex(rng, n, _u(rng, 55, 90), _u(rng, 45, 80))
     out = []
+    pushed = []
     for i in range(n):
         a, b = V[i], V[(i + 1) % n]
         out.append(a)
+        pushed.append(False)
         d = b - a
         L = float(np.linalg.norm(d))
         if L > 40 and rng.random() < 0.7:
             kink = math.radians(_u(rng, KINK_DEG[0] + 1.0, KINK_DEG[1] - 1.0))
             h = math.tan(kink / 2) * L / 2  # the turn at the pushed vertex is exactly the kink
             out.append(a + d * 0.5 + np.array([d[1], -d[0]]) / L * h)
+            pushed.append(True)
     W = np.asarray(out)
-    radii = [(_u(rng, 10, 25) if rng.random() < 0.25 else 0.0) for _ in range(len(W))]
+    # a few fillets on the polygon's own (sharp) vertices, never on a kink
+    radii = [(_u(rng, 10, 25) if (not k and rng.random() < 0.25) else 0.0) for k in pushed]
     return polygon_with_fillets(W, radii)
 
 
