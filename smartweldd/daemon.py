@@ -399,7 +399,10 @@ class Daemon:
         event: m.Event = m.UpButton() if ev.button == Button.UP else m.DownButton()
         if self.machine.state is m.State.RECORDING and isinstance(event, m.DownButton):
             self.metrics.stop_press_mono = time.monotonic()
+        had_writer = self._writer is not None
         self._try_dispatch(event)
+        if not had_writer and self._writer is not None:
+            self._writer.add_button(name, True, t_s=0.0)  # the press that started this demonstration
 
     def _on_progress(self, ev: LinkProgress) -> None:
         ml = self._movelist
@@ -487,8 +490,7 @@ class Daemon:
             if t is not None and q is not None:
                 for ti, qi in zip(t, q, strict=True):
                     writer.add_joints(float(ti), qi)
-        else:
-            self._writer = None  # this job owns it now and finishes it
+        # else: the demonstration's own file; it keeps logging buttons and transitions until this job ends
         cfg = self._pipeline_cfg(params)
         pattern = self.pattern
         t0 = time.perf_counter()
@@ -538,6 +540,8 @@ class Daemon:
                     self._last_error = ErrorInfo(code="infeasible" if "infeasible" in error else "bad_input",
                                                  reason=error)
                     self._publish_status()
+        if self._writer is writer:
+            self._writer = None  # from here on nothing else writes to it
         path = await asyncio.to_thread(writer.finish)
         self.metrics.demos.append(path)
         log.info("mcap_written", path=str(path), samples=writer.samples)

@@ -17,14 +17,17 @@ from __future__ import annotations
 
 import argparse
 import asyncio
+import contextlib
 import logging
 import socket
 import sys
 import time
 from collections import Counter
+from collections.abc import AsyncIterator
 
 from smartweldd.adapters.logging import configure_logging
 from smartweldd.adapters.recording_io import load_recording
+from smartweldd.adapters.sdnotify import Notifier
 from smartweldd.adapters.zenoh_api import ZenohClient
 from smartweldd.api.models import MoveListMsg, Progress, Status
 from smartweldd.config import Config, load_config
@@ -32,6 +35,7 @@ from smartweldd.daemon import Daemon
 from smartweldd.errors import SmartweldError
 from smartweldd.sim.controller import SimController
 from smartweldd.sim.demo import demo_for_scenario
+from smartweldd.sim.faults import Faults
 from smartweldd.sim.scenario import Scenario
 
 
@@ -65,6 +69,34 @@ def cell_config(cfg: Config, sim: SimController, zenoh_port: int, data_dir: str 
 
 
 TOPICS = ("status", "movelist", "progress")
+
+
+@contextlib.asynccontextmanager
+async def sim_cell(cfg: Config, *, scenario: Scenario | None = None, faults: Faults | None = None,
+                   data_dir: str | None = None, zenoh_port: int | None = None,
+                   notifier: Notifier | None = None,
+                   autostart: bool = True) -> AsyncIterator[tuple[SimController, Daemon]]:
+    """A running simulated cell: the SimController (ephemeral ports) and a started Daemon pointed at it.
+
+    The daemon runs in a task; leaving the block triggers its shutdown and waits for it (bounded). Also what
+    the end-to-end tests use. ``autostart=False``: the scripted operator waits for ``sim.start_scenario()``.
+    """
+    sc = scenario_for(cfg) if scenario is None else scenario
+    async with SimController(cfg, sc, ports=(0, 0), faults=faults, autostart_scenario=autostart) as sim:
+        daemon = Daemon(cell_config(cfg, sim, zenoh_port or free_port(), data_dir), notifier=notifier)
+        stop = asyncio.Event()
+        task = asyncio.create_task(daemon.run(stop.wait), name=f"daemon-{daemon.cell_id}")
+        try:
+            started = asyncio.ensure_future(daemon.started())
+            await asyncio.wait({started, task}, return_when=asyncio.FIRST_COMPLETED)
+            if task.done():
+                started.cancel()
+                task.result()  # raises what stopped the daemon
+            yield sim, daemon
+        finally:
+            stop.set()
+            async with asyncio.timeout(daemon.cfg.daemon.shutdown_timeout_s + 5):
+                await task
 
 
 class CycleReport:
@@ -114,34 +146,25 @@ class CycleReport:
 async def run_cycle(cfg: Config, *, data_dir: str | None = None,
                     timeout_s: float = 110.0) -> tuple[int, Daemon]:
     report = CycleReport()
-    async with SimController(cfg, scenario_for(cfg), ports=(0, 0)) as sim:
-        daemon = Daemon(cell_config(cfg, sim, free_port(), data_dir))
-        stop = asyncio.Event()
-        task = asyncio.create_task(daemon.run(stop.wait), name="daemon")
-        code = 1
+    code = 1
+    async with sim_cell(cfg, data_dir=data_dir) as (sim, daemon):
+        endpoint = daemon.cfg.zenoh.listen[0]
+        report.say(f"sim controller on 127.0.0.1:{sim.ports[0]}/{sim.ports[1]}, daemon {daemon.cell_id} "
+                   f"on {endpoint}, speed x{sim.speed_factor:g}")
         try:
-            await daemon.started()
-            endpoint = daemon.cfg.zenoh.listen[0]
-            report.say(f"sim controller on 127.0.0.1:{sim.ports[0]}/{sim.ports[1]}, daemon {daemon.cell_id} "
-                       f"on {endpoint}, speed x{sim.speed_factor:g}")
-            async with ZenohClient([endpoint], prefix=cfg.zenoh.prefix, cell_id=daemon.cell_id) as hmi:
-                async with asyncio.timeout(timeout_s):
-                    while not report.complete and report.fault is None:
-                        ev = await hmi.next_event(topics=TOPICS, timeout_s=timeout_s)
-                        if task.done():
-                            break
-                        if isinstance(ev.payload, Status):
-                            report.on_status(ev.payload)
-                        elif isinstance(ev.payload, MoveListMsg):
-                            report.on_movelist(ev.payload)
-                        elif isinstance(ev.payload, Progress):
-                            report.on_progress(ev.payload)
+            async with ZenohClient([endpoint], prefix=cfg.zenoh.prefix, cell_id=daemon.cell_id) as hmi, \
+                    asyncio.timeout(timeout_s):
+                while not report.complete and report.fault is None:
+                    ev = await hmi.next_event(topics=TOPICS, timeout_s=timeout_s)
+                    if isinstance(ev.payload, Status):
+                        report.on_status(ev.payload)
+                    elif isinstance(ev.payload, MoveListMsg):
+                        report.on_movelist(ev.payload)
+                    elif isinstance(ev.payload, Progress):
+                        report.on_progress(ev.payload)
             code = 0 if report.complete else 1
         except TimeoutError:
             report.say(f"timed out after {timeout_s:.0f} s in state {report.states[-1:] or ['?']}")
-        finally:
-            stop.set()
-            await asyncio.wait_for(task, timeout=daemon.cfg.daemon.shutdown_timeout_s + 5)
     m = daemon.metrics
     if m.demos:
         mcap = m.demos[0]
