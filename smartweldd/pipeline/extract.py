@@ -49,12 +49,15 @@ MIN_STRETCH_MM = 3.0
 TRIM_MM = 1.0
 #: an intersection farther than this from the data junction is not where the operator turned
 MAX_JUNCTION_SHIFT_MM = 6.0
+TANGENT_MAX_SHIFT_MM = 40.0
 #: the measured wander is never taken as smaller than this (tremor alone is ~0.02 mm)
 SIGMA_FLOOR_MM = 0.05
 #: a piece keeps at least this many resampled points when its break points move
 MIN_PIECE_PTS = 8
 #: evidence (noise units) above which a junction touching an arc is a kink rather than a tangency
 TANGENCY_MAX_COST = 8.0
+#: a junction touching an arc whose turn, as the torch heading measures it, is below this is tangent
+HEADING_SMOOTH_DEG = 5.0
 #: an arc bending less than this over its length, or this large, is a line
 MIN_ARC_SWEEP_DEG = 12.0
 MAX_ARC_RADIUS_MM = 2000.0
@@ -157,6 +160,34 @@ def _tangency_plausible(a: _Piece, b: _Piece, st: list[_Stretch], sigma: float) 
         return float(np.sum(prims[0].distance(Pa) ** 2) + np.sum(prims[1].distance(Pb) ** 2))
 
     return (sse(tied) - sse(free)) * STEP_MM / (sigma**2 * L_CORR_MM) < TANGENCY_MAX_COST
+
+
+def _heading_turn(a: _Piece, b: _Piece, st: list[_Stretch], J: Array, heading: Array, h_rel: float) -> float:
+    """The tangent turn at junction J as the operator's torch saw it (rad).
+
+    The torch heading is the travel direction + ``h_rel`` + a slow wobble of a few degrees, an independent
+    measurement of the tangent. Residuals (heading - h_rel - fitted tangent) on each side, 3-10 mm from J
+    (operators blend the heading over a few mm at a kink), correct the fitted turn: a shaky operator's free
+    fits of a true tangent junction disagree by up to ~20 deg while the torch says "no turn".
+    """
+    assert a.prim is not None and b.prim is not None
+
+    def side(pc: _Piece, prim: Primitive, first: bool) -> float | None:
+        s_, i0, i1 = pc.chunks[0] if first else pc.chunks[-1]
+        P, idx = st[s_].P[i0:i1 + 1], st[s_].idx[i0:i1 + 1]
+        d = np.hypot(P[:, 0] - J[0], P[:, 1] - J[1])
+        use = (d >= 3.0) & (d <= 10.0)
+        if use.sum() < 4:
+            return None
+        h = np.interp(idx[use], np.arange(len(heading)), heading)
+        tg = np.array([prim.tangent_at(q) for q in P[use]])
+        res = np.angle(np.exp(1j * (h - h_rel - np.arctan2(tg[:, 1], tg[:, 0]))))
+        return float(np.angle(np.mean(np.exp(1j * res))))
+
+    ra, rb = side(a, a.prim, first=False), side(b, b.prim, first=True)
+    if ra is None or rb is None:
+        return float("inf")
+    return turn_angle_rad(a.prim, b.prim, J) + rb - ra
 
 
 def _move_breaks(pieces: list[_Piece], st: list[_Stretch], joints: list[Array], dwell_before: list[bool]) -> None:
@@ -277,6 +308,7 @@ def extract_seam(rec: Recording, cfg: PipelineConfig, model: RobotModel) -> Seam
             pieces[0].prim = pieces[-1].prim = m.prim
 
     heading = tp.heading_rad
+    h_rel = heading_rel_rad(heading, vel[:, :2], moving & (speed > 2 * cfg.dwell_speed_mm_s))
     n = len(pieces)
 
     def junctions(corner_flags: list[bool] | None) -> tuple[list[Array], list[bool], list[float]]:
@@ -300,7 +332,11 @@ def extract_seam(rec: Recording, cfg: PipelineConfig, model: RobotModel) -> Seam
             else:
                 near = _end_point(a, stretches, first=False)
                 reorient = 0.0
-            J = junction_point(a.prim, b.prim, near, max_shift_mm=MAX_JUNCTION_SHIFT_MM)
+            if k in tangent_at:
+                # a tangent junction is the tangent point, wherever the (rounded) data put the break
+                J = junction_point(a.prim, b.prim, near, max_shift_mm=TANGENT_MAX_SHIFT_MM)
+            else:
+                J = junction_point(a.prim, b.prim, near, max_shift_mm=MAX_JUNCTION_SHIFT_MM)
             turns[k] = turn_angle_rad(a.prim, b.prim, J)
             tdeg = abs(np.degrees(turns[k]))
             is_corner[k] = bool(tdeg >= cfg.corner_min_deg or
@@ -316,6 +352,7 @@ def extract_seam(rec: Recording, cfg: PipelineConfig, model: RobotModel) -> Seam
             joints[n] = pieces[-1].prim.project(end_xy)
         return joints, is_corner, turns
 
+    tangent_at: set[int] = set()
     joints, is_corner, turns = junctions(None)
     # smooth junctions touching an arc are tangent (line-arc, S-curves); fit everything together with that
     # constraint, move the break points to where the refined primitives meet, and fit once more
@@ -328,8 +365,10 @@ def extract_seam(rec: Recording, cfg: PipelineConfig, model: RobotModel) -> Seam
             continue
         a, b = pieces[k - 1], pieces[k % n]
         if "arc" in (a.kind, b.kind) and abs(np.degrees(turns[k])) < cfg.corner_min_deg and \
-                _tangency_plausible(a, b, stretches, sigma):
+                (_tangency_plausible(a, b, stretches, sigma) or
+                 abs(np.degrees(_heading_turn(a, b, stretches, joints[k], heading, h_rel))) < HEADING_SMOOTH_DEG):
             tangencies.append(Tangency(block[k - 1], block[k % n]))
+            tangent_at.add(k)
     # anchors: (block, point, weight)
     anchors: list[tuple[int, Array, float]] = [(block[0], pos[0, :2], START_ANCHOR_WEIGHT)]
     if closed and not tied:
@@ -365,7 +404,6 @@ def extract_seam(rec: Recording, cfg: PipelineConfig, model: RobotModel) -> Seam
 
     z = seam_height_mm(pos[:, 2], moving)
     v = travel_speed_mm_s(speed, moving)
-    h_rel = heading_rel_rad(heading, vel[:, :2], moving & (speed > 2 * cfg.dwell_speed_mm_s))
 
     # geometry per segment
     geo: list[dict[str, object]] = []
