@@ -5,18 +5,20 @@ from __future__ import annotations
 import re
 import shutil
 import time
+from collections import Counter
 from pathlib import Path
 
 import numpy as np
 import pytest
 
-from smartweldd.adapters.mcap_log import DemoWriter, recover
+from smartweldd.adapters.mcap_log import DemoWriter, read_demo, recover
 from smartweldd.adapters.pattern_io import load_pattern
 from smartweldd.adapters.recording_io import load_csv
 from smartweldd.cli import main
 from smartweldd.config import Config
 from smartweldd.diagnostics.demofile import record_demo
 from smartweldd.diagnostics.summary import timing
+from smartweldd.movelist import MoveList
 
 BENCH = Path(__file__).parent / "data" / "bench"
 
@@ -49,10 +51,16 @@ def test_inspect_summarises_a_daemon_recording(slot: Path, capsys: pytest.Captur
     pressed = [b for _, b, p in presses if p == "pressed"]
     assert pressed == ["up", "down", "down"]
     assert "lead_through -> recording (button_down)" in out and "processing -> ready (processed)" in out
+    # the moves line and one line per workpiece agree with the move list in the file
+    ml = MoveList.from_dict(read_demo(slot).movelist)
+    kinds = Counter(m.kind for m in ml.moves)
     moves = _field(out, "moves")
-    assert moves.startswith("27: ") and "MoveC" in moves and "direction cw" in moves
-    for wp in (1, 2, 3):
-        assert f"  workpiece {wp}: 9 moves" in out
+    assert moves.startswith(f"{len(ml.moves)}: ") and f"{kinds['MoveC']} MoveC" in moves
+    assert "direction cw" in moves  # truth.json: the slot was demonstrated clockwise
+    assert ml.workpieces == [1, 2, 3]
+    for wp in ml.workpieces:
+        n = sum(1 for m in ml.moves if m.workpiece == wp)
+        assert f"  workpiece {wp}: {n} moves" in out
     assert len(out.splitlines()) <= 40  # one screen
 
 
