@@ -62,7 +62,8 @@ async def test_full_cycle_over_tcp_and_zenoh(tmp_path: Path) -> None:
             r = await hmi.command("execute", {"confirm": True})
             assert r["ok"] is False and r["error"]["code"] == "rejected"
             r = await hmi.command("execute", {})
-            assert r["ok"] is False and r["error"]["code"] == "invalid_request" and r["error"]["field"] == "confirm"
+            assert r["ok"] is False and r["error"]["code"] == "invalid_request"
+            assert r["error"]["field"] == "confirm"
             r = await hmi.command("get_status")
             assert r["ok"] and r["status"]["state"] == "idle" and r["status"]["controller_link"] == "up"
 
@@ -89,25 +90,30 @@ async def test_full_cycle_over_tcp_and_zenoh(tmp_path: Path) -> None:
     assert len(movelists) == 1
     ml = movelists[0].to_movelist()
     assert r["ok"] and r["movelist"]["movelist"] == movelists[0].movelist_dict()
-    assert [p.move for p in progress] == sorted(p.move for p in progress) and progress[-1].move == len(ml.moves)
+    assert [p.move for p in progress] == sorted(p.move for p in progress)
+    assert progress[-1].move == len(ml.moves)
     assert sim.log.exec_done and sim.log.exec_done[-1].n_done == len(ml.moves)
 
+    await asyncio.to_thread(_check_mcap_and_process, tmp_path, movelists[0], daemon, cfg)
+
+
+def _check_mcap_and_process(tmp_path: Path, published: MoveListMsg, daemon: Daemon, cfg: Config) -> None:
     # the MCAP file: finished, with the samples, the button script, the transitions and the same move list
     mcaps = sorted(tmp_path.glob("*.mcap"))
     assert len(mcaps) == 1 and not list(tmp_path.glob("*.part"))
     log = read_demo(mcaps[0])
-    assert log.demo_id == movelists[0].demo_id and len(log.t_s) == daemon.metrics.samples_recorded > 50
+    assert log.demo_id == published.demo_id and len(log.t_s) == daemon.metrics.samples_recorded > 50
     assert [(b.button, b.pressed) for b in log.buttons if b.pressed][:3] == [("down", True), ("down", True),
                                                                              ("up", True)]
     assert [(t.from_state, t.to_state) for t in log.transitions][:2] == [("lead_through", "recording"),
                                                                          ("recording", "processing")]
-    assert MoveList.from_dict(log.movelist) == ml and log.params == cfg.pipeline.model_dump(mode="json")
+    assert MoveList.from_dict(log.movelist) == published.to_movelist()
+    assert log.params == cfg.pipeline.model_dump(mode="json")
 
     # `smartweldd process` on the recording the daemon wrote gives exactly the move list it published
     out = tmp_path / "process.json"
-    code = await asyncio.to_thread(cli_main, ["process", str(mcaps[0]), "--config", str(SIM_TOML), "-o", str(out)])
-    assert code == 0
-    assert json.loads(out.read_text()) == movelists[0].movelist_dict()
+    assert cli_main(["process", str(mcaps[0]), "--config", str(SIM_TOML), "-o", str(out)]) == 0
+    assert json.loads(out.read_text()) == published.movelist_dict()
 
 
 async def _until_link_up(hmi: ZenohClient) -> None:
@@ -160,10 +166,7 @@ async def test_two_cells_on_one_zenoh_network(tmp_path: Path) -> None:
             assert r["ok"] is False and "link" in r["error"]["reason"]
             assert a.api is not None and a.api.commands_handled == handled_a
             # B goes away: the HMI sees its token go, A stays
-            stop_b = tasks[1]
-            b_stop = asyncio.Event()
-            del b_stop
-            await _stop_one(b, stop_b)
+            await _stop_one(b, tasks[1])
             ev = await hmi.wait_for(lambda e: e.topic == "alive" and e.alive is False, timeout_s=5.0)
             assert ev.cell_id == "cellB"
     finally:
