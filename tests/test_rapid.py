@@ -330,3 +330,50 @@ def test_socket_errors_close_and_reopen() -> None:
         assert "ERR_SOCK_CLOSED" in handler and "ERR_SOCK_TIMEOUT" in handler and "SwLinkDrop;" in handler
     link = code_only(LINK)
     assert "SocketClose swCli;" in link and "SocketCreate swSrv;" in link and "SocketListen swSrv;" in link
+
+
+def _split_args(s: str) -> list[str]:
+    """Top-level comma-separated arguments (brackets, parentheses and strings respected)."""
+    out, depth, cur, in_str = [], 0, "", False
+    for ch in s:
+        if ch == '"':
+            in_str = not in_str
+        elif not in_str and ch in "([{":
+            depth += 1
+        elif not in_str and ch in ")]}":
+            depth -= 1
+        elif not in_str and ch == "," and depth == 0:
+            out.append(cur.strip())
+            cur = ""
+            continue
+        cur += ch
+    if cur.strip():
+        out.append(cur.strip())
+    return out
+
+
+def test_own_routines_called_with_their_arity() -> None:
+    # RobotStudio would catch this; the offline checker does not resolve names, so check our own routines
+    arity: dict[str, int] = {}
+    funcs: set[str] = set()
+    for p in FILES:
+        for kind, name, params in re.findall(r"^\s*(PROC|FUNC\s+\w+)\s+(\w+)\((.*?)\)", code_only(p), re.M):
+            arity[name] = len([a for a in _split_args(params) if not a.startswith("\\")])
+            if kind.startswith("FUNC"):
+                funcs.add(name)
+    assert arity["SwSendError"] == 5 and arity["SwNowMs"] == 0
+    checked = 0
+    for p in FILES:
+        for line in code_only(p).splitlines():
+            if re.match(r"\s*(PROC|FUNC|TRAP)\b", line):
+                continue
+            # an instruction call: "SwName args;" starting the statement or after a compact IF condition
+            m = re.match(r"\s*(?:IF\b.*?\s)?(Sw[A-Z]\w*)(?:[ \t]+([^;]*))?;", line)
+            if m and m.group(1) in arity and m.group(1) not in funcs:
+                assert len(_split_args(m.group(2) or "")) == arity[m.group(1)], f"{p.name}: {line.strip()}"
+                checked += 1
+            for name, args in re.findall(r"\b(Sw[A-Z]\w*)\(([^()]*)\)", line):
+                if name in funcs:
+                    assert len(_split_args(args)) == arity[name], f"{p.name}: {line.strip()}"
+                    checked += 1
+    assert checked > 150
