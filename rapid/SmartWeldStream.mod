@@ -37,6 +37,7 @@ MODULE SmartWeldStream
   VAR SwState swPrev;
   VAR dnum swLastStateMs := 0;
   VAR num swSeenTick := -1;
+  VAR num swCycle := 0;
   VAR dnum swSeenTickMs := 0;
 
   PROC main()
@@ -99,7 +100,9 @@ MODULE SmartWeldStream
     ENDWHILE
     SwButtonsPoll;
     IF swStreamOn SwSendSample;
-    SwStateIfDue;
+    ! the state changes slowly: look at it every 5th cycle (20 ms at 250 Hz) to keep the cycle short
+    swCycle := (swCycle + 1) MOD 5;
+    IF swCycle = 0 SwStateIfDue;
     SwBeatIfDue;
     IF SwPeerSilent() SwLinkFail "daemon silent on the stream channel";
     swNextS := swNextS + swPeriodS;
