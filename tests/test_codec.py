@@ -381,3 +381,24 @@ def test_controller_rejects_a_bad_upload_count_and_checksum() -> None:
 def test_every_payload_fits_a_rapid_rawbytes() -> None:
     assert max(PAYLOAD_SIZE.values()) + HEADER_SIZE <= MAX_FRAME_BYTES
     assert HEADER_SIZE == 8
+
+
+def test_protocol_doc_lists_every_message_with_its_layout() -> None:
+    """docs/protocol.md is the spec: every message, its size and every field, as constants.py has them."""
+    from pathlib import Path
+
+    from smartweldd.protocol.constants import field_offsets
+
+    doc = (Path(__file__).parents[1] / "docs" / "protocol.md").read_text(encoding="utf-8")
+    sections = doc.split("\n### ")
+    by_title = {s.split("\n", 1)[0]: s for s in sections[1:]}
+    for t, spec in MESSAGES.items():
+        title = f"`0x{int(t):02X}` {t.name}"
+        assert title in by_title, f"docs/protocol.md has no section {title!r}"
+        body = by_title[title]
+        size = PAYLOAD_SIZE[t]
+        assert f"payload {size} byte" in body and f"frame {size + HEADER_SIZE} bytes" in body, title
+        for name, off in field_offsets(spec.fields).items():
+            if "_eax_" in name and not name.endswith("_eax_a"):
+                continue  # the six external axes share one row
+            assert f"| {off} | `{name}`" in body, f"{title}: field {name} at offset {off} missing or moved"
