@@ -210,7 +210,8 @@ def assess(ml: MoveList, sim: Simulation, cfg: Config, model: RobotModel, *,
                 worst = float(vals[np.argmax(np.maximum(vals - hi[j], lo[j] - vals))])
                 problems.append(Infeasibility("joint_limit", int(k), joint=j + 1, value_deg=worst,
                                               limit_deg=(float(lo[j]), float(hi[j])),
-                                              workpiece=int(wp_of[sel[0]]) or None))
+                                              workpiece=int(wp_of[sel[0]]) or None,
+                                              detail="the home position" if k < 0 else ""))
     # unreachable and singular stretches, per move
     cart = np.array([k >= 0 and ml.moves[k].kind != "MoveJ" for k in mi.tolist()], dtype=bool)
     step = np.zeros(len(q))

@@ -66,6 +66,8 @@ def home_joints(seam: Seam, cfg: Config) -> tuple[float, ...]:
         home[5] = -180.0
     elif seam.direction == "ccw":
         home[5] = 180.0
+    # a cell configured with a narrower J6 range keeps the sign but stays inside it
+    home[5] = min(max(home[5], cfg.robot.joint_min_deg[5]), cfg.robot.joint_max_deg[5])
     return tuple(home)
 
 
