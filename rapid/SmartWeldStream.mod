@@ -134,7 +134,8 @@ MODULE SmartWeldStream
         period := sc.period_ms;
         IF period < SW_STREAM_PERIOD_MIN_MS period := SW_STREAM_PERIOD_MIN_MS;
         IF period > SW_STREAM_PERIOD_MAX_MS period := SW_STREAM_PERIOD_MAX_MS;
-        IF NOT swStreamOn swSample := 0;
+        ! the sample counter starts at 0 with every STREAM on (a gap in it = a lost sample)
+        swSample := 0;
         swPeriodS := period / 1000;
         swStreamOn := TRUE;
       ELSE
