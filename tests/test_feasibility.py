@@ -224,3 +224,18 @@ def test_planning_keeps_j6_inside_for_any_rotation(rz: float, dx: float, family:
     pat = Pattern((WorkpiecePose(), WorkpiecePose(dx, 150.0, rz)))
     rep = check_program(planned_movelist(s, pat, CFG, MODEL), CFG, MODEL)
     assert rep.ok, [str(p) for p in rep.problems]
+
+
+@pytest.mark.parametrize("case", ["c001_slot", "c004_polygon", "c006_open"])
+def test_analytic_j6_estimate_matches_the_simulation(case: str) -> None:
+    # the planner rates plans by J6 ~ const - heading + J1 before simulating: it must be close to the truth
+    from program_seams import bench_seam
+
+    from smartweldd.pipeline.program import WorkpiecePlan, build_workpiece, home_joints
+
+    s = bench_seam(case)
+    for pose, plan in ((WorkpiecePose(), WorkpiecePlan()), (WorkpiecePose(0, 150, -90), WorkpiecePlan(True))):
+        part = build_workpiece(s, pose, 1, plan, CFG, MODEL, home_joints(s, CFG))
+        j6 = part.sim.q_deg[part.sim.move_index >= 1, 5]
+        assert part.j6_est_range_deg[0] == pytest.approx(float(j6.min()), abs=8.0)
+        assert part.j6_est_range_deg[1] == pytest.approx(float(j6.max()), abs=8.0)
