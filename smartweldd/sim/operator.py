@@ -158,7 +158,7 @@ def timeline(prims: list[Prim], closed: bool, plan: Plan, rate_hz: float, rng: n
     for _ in range(50):
         k = 0.5 * (lo + hi)
         T = float(np.sum(ds / profile(k)[:-1]))
-        if L / T > plan.v_nominal:
+        if plan.v_nominal < L / T:
             hi = k
         else:
             lo = k
