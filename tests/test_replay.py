@@ -13,7 +13,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from smartweldd.adapters.mcap_log import read_demo
+from smartweldd.adapters.mcap_log import DemoLog, Transition, read_demo
 from smartweldd.adapters.pattern_io import load_pattern
 from smartweldd.adapters.recording_io import load_csv
 from smartweldd.adapters.zenoh_api import ZenohClient
@@ -21,6 +21,7 @@ from smartweldd.cli import main
 from smartweldd.config import Config
 from smartweldd.diagnostics.compare import diff_movelists
 from smartweldd.diagnostics.demofile import record_demo
+from smartweldd.diagnostics.playback import state_steps
 from smartweldd.movelist import Move, MoveList, RobTarget
 from smartweldd.pipeline.pattern import Pattern
 from smartweldd.pipeline.recording import validate_recording
@@ -296,3 +297,25 @@ def test_replay_when_processing_fails(demos: dict[str, Path], tmp_path: Path,
     assert read_demo(still).movelist is None
     assert main(["replay", str(still)]) == 0
     assert "fails as it did at the time" in capsys.readouterr().out
+
+
+def _log(t_end: float, transitions: list[tuple[float, str, str]]) -> DemoLog:
+    t = np.linspace(0.0, t_end, 200)
+    return DemoLog(path=Path("x.mcap"), demo_id="x", t_s=t, q_deg=np.zeros((200, 6)), ctrl_ms=[],
+                   tcp_mm=np.zeros((200, 3)), tcp_quat_wxyz=np.zeros((200, 4)),
+                   transitions=[Transition(ts, a, b, "e", None) for ts, a, b in transitions])
+
+
+def test_playback_steps_follow_the_recorded_transitions() -> None:
+    steps = state_steps(_log(40.0, [(-1.9, "idle", "lead_through"), (0.0, "lead_through", "recording"),
+                                    (40.0, "recording", "processing"), (40.2, "processing", "ready")]))
+    assert [(s.t_s, s.state) for s in steps] == [(-1.9, "idle"), (-1.9, "lead_through"), (0.0, "recording"),
+                                                 (40.0, "processing"), (40.2, "ready")]
+
+
+def test_playback_puts_host_clock_events_on_the_sample_clock() -> None:
+    """A sim controller at speed x15: samples span 120 s of controller time, the stop press came after 8 s."""
+    steps = state_steps(_log(120.0, [(0.0, "lead_through", "recording"), (8.0, "recording", "processing"),
+                                     (8.6, "processing", "ready")]))
+    assert [(round(s.t_s, 6), s.state) for s in steps] == [
+        (0.0, "lead_through"), (0.0, "recording"), (120.0, "processing"), (120.6, "ready")]

@@ -14,7 +14,7 @@ from __future__ import annotations
 
 import asyncio
 import time
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from typing import Any
 
@@ -55,10 +55,10 @@ def state_steps(demo: DemoLog) -> list[StateStep]:
     """The recorded transitions in time order, or a synthesised live sequence when none were recorded."""
     if demo.transitions:
         ordered = sorted(demo.transitions, key=lambda t: t.t_s)
-        steps = [StateStep(t.t_s, t.to_state, t.reason) for t in ordered]
-        first = min(demo.transitions, key=lambda t: t.t_s)
-        t_start = min(first.t_s, float(demo.t_s[0]) if len(demo.t_s) else first.t_s)
-        return [StateStep(t_start, first.from_state), *steps]
+        to_sample_clock = _event_clock(demo)
+        steps = [StateStep(to_sample_clock(t.t_s), t.to_state, t.reason) for t in ordered]
+        t_start = min(steps[0].t_s, float(demo.t_s[0]) if len(demo.t_s) else steps[0].t_s)
+        return [StateStep(t_start, ordered[0].from_state), *steps]
     t0 = float(demo.t_s[0]) if len(demo.t_s) else 0.0
     t1 = float(demo.t_s[-1]) if len(demo.t_s) else 0.0
     steps = [StateStep(t0, "lead_through"), StateStep(t0, "recording"), StateStep(t1, "processing")]
@@ -66,6 +66,34 @@ def state_steps(demo: DemoLog) -> list[StateStep]:
         dur = (demo.processing or {}).get("duration_s")
         steps.append(StateStep(t1 + (float(dur) if isinstance(dur, int | float) else 0.0), "ready"))
     return steps
+
+
+def _event_clock(demo: DemoLog) -> Callable[[float], float]:
+    """Map event times onto the samples' clock.
+
+    Samples carry the controller's clock. Events the daemon stamps itself carry the host's clock. The two
+    agree on a real cell, but not against a simulated controller running N times faster. The recording
+    start (-> recording) and stop (recording ->) are pinned to the first and last sample. Between them
+    the time is scaled, outside them it is shifted, so the processing time stays what it was.
+    """
+    start = next((t.t_s for t in demo.transitions if t.to_state == "recording"), None)
+    stop = next((t.t_s for t in demo.transitions
+                 if t.from_state == "recording" and t.to_state != "recording"), None)
+    if start is None or stop is None or len(demo.t_s) < 2 or stop <= start:
+        return lambda t: t
+    s0, s1 = float(demo.t_s[0]), float(demo.t_s[-1])
+    scale = (s1 - s0) / (stop - start)
+    if abs(scale - 1.0) < 0.02:
+        return lambda t: t  # one clock (a real cell): leave the recorded times alone
+
+    def mapped(t: float) -> float:
+        if t <= start:
+            return s0 + (t - start)
+        if t >= stop:
+            return s1 + (t - stop)
+        return s0 + (t - start) * scale
+
+    return mapped
 
 
 def playback_zenoh_config(base: ZenohConfig, listen: Sequence[str], connect: Sequence[str]) -> ZenohConfig:
