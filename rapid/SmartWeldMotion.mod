@@ -153,12 +153,18 @@ MODULE SmartWeldMotion
     ENDIF
   ENDPROC
 
-  ! Without the daemon (SW_LOCAL_LEADTHROUGH), the ASI up button toggles lead-through here (thesis 3.1).
+  ! The ASI up button toggles lead-through here (thesis 3.1, SW_LOCAL_LEADTHROUGH), with or without the
+  ! daemon. Runs only while idle; presses during motion were dropped by SwForgetPresses.
   PROC SwLocalDuties()
     IF swUpPressCount <> swUpSeen THEN
       swUpSeen := swUpPressCount;
       IF SW_LOCAL_LEADTHROUGH SwSetLeadThrough NOT IsLeadThrough();
     ENDIF
+  ENDPROC
+
+  ! An up press while the robot moved must not make the arm compliant once it stops.
+  PROC SwForgetPresses()
+    swUpSeen := swUpPressCount;
   ENDPROC
 
   ! ------------------------------------------------------------------------------------------------ upload
@@ -287,6 +293,7 @@ MODULE SmartWeldMotion
     IF NOT SwMotionAllowed() RETURN;
     SwSendAck SW_ACK_OK, 0;
     SwRunList m.from_index;
+    SwForgetPresses;
     ! the daemon's frames waited in the socket while the robot moved: silence is not its fault
     swLastRxMs := SwNowMs();
   ENDPROC
@@ -371,6 +378,7 @@ MODULE SmartWeldMotion
     IF NOT SwMotionAllowed() RETURN;
     SwSendAck SW_ACK_OK, 0;
     SwGoHome m.j6_sign;
+    SwForgetPresses;
     swLastRxMs := SwNowMs();
   ENDPROC
 
