@@ -275,6 +275,29 @@ async def test_command_channel_is_quiet_during_motion_without_losing_the_link() 
         assert phases == [(0, s), (0, d), (1, s), (1, d)]
 
 
+async def test_reconnect_while_the_controller_is_still_moving() -> None:
+    """Link lost mid-list: motion goes on; the new session must not time out the busy command channel."""
+    async with cell() as (sim, link):
+        await link.connected(3.0)
+        await link.upload(_line_list(length_mm=30.0, speed=20.0))  # 1.5 s + 1.5 s
+        await link.execute()
+        await wait_for(link, Progress)
+        sim.drop_connections()
+        with pytest.raises(LinkError, match="link lost"):
+            await link.wait_exec_done(2.0)
+        await wait_for(link, LinkUp, 3.0)
+        seen: list[LinkEvent] = []
+        async with asyncio.timeout(6.0):
+            while True:
+                st = await wait_for(link, ControllerState, 6.0, seen)
+                assert isinstance(st, ControllerState)
+                if not st.executing:
+                    break
+        assert not any(isinstance(e, LinkDown) for e in seen)
+        assert sim.log.exec_done[-1].status == ExecStatus.OK and sim.log.exec_done[-1].n_done == 2
+        assert any(isinstance(e, Progress) and e.move_index == 1 for e in seen)  # reported on the new session
+
+
 async def test_refusals_name_the_move_and_the_reason() -> None:
     async with cell(Faults(refuse_move=1)) as (_sim, link):
         await link.connected(3.0)

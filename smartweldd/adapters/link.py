@@ -70,6 +70,7 @@ from smartweldd.protocol.messages import (
     Ack,
     ConnectionClosed,
     ControllerError,
+    ControllerState,
     ExecDone,
     Execute,
     Heartbeat,
@@ -195,6 +196,8 @@ class ControllerLink:
         self._home_fut: asyncio.Future[HomeDone] | None = None
         self._upload_lock = asyncio.Lock()
         self._motion_busy = False
+        #: the controller's own word (STATE.executing): covers motion started before a reconnect
+        self._controller_executing = False
         self._stream_wanted = False
         self._session = 0
         self.last_controller_error: ControllerError | None = None
@@ -474,6 +477,7 @@ class ControllerLink:
         finally:
             self._up.clear()
             self._chans = {}
+            self._controller_executing = False
             self.last_down_reason = reason
             self._fail_waiters(LinkError(f"controller link lost: {reason}"))
             await cmd.close()
@@ -511,7 +515,7 @@ class ControllerLink:
                 async with asyncio.timeout(self.cfg.peer_timeout_s):
                     data = await ch.reader.read(_READ_CHUNK)
             except TimeoutError as exc:
-                if ch.channel == Channel.COMMAND and self._motion_busy:
+                if ch.channel == Channel.COMMAND and (self._motion_busy or self._controller_executing):
                     continue  # the motion task is inside a move and cannot write (module docstring)
                 raise LinkError(f"controller silent for {self.cfg.peer_timeout_s:.1f} s on the {ch.name} "
                                 f"channel ({ch.endpoint})") from exc
@@ -536,6 +540,8 @@ class ControllerLink:
             return
         if isinstance(msg, Joints):
             self.stats.on_sample(msg)
+        elif isinstance(msg, ControllerState):
+            self._controller_executing = msg.executing
         elif isinstance(msg, ControllerError):
             self.last_controller_error = msg
         elif isinstance(msg, ExecDone):
