@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import json
 import math
+from dataclasses import replace
 
 import numpy as np
 import pytest
@@ -143,3 +144,27 @@ def test_bad_pattern_files_name_the_file_and_key(tmp_path, text: str, needle: st
 def test_missing_pattern_file(tmp_path) -> None:  # type: ignore[no-untyped-def]
     with pytest.raises(PatternError, match="cannot read pattern"):
         load_pattern(tmp_path / "nope.json")
+
+
+def test_moving_the_start_joins_a_side_the_demonstration_split() -> None:
+    # a closed square demonstrated from the middle of its first side: five segments, the last and the first
+    # being collinear halves with a smooth closing junction
+    s = square()
+    a = s.segments[0]
+    mid = tuple((np.asarray(a.start_mm) + np.asarray(a.end_mm)) / 2)
+    first = replace(a, start_mm=mid)
+    last = replace(a, end_mm=mid, heading_start_rad=a.heading_start_rad - 2 * math.pi,
+                   heading_end_rad=a.heading_end_rad - 2 * math.pi)
+    segs = (first, *s.segments[1:], last)
+    # shift headings so they stay continuous from the new first segment on
+    split = Seam(segs, (True, True, True, True, False), True, s.direction, s.z_mm, s.speed_mm_s,
+                 s.heading_rel_rad, mid, s.q_start_deg)  # type: ignore[arg-type]
+    r = rotate_seam_start(split, 2)
+    assert len(r.segments) == 4  # one MoveL per side again
+    assert r.segments[0].start_mm == s.segments[2].start_mm
+    whole = [g for g in r.segments if np.allclose(g.start_mm, a.start_mm)]
+    assert len(whole) == 1 and np.allclose(whole[0].end_mm, a.end_mm)
+    assert r.corner_after == (True, True, True, True)
+    # starting at the start of the last half is starting at the joined side's corner
+    r4 = rotate_seam_start(split, 4)
+    assert len(r4.segments) == 4 and np.allclose(r4.segments[0].start_mm, a.start_mm)

@@ -128,6 +128,13 @@ def rotate_seam_start(seam: Seam, start_segment: int) -> Seam:
         raise ValueError("only a closed seam can start elsewhere")
     n = len(seam.segments)
     k = start_segment % n
+    merged = _merge_split_start(seam)
+    if merged is not None:
+        # the demonstration started inside a straight side: moving the start elsewhere joins its two halves
+        # again (one MoveL per side); old segment n-1 begins the joined side, which is now segment 0
+        seam, k, n = merged, (0 if k == n - 1 else k), n - 1
+        if k == 0:
+            return seam
     # keep the headings continuous: the segments moved behind the old end lie one full turn further round
     # (the tangent of a simple closed curve winds by exactly +-2 pi; the closing junction's turn is not part
     # of the segment headings, hence the rounding)
@@ -138,6 +145,23 @@ def rotate_seam_start(seam: Seam, start_segment: int) -> Seam:
     segs = seam.segments[k:] + shifted
     corners = seam.corner_after[k:] + seam.corner_after[:k]
     return replace(seam, segments=segs, corner_after=corners, origin_mm=seam.origin_mm)
+
+
+def _merge_split_start(seam: Seam) -> Seam | None:
+    """The closed seam with its last and first segments joined when they are two collinear halves of one
+    line meeting smoothly at the start (the operator began inside a side); None otherwise."""
+    if len(seam.segments) < 3 or seam.corner_after[-1]:
+        return None
+    a, b = seam.segments[-1], seam.segments[0]
+    if a.kind != "line" or b.kind != "line":
+        return None
+    da = np.subtract(a.end_mm, a.start_mm)[:2]
+    db = np.subtract(b.end_mm, b.start_mm)[:2]
+    cos = float(np.dot(da, db) / max(np.linalg.norm(da) * np.linalg.norm(db), 1e-12))
+    if cos < math.cos(math.radians(2.0)) or np.linalg.norm(np.subtract(a.end_mm, b.start_mm)) > 0.5:
+        return None
+    joined = Segment("line", a.start_mm, b.end_mm, b.heading_start_rad, b.heading_end_rad)
+    return replace(seam, segments=(joined, *seam.segments[1:-1]), corner_after=seam.corner_after[:-1])
 
 
 def reverse_seam(seam: Seam) -> Seam:
