@@ -68,3 +68,22 @@ def test_environment_overrides_the_file() -> None:
     assert cfg.zenoh.listen == tomllib.loads(SIM.read_text())["zenoh"]["listen"]  # the rest is the file's
     with pytest.raises(ConfigError, match=r"daemon\.colour"):
         load_config(SIM, environ={"SMARTWELDD__DAEMON__COLOUR": "red"})
+
+
+def test_auto_confirm_only_with_the_sim(tmp_path: Path) -> None:
+    from smartweldd.daemon import check_config
+
+    check_config(load_config(SIM, environ={}))
+    cfg = parse_config({"daemon": {"auto_confirm": True}}, environ={})
+    with pytest.raises(ConfigError, match=r"only with sim\.enabled.*'daemon\.auto_confirm'"):
+        check_config(cfg)
+
+
+def test_run_refuses_an_unknown_key_with_exit_2(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    from smartweldd.cli import main
+
+    bad = tmp_path / "bad.toml"
+    bad.write_text("[daemon]\ncell_id = 'x'\nshutdown_timeout = 3\n")
+    assert main(["run", "--config", str(bad)]) == 2
+    err = capsys.readouterr().err
+    assert "unknown config key" in err and "daemon.shutdown_timeout" in err and str(bad) in err
