@@ -48,6 +48,10 @@ class SegParams:
     max_arc_radius_mm: float = 2000.0
     min_arc_sweep_deg: float = 15.0
     min_seg_mm: float = 4.0
+    #: a line-line turn this sharp inside a stretch of movement is suspicious: operators stop at corners
+    corner_min_deg: float = 30.0
+    #: extra cost of such a turn when it competes with a fillet arc
+    penalty_sharp_turn: float = 12.0
 
 
 def resample_by_arclength(s_mm: Array, values: Array, step_mm: float = STEP_MM) -> tuple[Array, Array]:
@@ -161,7 +165,72 @@ def segment_points(P: Array, prm: SegParams, step: float = STEP_MM) -> list[tupl
     for a, b in zip(cuts[:-1], cuts[1:], strict=True):
         k = b - 1 - a
         segs.append(("arc" if bool(is_arc[b, k]) else "line", int(cand[a]), int(cand[b])))
-    return _refine_breaks(mom, segs, prm, step, cstep)
+    segs = _refine_breaks(mom, segs, prm, step, cstep)
+    return _fillets_for_sharp_turns(P, mom, segs, prm, step)
+
+
+def _direction(P: Array) -> Array:
+    d = P - P.mean(axis=0)
+    u = np.linalg.eigh(d.T @ d)[1][:, 1]
+    return u if np.dot(P[-1] - P[0], u) >= 0 else -u
+
+
+def _fillets_for_sharp_turns(P: Array, mom: _Moments, segs: list[tuple[str, int, int]], prm: SegParams,
+                             step: float) -> list[tuple[str, int, int]]:
+    """Replace polylines with sharp turns by line-arc-line where a fillet explains the data as well.
+
+    The operator stops and re-orients at every sharp corner (bench-public README), so a line-line turn of
+    ``corner_min_deg`` or more *without* a dwell is most likely a small arc that the DP cut into a few short
+    lines (a 90 deg arc of r = 8 mm is within 0.5 mm of a three-piece polyline). Each such chain is re-fitted
+    as line + arc + line with both break points searched near it; the arc version wins unless the polyline
+    is better by more than ``penalty_sharp_turn`` per sharp turn it needs.
+    """
+    cos_min = np.cos(np.radians(prm.corner_min_deg))
+    k = 0
+    segs = list(segs)
+    while k < len(segs) - 1:
+        if not (segs[k][0] == "line" and segs[k + 1][0] == "line"):
+            k += 1
+            continue
+        dirs = [_direction(P[a:b + 1]) for _, a, b in segs[k:k + 3] if _ == "line"]
+        if float(dirs[0] @ dirs[1]) > cos_min:
+            k += 1
+            continue
+        m = k + 1  # extend the chain over a short middle line that turns sharply again
+        if m + 1 < len(segs) and segs[m + 1][0] == "line" and (segs[m][2] - segs[m][1]) * step < 15.0 and \
+                len(dirs) == 3 and float(dirs[1] @ dirs[2]) <= cos_min:
+            m += 1
+        n_sharp = m - k
+        a0, a1 = segs[k][1], segs[k][2]
+        b0, b1 = segs[m][1], segs[m][2]
+        reach = int(round(25.0 / step))
+        lo_min = a0 + int(round(prm.min_seg_mm / step))
+        hi_max = b1 - int(round(prm.min_seg_mm / step))
+        ii = np.arange(max(lo_min, a1 - reach), a1 + 1)
+        jj = np.arange(b0, min(hi_max, b0 + reach) + 1)
+        if ii.size == 0 or jj.size == 0:
+            k = m + 1
+            continue
+        I, J = np.meshgrid(ii, jj, indexing="ij")
+        ok = J - I >= int(round(prm.min_seg_mm / step))
+        line_a, _, _ = mom.costs(np.full_like(I, a0), I)
+        line_b, _, _ = mom.costs(J, np.full_like(J, b1))
+        _, circ, r = mom.costs(I, J)
+        scale = step / (prm.sigma_mm**2 * L_CORR_MM)
+        sweep = np.degrees((J - I) * step / np.maximum(r, 1e-9))
+        valid = ok & (r >= 0.75 * prm.min_arc_radius_mm) & (r <= prm.max_arc_radius_mm) & \
+            (sweep >= prm.min_arc_sweep_deg)
+        total = np.where(valid, (line_a + circ + line_b) * scale, np.inf) + 2 * prm.penalty_line + prm.penalty_arc
+        current = sum(float(_kind_cost(mom, kd, np.array([i0]), np.array([i1]), prm, step)[0])
+                      for kd, i0, i1 in segs[k:m + 1]) + (n_sharp + 1) * prm.penalty_line
+        best = np.unravel_index(int(np.argmin(total)), total.shape)
+        if np.isfinite(total[best]) and total[best] < current + n_sharp * prm.penalty_sharp_turn:
+            i, j = int(I[best]), int(J[best])
+            segs[k:m + 1] = [("line", a0, i), ("arc", i, j), ("line", j, b1)]
+            k += 2
+        else:
+            k = m + 1
+    return segs
 
 
 def _kind_cost(mom: _Moments, kind: str, i: IntArray, j: IntArray, prm: SegParams, step: float) -> Array:

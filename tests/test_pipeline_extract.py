@@ -1,0 +1,346 @@
+"""The whole extraction on constructed demonstrations (Cartesian path -> IK -> joints) and on the fixtures."""
+
+from __future__ import annotations
+
+import json
+import math
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from smartweldd.adapters.recording_io import load_csv
+from smartweldd.config import Config
+from smartweldd.errors import ProcessingError
+from smartweldd.kinematics import ik, ik_path
+from smartweldd.pipeline.extract import extract_seam
+from smartweldd.pipeline.recording import Recording, validate_recording
+from smartweldd.pipeline.seam import Seam, tool_matrix_from_heading
+
+CFG = Config()
+MODEL = CFG.robot.model()
+DATA = Path(__file__).parent / "data" / "bench"
+PUBLIC = Path(__file__).parents[2] / "shared" / "bench-public"
+
+
+# --------------------------------------------------------------------------------------- synthetic operator
+def _dense(prims: list[tuple], step: float = 0.05) -> tuple[np.ndarray, np.ndarray, list[float], list[float]]:
+    """Points (M, 2) and unwrapped tangent angles (M,) along the prims; arc length of each junction; turns."""
+    pts, tans, ends, turns = [], [], [], []
+    s_total, prev_end_tan = 0.0, None
+    for p in prims:
+        if p[0] == "line":
+            a, b = np.asarray(p[1], float), np.asarray(p[2], float)
+            L = float(np.linalg.norm(b - a))
+            u = np.linspace(0, 1, max(2, int(L / step)))
+            P = a + u[:, None] * (b - a)
+            t0 = math.atan2(b[1] - a[1], b[0] - a[0])
+            T = np.full(len(u), t0)
+        else:
+            _, c, r, a0, sw = p
+            L = abs(r * sw)
+            ang = a0 + np.linspace(0, sw, max(2, int(L / step)))
+            P = np.stack([c[0] + r * np.cos(ang), c[1] + r * np.sin(ang)], axis=1)
+            T = ang + math.copysign(math.pi / 2, sw)
+        if prev_end_tan is not None:
+            turn = math.remainder(T[0] - prev_end_tan, 2 * math.pi)
+            turns.append(turn)
+            T = T - T[0] + prev_end_tan + turn
+        pts.append(P)
+        tans.append(T)
+        prev_end_tan = float(T[-1])
+        s_total += L
+        ends.append(s_total)
+    return np.vstack(pts), np.concatenate(tans), ends, turns
+
+
+def synth(prims: list[tuple], *, v: float = 8.0, rate: float = 100.0, rel: float = -math.pi / 2,
+          z: float = 20.0, corner_dwell_s: float = 1.5, wander_mm: float = 0.0, seed: int = 0,
+          dwell_offset_mm: float = 0.0) -> Recording:
+    """A demonstration: 1 s still on the first point, travel at v, dwell + re-orient at corners >= 30 deg,
+    1 s still at the end; heading = tangent + rel; optional slow wander; joints by IK."""
+    P, T, ends, turns = _dense(prims)
+    s = np.concatenate([[0.0], np.cumsum(np.hypot(*np.diff(P, axis=0).T))])
+    corner_s = [e for e, tr in zip(ends[:-1], turns, strict=True) if abs(tr) >= math.radians(30)]
+    # timeline: knots of (t, s) with dwells inserted; the heading turns during each corner dwell
+    knots_t, knots_s, t = [0.0, 1.0], [0.0, 0.0], 1.0
+    for cs in [*corner_s, s[-1]]:
+        t += (cs - knots_s[-1]) / v
+        knots_t.append(t)
+        knots_s.append(cs)
+        t += corner_dwell_s if cs != s[-1] else 1.0
+        knots_t.append(t)
+        knots_s.append(cs)
+    ts = np.arange(0.0, knots_t[-1], 1.0 / rate)
+    ss = np.interp(ts, knots_t, knots_s)
+    xy = np.stack([np.interp(ss, s, P[:, 0]), np.interp(ss, s, P[:, 1])], axis=1)
+    tan = np.interp(ss, s, T)
+    for cs in corner_s:  # re-orientation inside the dwell: smoothstep from the incoming to the outgoing tangent
+        k = int(np.searchsorted(s, cs))
+        a_in, a_out = T[max(k - 1, 0)], T[min(k + 1, len(T) - 1)]
+        still = np.flatnonzero(np.abs(ss - cs) < 1e-9)
+        w = np.linspace(0, 1, len(still))
+        tan[still] = a_in + (3 * w**2 - 2 * w**3) * (a_out - a_in)
+        xy[still] += dwell_offset_mm * np.array([0.6, 0.8])
+    if wander_mm:
+        rng = np.random.default_rng(seed)
+        ph = rng.uniform(0, 2 * np.pi, 4)
+        xy = xy + wander_mm * np.stack([np.sin(0.9 * ts + ph[0]) * np.sin(0.37 * ts + ph[1]),
+                                        np.sin(0.8 * ts + ph[2]) * np.sin(0.41 * ts + ph[3])], axis=1)
+    Tm = np.zeros((len(ts), 4, 4))
+    Tm[:, :3, :3] = tool_matrix_from_heading(tan + rel)
+    Tm[:, :3, 3] = np.column_stack([xy, np.full(len(ts), z)])
+    Tm[:, 3, 3] = 1.0
+    q0 = ik(Tm[0], np.array([0.0, 20.0, 45.0, 0.0, 25.0, math.degrees(tan[0] + rel)]), MODEL)
+    assert bool(q0.ok[0])
+    sol = ik_path(Tm, q0.q_deg, MODEL)
+    assert sol.ok.all()
+    return validate_recording(ts, sol.q_deg)
+
+
+def _dist_to(prims: list[tuple], P: np.ndarray) -> np.ndarray:
+    """Distance of points P (M, 2) to the nearest of the finite primitives."""
+    out = np.full(len(P), np.inf)
+    for p in prims:
+        if p[0] == "line":
+            a, b = np.asarray(p[1], float), np.asarray(p[2], float)
+            ab = b - a
+            u = np.clip((P - a) @ ab / (ab @ ab), 0, 1)
+            d = np.hypot(*(P - a - u[:, None] * ab).T)
+        else:
+            _, c, r, a0, sw = p
+            ang = np.arctan2(P[:, 1] - c[1], P[:, 0] - c[0])
+            rel = np.mod((ang - a0) * np.sign(sw), 2 * np.pi)  # progress along the sweep
+            inside = rel <= abs(sw)
+            e0 = np.asarray(c) + r * np.array([math.cos(a0), math.sin(a0)])
+            e1 = np.asarray(c) + r * np.array([math.cos(a0 + sw), math.sin(a0 + sw)])
+            d_end = np.minimum(np.hypot(*(P - e0).T), np.hypot(*(P - e1).T))
+            d = np.where(inside, np.abs(np.hypot(P[:, 0] - c[0], P[:, 1] - c[1]) - r), d_end)
+        out = np.minimum(out, d)
+    return out
+
+
+def _as_prims(seam: Seam) -> list[tuple]:
+    out: list[tuple] = []
+    for sg in seam.segments:
+        if sg.kind == "line":
+            out.append(("line", np.asarray(sg.start_mm[:2]), np.asarray(sg.end_mm[:2])))
+        else:
+            assert sg.center_mm is not None and sg.sweep_rad is not None
+            c = np.asarray(sg.center_mm[:2])
+            a0 = math.atan2(sg.start_mm[1] - c[1], sg.start_mm[0] - c[0])
+            out.append(("arc", c, sg.radius_mm, a0, sg.sweep_rad))
+    return out
+
+
+def max_dev(seam: Seam, prims: list[tuple]) -> float:
+    """Largest distance of the extracted path from the true path, and of the true path from ours (coverage)."""
+    ours = np.vstack([sg.point_at(np.linspace(0, 1, max(20, int(sg.length_mm * 4))))[:, :2]
+                      for sg in seam.segments])
+    true = _dense(prims, 0.25)[0]
+    return float(max(_dist_to(prims, ours).max(), _dist_to(_as_prims(seam), true).max()))
+
+
+def kinds(seam: Seam) -> str:
+    return "".join("L" if s.kind == "line" else "A" for s in seam.segments)
+
+
+# ---------------------------------------------------------------------------------------------- synthetic
+def _rounded_rect(cx: float, cy: float, w: float, h: float, r: float, rot: float) -> list[tuple]:
+    """Closed ccw rounded rectangle rotated by rot, starting at the start of the bottom side."""
+    R = np.array([[math.cos(rot), -math.sin(rot)], [math.sin(rot), math.cos(rot)]])
+    c = np.array([cx, cy])
+
+    def P(x: float, y: float) -> np.ndarray:
+        return c + R @ np.array([x, y])
+
+    hw, hh = w / 2, h / 2
+    out: list[tuple] = []
+    corners = [(hw - r, -hh + r), (hw - r, hh - r), (-hw + r, hh - r), (-hw + r, -hh + r)]
+    sides = [((-hw + r, -hh), (hw - r, -hh)), ((hw, -hh + r), (hw, hh - r)), ((hw - r, hh), (-hw + r, hh)),
+             ((-hw, hh - r), (-hw, -hh + r))]
+    for k in range(4):
+        out.append(("line", P(*sides[k][0]), P(*sides[k][1])))
+        cc = P(*corners[k])
+        out.append(("arc", cc, r, -math.pi / 2 + k * math.pi / 2 + rot, math.pi / 2))
+    return out
+
+
+def test_closed_rounded_rectangle_heading_crosses_pi() -> None:
+    # rotated so the travel direction (and the heading, tangent - 90 deg) sweeps through +-pi several times
+    prims = _rounded_rect(560.0, 20.0, 110.0, 70.0, 15.0, rot=2.6)
+    rec = synth(prims, v=9.0, rate=100.0)
+    seam = extract_seam(rec, CFG.pipeline, MODEL)
+    assert kinds(seam) == "LALALALA"
+    assert seam.closed and seam.direction == "ccw"
+    assert not any(seam.corner_after)  # every junction is tangent
+    assert max_dev(seam, prims) < 0.15
+    for sg in seam.segments:
+        if sg.kind == "arc":
+            assert sg.radius_mm == pytest.approx(15.0, abs=0.1)
+            assert sg.sweep_rad == pytest.approx(math.pi / 2, abs=0.02)
+    assert math.degrees(seam.heading_rel_rad) == pytest.approx(-90.0, abs=0.5)
+    assert seam.speed_mm_s == pytest.approx(9.0, rel=0.02)
+    assert seam.z_mm == pytest.approx(20.0, abs=0.05)
+    # unwrapped headings: continuous across every (smooth) junction, one full turn in total, no 180 flip
+    hs = [(s.heading_start_rad, s.heading_end_rad) for s in seam.segments]
+    for (_, e), (b, _) in zip(hs[:-1], hs[1:], strict=True):
+        assert abs(e - b) < math.radians(2)
+    assert hs[-1][1] - hs[0][0] == pytest.approx(2 * math.pi, abs=math.radians(2))
+    # closure: the last segment ends exactly where the first starts
+    assert np.allclose(seam.segments[-1].end_mm, seam.segments[0].start_mm, atol=1e-9)
+    d = seam.diagnostics
+    assert d["tcp_raw_mm"].shape == (len(rec.t_s), 3) and d["moving_mask"].dtype == bool
+    assert len(d["circles"]) == 4 and d["corners"] == []
+
+
+def test_polygon_corners_at_line_intersections_not_at_dwell_samples() -> None:
+    # a cw triangle with sharp corners; during each corner dwell the TCP sits 0.5 mm off the corner
+    A, B, C = np.array([520.0, -40.0]), np.array([600.0, -60.0]), np.array([560.0, 30.0])
+    prims = [("line", A, C), ("line", C, B), ("line", B, A)]
+    rec = synth(prims, v=7.0, rate=50.0, rel=math.pi / 2, dwell_offset_mm=0.5)
+    seam = extract_seam(rec, CFG.pipeline, MODEL)
+    assert kinds(seam) == "LLL" and seam.closed and seam.direction == "cw"
+    assert seam.corner_after == (True, True, True)
+    corners = np.array(seam.diagnostics["corners"])[:, :2]
+    for true in (C, B):
+        err = np.min(np.hypot(*(corners - true).T))
+        assert err < 0.3  # the dwell samples are 0.5 mm away
+    assert np.hypot(*(np.array(seam.origin_mm[:2]) - A)) < 0.05
+    # at a corner the next segment's heading is the re-oriented one, on the branch the operator turned to
+    hs = [s.heading_start_rad for s in seam.segments]
+    tangents = [math.atan2(*(q - p)[::-1]) for p, q in ((A, C), (C, B), (B, A))]
+    for h, tg in zip(hs, tangents, strict=True):
+        assert math.remainder(h - tg - math.pi / 2, 2 * math.pi) == pytest.approx(0.0, abs=math.radians(1.5))
+    assert hs[1] < hs[0] and hs[2] < hs[1]  # a cw seam winds the heading down, never by a flip
+
+
+def test_open_seam_small_arc_short_line_and_wander() -> None:
+    # line, 10 mm line after a 90 deg corner, r = 8 mm arc (tangent), line; slow 0.15 mm wander
+    p0 = np.array([500.0, 60.0])
+    p1 = p0 + [50.0, 0.0]
+    p2 = p1 + [0.0, -10.0]
+    c = p2 + [-8.0, 0.0]
+    p3 = c + [0.0, -8.0]
+    p4 = p3 + [-40.0, 0.0]
+    prims = [("line", p0, p1), ("line", p1, p2), ("arc", c, 8.0, 0.0, -math.pi / 2), ("line", p3, p4)]
+    rec = synth(prims, v=6.0, rate=250.0, wander_mm=0.15, seed=4)
+    seam = extract_seam(rec, CFG.pipeline, MODEL)
+    assert kinds(seam) == "LLAL"
+    assert not seam.closed and seam.direction is None
+    assert seam.corner_after == (True, False, False)
+    assert seam.segments[1].length_mm == pytest.approx(10.0, abs=1.0)
+    arc = seam.segments[2]
+    assert arc.radius_mm == pytest.approx(8.0, abs=0.5) and arc.sweep_rad is not None and arc.sweep_rad < 0
+    assert max_dev(seam, prims) < 0.5
+
+
+def test_s_curve_is_two_arcs_bending_opposite_ways() -> None:
+    c1 = np.array([540.0, 30.0])
+    a1 = -math.pi / 2
+    sw = math.radians(70)
+    j = c1 + 30 * np.array([math.cos(a1 + sw), math.sin(a1 + sw)])
+    c2 = 2 * j - c1
+    a2 = math.atan2(j[1] - c2[1], j[0] - c2[0])
+    start = c1 + 30 * np.array([math.cos(a1), math.sin(a1)])
+    prims = [("line", start - [30.0, 0.0], start), ("arc", c1, 30.0, a1, sw), ("arc", c2, 30.0, a2, -sw)]
+    seam = extract_seam(synth(prims, v=8.0, rate=100.0), CFG.pipeline, MODEL)
+    assert kinds(seam) == "LAA"
+    sweeps = [s.sweep_rad for s in seam.segments[1:]]
+    assert sweeps[0] > 0 > sweeps[1]  # type: ignore[operator]
+    assert max_dev(seam, prims) < 0.2
+
+
+def test_no_movement_is_a_processing_error() -> None:
+    t = np.arange(0, 5, 0.01)
+    q = np.tile([0.0, 20.0, 45.0, 0.0, 25.0, 30.0], (len(t), 1))
+    with pytest.raises(ProcessingError, match="never moves"):
+        extract_seam(validate_recording(t, q), CFG.pipeline, MODEL)
+
+
+def test_rate_independent() -> None:
+    prims = [("line", np.array([520.0, 0.0]), np.array([600.0, 0.0])),
+             ("line", np.array([600.0, 0.0]), np.array([600.0, 50.0]))]
+    outs = [extract_seam(synth(prims, rate=r), CFG.pipeline, MODEL) for r in (50.0, 100.0, 250.0)]
+    for s in outs:
+        assert kinds(s) == "LL" and s.corner_after == (True,)
+        assert max_dev(s, prims) < 0.1
+        assert s.speed_mm_s == pytest.approx(8.0, rel=0.05)  # instant starts: the filter ramps cost ~3 %
+
+
+# ------------------------------------------------------------------------------------------------ fixtures
+def _truth_dev(seam: Seam, truth: dict) -> tuple[float, float]:
+    prims = []
+    for p in truth["prims"]:
+        if p["type"] == "line":
+            prims.append(("line", np.asarray(p["p0"]), np.asarray(p["p1"])))
+        else:
+            prims.append(("arc", np.asarray(p["center"]), p["radius"], p["a0"], p["sweep"]))
+    ours = np.vstack([sg.point_at(np.linspace(0, 1, max(20, int(sg.length_mm * 4))))[:, :2]
+                      for sg in seam.segments])
+    return max_dev(seam, prims), float(len(ours))
+
+
+def _turns_deg(truth: dict) -> list[float]:
+    P, T, ends, turns = _dense([("line", np.asarray(p["p0"]), np.asarray(p["p1"])) if p["type"] == "line"
+                                else ("arc", np.asarray(p["center"]), p["radius"], p["a0"], p["sweep"])
+                                for p in truth["prims"]])
+    return [math.degrees(t) for t in turns]
+
+
+def check_against_truth(folder: Path) -> dict[str, float]:
+    truth = json.loads((folder / "truth.json").read_text())
+    seam = extract_seam(load_csv(folder / "demo.csv"), CFG.pipeline, MODEL)
+    dev, _ = _truth_dev(seam, truth)
+    assert dev <= 1.0, f"{folder.name}: path {dev:.2f} mm from the truth"
+    assert abs(seam.z_mm - truth["z"]) <= 1.0
+    assert abs(seam.speed_mm_s / truth["v_nominal"] - 1) < 0.10
+    assert seam.closed == truth["closed"] and seam.direction == truth["direction"]
+    # the operator's heading: tool x at side * 90 deg + phi from the travel direction
+    expect = math.radians(truth["side"] * 90.0 + truth["phi_deg"])
+    assert abs(math.remainder(seam.heading_rel_rad - expect, 2 * math.pi)) < math.radians(3)
+    # lines and arcs: one line per true line (two where a closed seam starts inside a side), no stray arcs
+    n_lines = sum(p["type"] == "line" for p in truth["prims"])
+    n_arcs = sum(p["type"] == "arc" for p in truth["prims"])
+    assert sum(s.kind == "line" for s in seam.segments) in (n_lines, n_lines + 1)
+    assert sum(s.kind == "arc" for s in seam.segments) == n_arcs
+    # a MoveJ corner within 1.5 mm of every true corner >= 30 deg, none elsewhere
+    turns = _turns_deg(truth) + ([0.0] if not truth["closed"] else [])
+    ends = [np.asarray(p["p1"] if p["type"] == "line" else
+                       np.asarray(p["center"]) + p["radius"] * np.array([math.cos(p["a0"] + p["sweep"]),
+                                                                          math.sin(p["a0"] + p["sweep"])]))
+            for p in truth["prims"]]
+    if truth["closed"]:  # the closing junction: last prim -> first prim
+        P0 = truth["prims"][0]
+        t_last = _dense([("line", np.asarray(p["p0"]), np.asarray(p["p1"])) if p["type"] == "line" else
+                         ("arc", np.asarray(p["center"]), p["radius"], p["a0"], p["sweep"])
+                         for p in [*truth["prims"], P0]])[3][-1]
+        turns = [*_turns_deg(truth), math.degrees(t_last)]
+    true_corners = [e for e, tr in zip(ends, turns, strict=True) if abs(tr) >= 30]
+    ours = np.array(seam.diagnostics["corners"]).reshape(-1, 3)[:, :2]
+    errs = [float(np.min(np.hypot(*(ours - c).T))) for c in true_corners]
+    assert all(e <= 1.5 for e in errs), errs
+    assert len(ours) == len(true_corners)
+    return {"dev_mm": dev, "corner_err_mm": max(errs, default=0.0),
+            "speed_err_pct": 100 * (seam.speed_mm_s / truth["v_nominal"] - 1)}
+
+
+@pytest.mark.parametrize("case", ["c001_slot", "c004_polygon", "c006_open"])
+def test_fixture_matches_truth(case: str) -> None:
+    check_against_truth(DATA / case)
+
+
+@pytest.mark.skipif(not PUBLIC.is_dir(), reason="../shared/bench-public is not present")
+@pytest.mark.parametrize("case", ["c000_rounded_rect", "c002_wp2", "c003_wp3", "c005_lshape"])
+def test_bench_public_matches_truth(case: str) -> None:
+    check_against_truth(PUBLIC / case)
+
+
+def test_extract_is_fast_enough_for_a_60s_250hz_recording() -> None:
+    # not the timing benchmark (docs/performance.md); a guard against accidental quadratic behaviour
+    rec = load_csv(DATA / "c001_slot" / "demo.csv")
+    extract_seam(rec, CFG.pipeline, MODEL)
+    t0 = time.perf_counter()
+    extract_seam(rec, CFG.pipeline, MODEL)
+    assert time.perf_counter() - t0 < 1.0
