@@ -63,7 +63,7 @@ def test_kasa_fit_is_exact_on_a_circle_and_biased_low_on_a_short_noisy_arc() -> 
 
 def test_arc_midpoint_is_on_the_demonstrated_side() -> None:
     p = _circle(0, 0, 20, -2.5, 2.5, 100)  # a 286 deg arc: the short arc between its ends is the wrong one
-    start, mid, end, c = arc_points(p, _Seg(2, 0, 99), eps_wrongarc=2.0)
+    start, mid, end, _c = arc_points(p, _Seg(2, 0, 99), eps_wrongarc=2.0)
     assert np.linalg.norm(start - p[0, :2]) < 1e-6 and np.linalg.norm(end - p[-1, :2]) < 1e-6
     assert mid == pytest.approx([20.0, 0.0], abs=1e-6)
 

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import itertools
 import json
 import time
 from pathlib import Path
@@ -40,7 +41,8 @@ def test_truth_has_exactly_the_bench_public_keys() -> None:
     case = make_case("slot", 3, "shaky", 50.0, pattern="row2")
     assert set(case.truth) == set(ref)
     assert case.truth["closed"] is True and case.truth["direction"] in ("cw", "ccw")
-    assert len(case.truth["pattern"]) >= 1 and case.truth["pattern"][0] == {"x_mm": 0.0, "y_mm": 0.0, "rz_deg": 0.0}
+    assert len(case.truth["pattern"]) >= 1
+    assert case.truth["pattern"][0] == {"x_mm": 0.0, "y_mm": 0.0, "rz_deg": 0.0}
     assert case.truth["q_start"] == pytest.approx(list(case.recording.q_deg[0]))
     assert case.truth["duration_s"] == pytest.approx(case.recording.duration_s)
 
@@ -154,7 +156,7 @@ def test_families_have_their_features() -> None:
     assert all(p["radius"] >= 8.0 for p in wp3 if p["type"] == "arc")
     wp2 = make_case("wp2", 1, "expert", 50.0).truth["prims"]
     arcs = [p for p in wp2 if p["type"] == "arc"]
-    assert any(a["sweep"] * b["sweep"] < 0 for a, b in zip(arcs, arcs[1:], strict=False))  # an S-curve
+    assert any(a["sweep"] * b["sweep"] < 0 for a, b in itertools.pairwise(arcs))  # an S-curve
     kinks = make_case("kinks", 1, "expert", 50.0).truth
     turns = [abs(a) for a in junction_turns_deg(kinks["prims"], True)]
     assert any(8 <= a <= 25 for a in turns)

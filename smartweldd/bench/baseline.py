@@ -2,18 +2,18 @@
 
 It is deliberately NOT improved; its known weaknesses are reproduced as the thesis describes the method:
 
-- 3.2.1: the TCP is filtered with a centred moving average (M samples, odd) and gamma_i is the direction of the
-  forward difference p_{i+1} - p_i (atan of the slope; arctan2 so it spans (-pi, pi], as the text's
+- 3.2.1: the TCP is filtered with a centred moving average (M samples, odd) and gamma_i is the direction of
+  the forward difference p_{i+1} - p_i (atan of the slope; arctan2 so it spans (-pi, pi], as the text's
   "discontinuous in -pi" implies), backward difference for the last sample. Where gamma reaches the
-  discontinuity it is adjusted by -2 pi - only in that one direction, as the text says, so a crossing the other
-  way still jumps (thesis experiment 1 lost MoveLs "in the proximity of the discontinuity value -pi").
-- 3.2.2 Algorithm 3.1: MoveL while |gamma_i - n| and |gamma_{i+1} - n| stay below eps_out and the run is longer
-  than min_moveLength; "not MoveL" until gamma stays within eps_in of its reference for min_moveLength.
-- 3.2.3 Algorithm 3.2: inside "not MoveL", consecutive filtered points closer than neighb_radius in x and y are
-  MoveJ (its target is the last such index); the rest are MoveC; MoveC shorter than eps_movec merge into the
-  adjacent MoveJ.
-- 3.2.4 Algorithm 3.3: a MoveC segment splits where the sign of diff(gamma) (its concavity) changes and keeps the
-  new sign for min_concavitychange indexes.
+  discontinuity it is adjusted by -2 pi - only in that one direction, as the text says, so a crossing the
+  other way still jumps (thesis experiment 1 lost MoveLs "in the proximity of the discontinuity value -pi").
+- 3.2.2 Algorithm 3.1: MoveL while |gamma_i - n| and |gamma_{i+1} - n| stay below eps_out and the run is
+  longer than min_moveLength; "not MoveL" until gamma stays within eps_in of its reference for min_moveLength.
+- 3.2.3 Algorithm 3.2: inside "not MoveL", consecutive filtered points closer than neighb_radius in x and y
+  are MoveJ (its target is the last such index); the rest are MoveC; MoveC shorter than eps_movec merge into
+  the adjacent MoveJ.
+- 3.2.4 Algorithm 3.3: a MoveC segment splits where the sign of diff(gamma) (its concavity) changes and
+  keeps the new sign for min_concavitychange indexes.
 - 3.2.5: Kasa's algebraic circle fit (eq. 3.10-3.17), the half-angle parameters s, t (3.18-3.19), the midpoint
   (3.20-3.21), ccw when s < t (3.22), and the eps_wrongarc test that picks the complementary arc.
 - 3.2.6: MoveL/MoveJ keep the demonstrated orientation (raw samples), turned by the rotation that aligns the
@@ -249,9 +249,9 @@ def segment(rec: Recording, params: ThesisParams, model: RobotModel) -> tuple[li
     T = fk(rec.q_deg, model)
     dt = float(np.median(np.diff(rec.t_s)))
     rate = 1.0 / dt
-    p = cma(T[:, :3, 3], int(round(params.cma_window_s * rate)))
+    p = cma(T[:, :3, 3], round(params.cma_window_s * rate))
     g = gamma_angles(p)
-    min_len = max(2, int(round(params.min_move_length_s * rate)))
+    min_len = max(2, round(params.min_move_length_s * rate))
     labels = movel_detection(g, params.eps_out_rad, params.eps_in_rad, min_len)
     segs: list[_Seg] = []
     prev = 0
@@ -261,7 +261,7 @@ def segment(rec: Recording, params: ThesisParams, model: RobotModel) -> tuple[li
         else:
             for s in movej_detection(p, prev, end, params.neighb_speed_mm_s * dt, params.eps_movec_mm):
                 if s.code == 2:
-                    segs.extend(movec_detection(g, s, max(2, int(round(params.min_concavity_change_s * rate)))))
+                    segs.extend(movec_detection(g, s, max(2, round(params.min_concavity_change_s * rate))))
                 else:
                     segs.append(s)
         prev = end
@@ -290,11 +290,11 @@ def demo_program(rec: Recording, params: ThesisParams, model: RobotModel) -> tup
             moves.append(Move("MoveC", "weld", 1, _rt(b, z0, _arc_R(b, c, s.concavity, ccw)),
                               _rt(m, z0, _arc_R(m, c, s.concavity, ccw))))
         else:
-            kind = "MoveL" if s.code == 1 else "MoveJ"
-            moves.append(Move(kind, "weld", 1, _rt(p[s.i1], z0, _align(T[s.i1, :3, :3]))))
-    last = moves[-1].target
-    moves.append(Move("MoveL", "depart", 1, RobTarget((last.pos_mm[0], last.pos_mm[1], z0 + off),
-                                                       last.quat_wxyz)))
+            rt = _rt(p[s.i1], z0, _align(T[s.i1, :3, :3]))
+            moves.append(Move("MoveL", "weld", 1, rt) if s.code == 1 else Move("MoveJ", "weld", 1, rt))
+    end = moves[-1].target
+    moves.append(Move("MoveL", "depart", 1, RobTarget((end.pos_mm[0], end.pos_mm[1], z0 + off),
+                                                       end.quat_wxyz)))
     return moves, ("ccw" if ccw else "cw"), T[0, :3, 3]
 
 
@@ -313,8 +313,9 @@ def _reverse(moves: list[Move]) -> list[Move]:
     up = RobTarget((end.pos_mm[0], end.pos_mm[1], end.pos_mm[2] + off), end.quat_wxyz)
     a = pts[0]
     dep_t = RobTarget((a.pos_mm[0], a.pos_mm[1], a.pos_mm[2] + off), a.quat_wxyz)
-    return [Move("MoveJ", "approach", appr[0].workpiece, up), Move("MoveL", "approach", appr[0].workpiece, end),
-            *out, Move("MoveL", "depart", dep[0].workpiece if dep else appr[0].workpiece, dep_t)]
+    wp = appr[0].workpiece
+    return [Move("MoveJ", "approach", wp, up), Move("MoveL", "approach", wp, end),
+            *out, Move("MoveL", "depart", dep[0].workpiece if dep else wp, dep_t)]
 
 
 def _with_conf(moves: list[Move], home: Array, model: RobotModel) -> list[Move]:
@@ -345,7 +346,8 @@ def thesis_movelist(rec: Recording, pattern: list[dict[str, float]] | None, cfg:
     pattern = pattern or [{"x_mm": 0.0, "y_mm": 0.0, "rz_deg": 0.0}]
     allm: list[Move] = []
     for k, w in enumerate(pattern, start=1):
-        pose = WorkpiecePose(float(w.get("x_mm", 0.0)), float(w.get("y_mm", 0.0)), float(w.get("rz_deg", 0.0)))
+        pose = WorkpiecePose(float(w.get("x_mm", 0.0)), float(w.get("y_mm", 0.0)),
+                             float(w.get("rz_deg", 0.0)))
         mk = [Move(m.kind, m.role, k, m.target, m.via) for m in moves]
         mk = [pose.transform_move(m, origin) for m in mk]
         if k % 2 == 0:

@@ -39,7 +39,8 @@ def case_specs(n: int = 120, seed: int = 1) -> list[CaseSpec]:
         fam = FAMILIES[i % nf]
         skill = SKILLS[(i // nf) % ns]
         rate = RATES_HZ[(i // (nf * ns) + i % nr) % nr]
-        out.append(CaseSpec(i, fam, skill, rate, seed * 100003 + i * 7919, PATTERN_CYCLE[i % len(PATTERN_CYCLE)]))
+        pattern = PATTERN_CYCLE[i % len(PATTERN_CYCLE)]
+        out.append(CaseSpec(i, fam, skill, rate, seed * 100003 + i * 7919, pattern))
     return out
 
 

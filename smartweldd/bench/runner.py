@@ -64,7 +64,8 @@ class CaseResult:
 
 
 def _method(s: CaseScore, runtime: float, oor: bool, error: str | None, speed: float) -> MethodResult:
-    return MethodResult(s.correct, s.failed(), s.reasons, s.max_dev_mm, s.deviations_mm, runtime, oor, error, speed)
+    return MethodResult(s.correct, s.failed(), s.reasons, s.max_dev_mm, s.deviations_mm, runtime, oor, error,
+                        speed)
 
 
 def _joint_limit(problems: Iterable[Any]) -> bool:
@@ -81,7 +82,8 @@ def run_ours(rec: Recording, truth: dict[str, Any], cfg: Config) -> MethodResult
         ml, rep = exc.result.movelist, exc.result.report
         err = "infeasible: " + "; ".join(str(p) for p in rep.problems[:2])
     except SmartweldError as exc:
-        return _method(failed_score(truth, f"error: {exc}"), time.perf_counter() - t0, False, str(exc), math.nan)
+        dt = time.perf_counter() - t0
+        return _method(failed_score(truth, f"error: {exc}"), dt, False, str(exc), math.nan)
     except Exception as exc:  # a crash is a failed case, reported with its type, never a crashed benchmark
         msg = f"crash: {type(exc).__name__}: {exc}"
         return _method(failed_score(truth, msg), time.perf_counter() - t0, False, msg, math.nan)
@@ -192,14 +194,15 @@ def report_markdown(rows: list[CaseResult], public: list[CaseResult], *, command
              f"\"Correct\". Wall time {wall_s:.0f} s.")
     L.append("")
     L += ["## Summary", "", "| | ours | thesis baseline |", "|---|---|---|"]
-    L.append(f"| correct | {_pct(sum(r.correct for r in ours), n)} | {_pct(sum(r.correct for r in base), n)} |")
+    L.append(f"| correct | {_pct(sum(r.correct for r in ours), n)} | "
+             f"{_pct(sum(r.correct for r in base), n)} |")
     ex = [r for r in rows if r.skill == "expert"]
     L.append(f"| expert cases correct | {_pct(sum(r.ours.correct for r in ex), len(ex))} | "
              f"{_pct(sum(r.baseline.correct for r in ex), len(ex))} |")
     L.append(f"| programs leaving the joint range | {sum(r.out_of_range for r in ours)} | "
              f"{sum(r.out_of_range for r in base)} |")
-    L.append(f"| no program (error / crash) | {sum(r.error is not None and not r.error.startswith('infeasible') for r in ours)} | "
-             f"{sum(r.error is not None for r in base)} |")
+    none_o = sum(r.error is not None and not r.error.startswith("infeasible") for r in ours)
+    L.append(f"| no program (error / crash) | {none_o} | {sum(r.error is not None for r in base)} |")
     L.append(f"| path deviation p50 / p90 / p99 / max (mm) | {_dev(ours)} | {_dev(base)} |")
     rt_o = np.array([r.runtime_s for r in ours])
     rt_b = np.array([r.runtime_s for r in base])
@@ -210,12 +213,15 @@ def report_markdown(rows: list[CaseResult], public: list[CaseResult], *, command
     L.append("")
     for title, key in (("family", lambda r: r.family), ("skill", lambda r: r.skill),
                        ("rate", lambda r: f"{int(r.rate_hz)} Hz"), ("pattern", lambda r: r.pattern)):
-        L += [f"## Per {title}", "", f"| {title} | cases | ours | baseline | noise floor |", "|---|---|---|---|---|"]
+        L += [f"## Per {title}", "", f"| {title} | cases | ours | baseline | noise floor |",
+              "|---|---|---|---|---|"]
         for k, g in sorted(_group(rows, key).items()):
             L.append(f"| {k} | {len(g)} | {_pct(sum(r.ours.correct for r in g), len(g))} | "
-                     f"{_pct(sum(r.baseline.correct for r in g), len(g))} | {_pct(sum(r.floor_ok for r in g), len(g))} |")
+                     f"{_pct(sum(r.baseline.correct for r in g), len(g))} | "
+                     f"{_pct(sum(r.floor_ok for r in g), len(g))} |")
         L.append("")
-    L += ["## Failures by criterion (cases failing it)", "", "| criterion | ours | baseline |", "|---|---|---|"]
+    L += ["## Failures by criterion (cases failing it)", "", "| criterion | ours | baseline |",
+          "|---|---|---|"]
     for c in CRITERIA:
         L.append(f"| {c} | {sum(c in r.failed for r in ours)} | {sum(c in r.failed for r in base)} |")
     L.append("")
@@ -228,31 +234,35 @@ def report_markdown(rows: list[CaseResult], public: list[CaseResult], *, command
         L += ["| case | seed | failed | max dev (mm) | first reasons |", "|---|---|---|---|---|"]
         for r in bad:
             why = "; ".join(r.ours.reasons[:3]).replace("|", "/")
-            L.append(f"| {r.name} | {r.seed} | {', '.join(r.ours.failed)} | {r.ours.max_dev_mm:.2f} | {why} |")
+            L.append(f"| {r.name} | {r.seed} | {', '.join(r.ours.failed)} | {r.ours.max_dev_mm:.2f} | "
+                     f"{why} |")
     L.append("")
     if public:
         L += ["## bench-public samples (fixtures, not the benchmark)", "",
               "| case | ours | failed | max dev (mm) | baseline | baseline failed | noise floor |",
               "|---|---|---|---|---|---|---|"]
         for r in public:
-            L.append(f"| {r.name} | {'correct' if r.ours.correct else 'WRONG'} | {', '.join(r.ours.failed) or '-'} | "
-                     f"{r.ours.max_dev_mm:.2f} | {'correct' if r.baseline.correct else 'wrong'} | "
-                     f"{', '.join(r.baseline.failed) or '-'} | {'ok' if r.floor_ok else 'no'} ({r.floor_mm:.2f}) |")
+            L.append(f"| {r.name} | {'correct' if r.ours.correct else 'WRONG'} | "
+                     f"{', '.join(r.ours.failed) or '-'} | {r.ours.max_dev_mm:.2f} | "
+                     f"{'correct' if r.baseline.correct else 'wrong'} | "
+                     f"{', '.join(r.baseline.failed) or '-'} | "
+                     f"{'ok' if r.floor_ok else 'no'} ({r.floor_mm:.2f}) |")
         L.append("")
     L += ["## Notes", "",
-          "- The noise floor fits each TRUE primitive on its own (least-squares line, geometric circle) to the "
-          "moving samples nearest to it and asks for 1.0 mm everywhere along it; it is what a perfect "
+          "- The noise floor fits each TRUE primitive on its own (least-squares line, geometric circle) to "
+          "the moving samples nearest to it and asks for 1.0 mm everywhere along it; it is what a perfect "
           "segmentation with independent fits would reach.",
-          "- The thesis baseline (`smartweldd.bench.baseline`) implements Algorithms 3.1-3.3, the Kasa fit, the "
-          "speed averaged over all samples, z from the first point and the 3.2.6 orientation rules as written; "
-          "the thesis gives no parameter values, ours are in that module. Its program is checked with the same "
-          "feasibility check, without the confdata comparison (the thesis had no confdata).",
-          "- Deviation percentiles pool the table-plane distance of every 0.25 mm sample of the commanded weld "
-          "path (all workpieces) to the true seam.", ""]
+          "- The thesis baseline (`smartweldd.bench.baseline`) implements Algorithms 3.1-3.3, the Kasa fit, "
+          "the speed averaged over all samples, z from the first point and the 3.2.6 orientation rules as "
+          "written; the thesis gives no parameter values, ours are in that module. Its program is checked "
+          "with the same feasibility check, without the confdata comparison (the thesis had no confdata).",
+          "- Deviation percentiles pool the table-plane distance of every 0.25 mm sample of the commanded "
+          "weld path (all workpieces) to the true seam.", ""]
     return "\n".join(L)
 
 
 def summary_lines(rows: list[CaseResult]) -> list[str]:
     n = len(rows)
     return [f"ours {_pct(sum(r.ours.correct for r in rows), n)}, baseline "
-            f"{_pct(sum(r.baseline.correct for r in rows), n)}, noise floor {_pct(sum(r.floor_ok for r in rows), n)}"]
+            f"{_pct(sum(r.baseline.correct for r in rows), n)}, "
+            f"noise floor {_pct(sum(r.floor_ok for r in rows), n)}"]

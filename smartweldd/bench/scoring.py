@@ -9,8 +9,8 @@ Every criterion is its own boolean, with the number behind it, for every workpie
 - ``height``: every weld target and via is within 1.0 mm of the seam height;
 - ``lines``: each straight segment (a chain of collinear true lines) gets exactly one MoveL, or two on a
   closed seam when the weld start, or the demonstration's start, lies inside it;
-- ``arcs``: each arc (a chain of co-circular true arcs) gets between 1 and ceil(sweep / 90 deg) + 1 MoveC, and no
-  MoveL; no MoveC lies on a line;
+- ``arcs``: each arc (a chain of co-circular true arcs) gets between 1 and ceil(sweep / 90 deg) + 1 MoveC,
+  and no MoveL; no MoveC lies on a line;
 - ``corners``: a weld MoveJ within 1.5 mm of every junction turning >= 30 deg (except where the weld starts or
   ends), and every weld MoveJ within 1.5 mm of a junction turning >= 8 deg (kinks may have one, smooth
   junctions and plain stretches may not);
@@ -44,7 +44,8 @@ from smartweldd.sim.seams import Prim, junction_turns_deg, prim_end, prim_points
 
 Array = NDArray[np.float64]
 
-CRITERIA = ("path", "coverage", "height", "lines", "arcs", "corners", "vertical", "heading", "speed", "feasible")
+CRITERIA = ("path", "coverage", "height", "lines", "arcs", "corners", "vertical", "heading", "speed",
+            "feasible")
 PATH_TOL_MM = 1.0
 HEIGHT_TOL_MM = 1.0
 CORNER_TOL_MM = 1.5
@@ -92,7 +93,7 @@ def sample_truth(prims: list[Prim], step: float = STEP_MM) -> Array:
     pts = []
     for p in prims:
         L = abs(p["radius"] * p["sweep"]) if p["type"] == "arc" else math.dist(p["p0"], p["p1"])
-        k = max(2, int(math.ceil(L / step)) + 1)
+        k = max(2, math.ceil(L / step) + 1)
         pts.append(prim_points(p, np.linspace(0, 1, k)))
     return np.concatenate(pts)
 
@@ -190,7 +191,7 @@ def _move_path(start_T: Array, m: Move) -> Array:
     """Positions (K, 3) along a move, start excluded."""
     if m.kind == "MoveJ":
         a, b = start_T[:3, 3], np.asarray(m.target.pos_mm, dtype=float)
-        k = max(1, int(math.ceil(np.linalg.norm(b - a) / STEP_MM)))
+        k = max(1, math.ceil(np.linalg.norm(b - a) / STEP_MM))
         s = np.arange(1, k + 1) / k
         return a[None] + s[:, None] * (b - a)[None]
     try:
@@ -222,7 +223,7 @@ def score_workpiece(moves: list[Move], truth: dict[str, Any], k: int) -> Workpie
         T = pose_from_robtarget(m.target)
     allp = np.concatenate([np.asarray(start.pos_mm)[None], *paths])
     # path and coverage (table plane)
-    D, U = dist_matrix(allp[:, :2], prims)
+    D, _U = dist_matrix(allp[:, :2], prims)
     dev = D.min(0)
     ws.max_dev_mm = float(dev.max())
     ws.deviations_mm = dev[:: max(1, len(dev) // 800)]
@@ -271,7 +272,8 @@ def score_workpiece(moves: list[Move], truth: dict[str, Any], k: int) -> Workpie
                 ends = _outer_ends([prims[i] for i in members])
                 for q in (sp, origin_k):
                     dq, _ = dist_matrix(q[None], [prims[i] for i in members])
-                    if dq.min() <= PATH_TOL_MM and all(float(np.linalg.norm(q - e)) > CORNER_TOL_MM for e in ends):
+                    inside = all(float(np.linalg.norm(q - e)) > CORNER_TOL_MM for e in ends)
+                    if dq.min() <= PATH_TOL_MM and inside:
                         allowed = 2
             if not (1 <= n_l[cid] <= allowed) or n_c[cid]:
                 lines_ok = False
@@ -282,8 +284,8 @@ def score_workpiece(moves: list[Move], truth: dict[str, Any], k: int) -> Workpie
             allowed = math.ceil(math.degrees(sweep) / 90.0 - 1e-6) + 1
             if not (1 <= n_c[cid] <= allowed) or n_l[cid]:
                 arcs_ok = False
-                ws.reasons.append(f"wp{k}: arc {members} ({math.degrees(sweep):.0f} deg) has {n_c[cid]} MoveC "
-                                  f"(allowed {allowed}), {n_l[cid]} MoveL")
+                ws.reasons.append(f"wp{k}: arc {members} ({math.degrees(sweep):.0f} deg) has "
+                                  f"{n_c[cid]} MoveC (allowed {allowed}), {n_l[cid]} MoveL")
     ok["lines"], ok["arcs"] = lines_ok, arcs_ok
     # corners
     turns = junction_turns_deg(prims, closed)
@@ -408,7 +410,7 @@ def noise_floor_case(q_deg: Array, t_s: Array, truth: dict[str, Any],
     T = fk(np.asarray(q_deg, dtype=float)) if model is None else fk(np.asarray(q_deg, dtype=float), model)
     P = T[:, :3, 3]
     dt = float(np.median(np.diff(t_s)))
-    w = max(1, int(round(0.3 / dt)))
+    w = max(1, round(0.3 / dt))
     ker = np.ones(w) / w
     Ps = np.stack([np.convolve(P[:, i], ker, mode="same") for i in range(2)], axis=1)
     v = np.linalg.norm(np.gradient(Ps, t_s, axis=0), axis=1)

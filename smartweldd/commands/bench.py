@@ -14,7 +14,7 @@ import time
 from pathlib import Path
 
 from smartweldd.bench.cases import case_specs
-from smartweldd.bench.runner import report_markdown, run_cases, run_public, summary_lines
+from smartweldd.bench.runner import CaseResult, report_markdown, run_cases, run_public, summary_lines
 from smartweldd.config import load_config
 from smartweldd.errors import BadInputError
 
@@ -39,7 +39,7 @@ def run(args: argparse.Namespace) -> int:
     specs = case_specs(args.cases, args.seed)
     t0 = time.perf_counter()
 
-    def progress(i: int, n: int, r) -> None:  # type: ignore[no-untyped-def]
+    def progress(i: int, n: int, r: CaseResult) -> None:
         if not args.quiet:
             mark = "ok " if r.ours.correct else "BAD"
             print(f"[{i:3d}/{n}] {mark} {r.name}  ours {','.join(r.ours.failed) or '-'}  "

@@ -6,8 +6,8 @@ rotation (so headings cross +-pi), lets an operator of a given skill lead the to
 configuration like the samples' ``q_start`` (torch down, J6 chosen so the whole winding stays inside the J6
 range), and samples at 50, 100 or 250 Hz. ``truth`` has exactly the keys of bench-public ``truth.json``.
 
-Calibration (``.venv/bin/python -m smartweldd.sim.calibrate``; FK of each bench-public demo.csv against its
-truth prims; dev = distance of the TCP to the nearest true primitive, "moving" = 2 Hz low-passed speed > 1 mm/s):
+Calibration (FK of each bench-public demo.csv against its truth prims; dev = distance of the TCP to the
+nearest true primitive, "moving" = 2 Hz low-passed speed > 1 mm/s):
 
 =========  ========  ============  ===========  ===========  ========  =========  =========
 case       skill     dev p90 (mm)  dev max      tremor (um)  tilt deg  hdg wobble speed cv
@@ -22,8 +22,8 @@ Other findings, all reproduced here:
 - tremor is the > 5 Hz part of the TCP, per-axis std; its spectrum peaks at 8-11 Hz;
 - the wander's spectrum has its median at 0.10-0.35 Hz; the height wanders by 0.08-0.34 mm (std);
 - the tilt magnitude is constant over a recording; its azimuth is fixed in the base frame (+-29 deg wobble);
-- the heading is ``travel + side * 90 deg + phi`` (lshape c005: side +1, phi 25.5 -> 115.3 deg measured), with a
-  slow wobble of 3-6 deg; at a sharp corner it turns during the dwell;
+- the heading is ``travel + side * 90 deg + phi`` (lshape c005: side +1, phi 25.5 -> 115.3 deg measured),
+  with a slow wobble of 3-6 deg; at a sharp corner it turns during the dwell;
 - ``v_nominal`` = seam length / time spent moving: c000 562.4 mm / (79.5 s - 4.7 s still) = 7.52 (truth 7.50),
   c002 8.11 (8.11), c004 6.73 (6.86);
 - dwells (speed < 1 mm/s): start 0.5-1.5 s, corners 0.8-2.4 s, end 0.6-1.1 s; starting from rest the speed
@@ -144,11 +144,11 @@ def _joints(t: Array, T: Array, tremor: Array, q0: Array, model: RobotModel) -> 
     """Joints (N, 6) for poses T plus a positional tremor, or None when IK fails or jumps branches.
 
     The slow motion is solved exactly at <= 50 Hz knots (ik_path, warm-started from q0) and interpolated by a
-    cubic spline; the 8-12 Hz tremor (tens of um) is added through the Jacobian (dq = J^-1 [dx; 0]), so a 250 Hz
-    minute-long demonstration costs a fraction of a second.
+    cubic spline; the 8-12 Hz tremor (tens of um) is added through the Jacobian (dq = J^-1 [dx; 0]), so a
+    250 Hz minute-long demonstration costs a fraction of a second.
     """
     n = len(t)
-    step = max(1, int(round((1.0 / float(t[1] - t[0])) / IK_RATE_HZ))) if n > 1 else 1
+    step = max(1, round((1.0 / float(t[1] - t[0])) / IK_RATE_HZ)) if n > 1 else 1
     knots = np.unique(np.concatenate([np.arange(0, n, step), [n - 1]]))
     r = ik_path(T[knots], q0, model, block=16)
     if not np.all(r.ok) or np.max(np.abs(np.diff(r.q_deg, axis=0)), initial=0.0) > 8.0:
@@ -257,9 +257,10 @@ def make_pattern(truth: dict[str, Any], style: str, rng: np.random.Generator) ->
     if style not in PATTERN_STYLES:
         raise ValueError(f"unknown pattern style {style!r}; known: {', '.join(PATTERN_STYLES)}")
     prims, o = truth["prims"], np.asarray(truth["origin"])
+    any_rz = float(rng.uniform(-170, 170))
     rots: list[float] = {"single": [], "row2": [0.0], "row3": [0.0, 0.0], "rot90": [90.0], "rot-90": [-90.0],
-                         "rot180": [180.0], "rot_any": [float(rng.uniform(-170, 170))],
-                         "mixed3": [float(rng.choice([90.0, -90.0, 180.0])), float(rng.uniform(-170, 170))]}[style]
+                         "rot180": [180.0], "rot_any": [any_rz],
+                         "mixed3": [float(rng.choice([90.0, -90.0, 180.0])), any_rz]}[style]
     P = sample_prims(prims, 2.0)
     extent = float(np.max(np.linalg.norm(P - P.mean(0), axis=1)))
     out = [{"x_mm": 0.0, "y_mm": 0.0, "rz_deg": 0.0}]

@@ -116,7 +116,7 @@ def _seam_tables(prims: list[Prim], closed: bool, ds: float = 0.05) -> tuple[Arr
     offset = 0.0
     for p in prims:
         L = prim_length(p)
-        k = max(2, int(math.ceil(L / ds)) + 1)
+        k = max(2, math.ceil(L / ds) + 1)
         u = np.linspace(0.0, 1.0, k)
         tg = prim_tangent(p, u)
         if prev_end_tan is not None:
@@ -133,12 +133,14 @@ def _seam_tables(prims: list[Prim], closed: bool, ds: float = 0.05) -> tuple[Arr
     return np.concatenate(s_all), np.concatenate(xy_all), np.concatenate(tg_all), [int(i) for i in end_idx]
 
 
-def timeline(prims: list[Prim], closed: bool, plan: Plan, rate_hz: float, rng: np.random.Generator) -> Timeline:
+def timeline(prims: list[Prim], closed: bool, plan: Plan, rate_hz: float,
+             rng: np.random.Generator) -> Timeline:
     """Where along the seam the operator is at each sample, with stops at the start, sharp corners and end."""
     turns = junction_turns_deg(prims, closed)
     ends = np.cumsum([prim_length(p) for p in prims])
     L = float(ends[-1])
-    stops = [0.0] + [float(ends[i]) for i, a in enumerate(turns[: len(prims) - 1]) if abs(a) >= SHARP_STOP_DEG] + [L]
+    corners = [float(ends[i]) for i, a in enumerate(turns[: len(prims) - 1]) if abs(a) >= SHARP_STOP_DEG]
+    stops = [0.0, *corners, L]
     # speed along s: a smooth multiplicative variation, capped by constant-acceleration ramps at every stop
     ds = 0.05
     s = np.arange(0.0, L + ds / 2, ds)
@@ -169,7 +171,7 @@ def timeline(prims: list[Prim], closed: bool, plan: Plan, rate_hz: float, rng: n
     dwell = [plan.dwell_start, *plan.corner_dwells[: len(st) - 2], plan.dwell_end]
     shift = np.concatenate([[0.0], np.cumsum(dwell)])  # time added before passing stop j
     total = float(t_mov[-1] + shift[-1])
-    n = int(math.floor(total * rate_hz)) + 1
+    n = math.floor(total * rate_hz) + 1
     t = np.arange(n) / rate_hz
     # map sample time -> travel time (constant during dwells)
     knots_t = [0.0]

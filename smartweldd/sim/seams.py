@@ -5,15 +5,17 @@ A primitive is a dict exactly as in ``../shared/bench-public/*/truth.json``::
     {"type": "line", "p0": [x, y], "p1": [x, y]}
     {"type": "arc", "center": [x, y], "radius": r, "a0": start angle (rad), "sweep": signed (rad, + ccw)}
 
-listed in the order the operator travels. Closed seams are built as polygons whose vertices may carry fillets
-(rounded rectangle, slot, polygon, L-shape, small-feature shape, kinked polygon) or as a turtle path closed by a
-polygon (S-curve, "wp2"); open seams are turtle paths. Every family is checked before it is accepted: no
-self-intersection, lines >= 10 mm, arc radii >= 8 mm, and every junction is either smooth (tangent), a kink
-(8-25 deg) or a sharp corner (30-150 deg), the three kinds the bench-public README defines.
+listed in the order the operator travels. Closed seams are built as polygons whose vertices may carry
+fillets (rounded rectangle, slot, polygon, L-shape, small-feature shape, kinked polygon) or as a turtle path
+closed by a polygon (S-curve, "wp2"); open seams are turtle paths. Every family is checked before it is
+accepted: no self-intersection, lines >= 10 mm, arcs of r >= 8 mm sweeping >= 30 deg, and every junction is
+either smooth (tangent), a kink (8-25 deg) or a sharp corner (30-150 deg), the three kinds the bench-public
+README defines.
 """
 
 from __future__ import annotations
 
+import itertools
 import math
 from typing import Any
 
@@ -118,7 +120,7 @@ def transform_prims(prims: list[Prim], theta: float, shift: Array) -> list[Prim]
 def sample_prims(prims: list[Prim], step_mm: float = 1.0) -> Array:
     pts = []
     for p in prims:
-        k = max(2, int(math.ceil(prim_length(p) / step_mm)) + 1)
+        k = max(2, math.ceil(prim_length(p) / step_mm) + 1)
         pts.append(prim_points(p, np.linspace(0.0, 1.0, k)))
     return np.concatenate(pts)
 
@@ -377,7 +379,7 @@ def _wp2(rng: np.random.Generator) -> list[Prim] | None:
         h += math.radians(_u(rng, 50, 100))
         pts.append(pts[-1] + _u(rng, 30, 80) * np.array([math.cos(h), math.sin(h)]))
     prims = list(t.prims)
-    for a, b in zip(pts[:-1], pts[1:], strict=True):
+    for a, b in itertools.pairwise(pts):
         prims.append(line(a, b))
     prims.append(line(pts[-1], np.zeros(2)))
     if signed_area(prims) <= 0:
