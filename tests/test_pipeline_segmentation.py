@@ -58,8 +58,19 @@ def test_small_arc_r8_is_recognised() -> None:
 
 
 def test_short_line_10mm_between_corners_is_kept() -> None:
+    # sharp corners come with dwells, which split the stretches before the DP; within one stretch the DP
+    # alone (no fillet preference) keeps the 10 mm line
     P = _path(_line((0, 0), (40, 0)), _line((40, 0), (40, 10)), _line((40, 10), (80, 10)))
-    assert _kinds(segment_points(P, PRM)) == "LLL"
+    prm = SegParams(sigma_mm=0.1, penalty_sharp_turn=0.0)
+    assert _kinds(segment_points(P, prm)) == "LLL"
+
+
+def test_sharp_polyline_without_dwell_becomes_a_fillet() -> None:
+    # a 90 deg arc of r = 8 is within 0.5 mm of a 3-piece polyline; without a dwell it is the arc
+    P = _path(_line((0, 0), (30, 0)), _arc((30, 8), 8, -np.pi / 2, np.pi / 2), _line((38, 8), (38, 40)),
+              noise=0.05)
+    assert _kinds(segment_points(P, SegParams(sigma_mm=0.2))) == "LAL"
+    assert _kinds(segment_points(P, SegParams(sigma_mm=0.2, penalty_sharp_turn=0.0))) != "LAL"
 
 
 def test_s_curve_splits_into_two_opposite_arcs() -> None:
