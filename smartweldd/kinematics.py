@@ -150,37 +150,46 @@ def slerp(q0: Array, q1: Array, s: Array) -> Array:
 
 # ---------------------------------------------------------------------------------------------------- forward
 def _dh_frames(q_deg: Array, model: RobotModel) -> Array:
-    """Cumulative base_from_link_i transforms for i = 1..6 plus the tool: shape (N, 7, 4, 4)."""
+    """Cumulative base_from_link_i transforms for i = 1..6 plus the tool: shape (N, 7, 4, 4).
+
+    Composed column by column rather than by batched 4x4 products: with T = [R | p] and
+    A_i = Rz(theta) Tz(d) Tx(a) Rx(alpha), the new columns are x' = x cos(theta) + y sin(theta),
+    y' = (-x sin(theta) + y cos(theta)) cos(alpha) + z sin(alpha), z' = -(...) sin(alpha) + z cos(alpha) and
+    p' = p + a x' + d z. Element-wise array operations on (N, 3) columns are ~5x faster than np.matmul on
+    (N, 4, 4) stacks, which matters for FK of a whole 250 Hz recording.
+    """
     q = np.atleast_2d(np.asarray(q_deg, dtype=float))
     th = np.radians(q + np.asarray(model.offset_deg))
     al = np.radians(np.asarray(model.alpha_deg))
-    d = np.asarray(model.d_mm)
-    a = np.asarray(model.a_mm)
+    d = np.asarray(model.d_mm, dtype=float)
+    a = np.asarray(model.a_mm, dtype=float)
     ct, st = np.cos(th), np.sin(th)
     ca, sa = np.cos(al), np.sin(al)
     n = q.shape[0]
-    A = np.zeros((n, 6, 4, 4))
-    A[..., 0, 0] = ct
-    A[..., 0, 1] = -st * ca
-    A[..., 0, 2] = st * sa
-    A[..., 0, 3] = a * ct
-    A[..., 1, 0] = st
-    A[..., 1, 1] = ct * ca
-    A[..., 1, 2] = -ct * sa
-    A[..., 1, 3] = a * st
-    A[..., 2, 1] = sa
-    A[..., 2, 2] = ca
-    A[..., 2, 3] = d
-    A[..., 3, 3] = 1.0
-    out = np.empty((n, 7, 4, 4))
-    T = A[:, 0]
-    out[:, 0] = T
-    for i in range(1, 6):
-        T = T @ A[:, i]
-        out[:, i] = T
-    tool = np.eye(4)
-    tool[:3, 3] = model.tool_mm
-    out[:, 6] = T @ tool
+    out = np.zeros((n, 7, 4, 4))
+    out[:, :, 3, 3] = 1.0
+    x = np.zeros((n, 3))
+    y = np.zeros((n, 3))
+    z = np.zeros((n, 3))
+    x[:, 0] = 1.0
+    y[:, 1] = 1.0
+    z[:, 2] = 1.0
+    p = np.zeros((n, 3))
+    for i in range(6):
+        c, s_ = ct[:, i:i + 1], st[:, i:i + 1]
+        x1 = x * c + y * s_
+        y1 = y * c - x * s_
+        y2 = y1 * ca[i] + z * sa[i]
+        z2 = z * ca[i] - y1 * sa[i]
+        p = p + a[i] * x1 + d[i] * z
+        x, y, z = x1, y2, z2
+        out[:, i, :3, 0] = x
+        out[:, i, :3, 1] = y
+        out[:, i, :3, 2] = z
+        out[:, i, :3, 3] = p
+    tool = np.asarray(model.tool_mm, dtype=float)
+    out[:, 6, :3, :3] = out[:, 5, :3, :3]
+    out[:, 6, :3, 3] = p + x * tool[0] + y * tool[1] + z * tool[2]
     return out
 
 
