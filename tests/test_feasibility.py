@@ -217,7 +217,7 @@ def test_the_default_rule_alone_can_leave_the_range_and_planning_fixes_it() -> N
     assert naive.ok or any(p.joint == 6 for p in naive.problems)
 
 
-@settings(max_examples=12, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@settings(max_examples=12, deadline=None, derandomize=True, suppress_health_check=[HealthCheck.too_slow])
 @given(rz=st.floats(-180.0, 180.0), dx=st.floats(-40.0, 40.0), family=st.sampled_from(["square", "slot"]))
 def test_planning_keeps_j6_inside_for_any_rotation(rz: float, dx: float, family: str) -> None:
     s = square() if family == "square" else slot()
