@@ -28,7 +28,7 @@ from collections.abc import AsyncIterator
 from smartweldd.adapters.logging import configure_logging
 from smartweldd.adapters.recording_io import load_recording
 from smartweldd.adapters.sdnotify import Notifier
-from smartweldd.adapters.zenoh_api import ZenohClient
+from smartweldd.adapters.zenoh_api import ClientEvent, ZenohClient
 from smartweldd.api.models import MoveListMsg, Progress, Status
 from smartweldd.config import Config, load_config
 from smartweldd.daemon import Daemon
@@ -44,6 +44,10 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--data-dir", metavar="DIR", help="where the MCAP goes (default: daemon.data_dir)")
     parser.add_argument("--timeout", type=float, default=110.0, metavar="S", help="give up after S seconds")
     parser.add_argument("--verbose", action="store_true", help="show the daemon's log lines")
+    parser.add_argument("--bench", metavar="FAMILY:SEED,...",
+                        help="instead of a cycle: measure stop-recording press -> published move list at "
+                             "real speed (250 Hz) for these synthetic demonstrations, with and without the "
+                             "pattern")
 
 
 def free_port() -> int:
@@ -183,9 +187,61 @@ async def run_cycle(cfg: Config, *, data_dir: str | None = None,
     return code, daemon
 
 
+def _link_up(e: ClientEvent) -> bool:
+    return isinstance(e.payload, Status) and e.payload.controller_link == "up"
+
+
+def _movelist_or_fault(e: ClientEvent) -> bool:
+    return e.topic == "movelist" or (isinstance(e.payload, Status) and e.payload.state == "fault")
+
+
+async def bench_latency(cfg: Config, cases: list[tuple[str, int]], data_dir: str | None = None) -> list[dict]:
+    """Stop press -> move list on the HMI, at real speed (speed factor 1: the full 250 Hz stream).
+
+    Measured twice per case on the same clock: in the daemon (button frame handled -> ``publish`` called) and
+    at a Zenoh client (button frame handled -> move list received by the client).
+    """
+    rows = []
+    for family, seed in cases:
+        for pattern_file in (cfg.daemon.pattern_file, None):
+            c = cfg.model_copy(update={
+                "sim": cfg.sim.model_copy(update={"family": family, "seed": seed, "speed_factor": 1.0}),
+                "daemon": cfg.daemon.model_copy(update={"pattern_file": pattern_file, "write_plots": False,
+                                                        "auto_confirm": False})})
+            sc = scenario_for(c)
+            async with sim_cell(c, scenario=sc, data_dir=data_dir, autostart=False) as (sim, daemon), \
+                    ZenohClient([daemon.cfg.zenoh.listen[0]], cell_id=daemon.cell_id) as hmi:
+                await hmi.wait_for(_link_up, timeout_s=10.0)
+                sim.start_scenario()
+                ev = await hmi.wait_for(_movelist_or_fault, timeout_s=sc.duration_s + 60)
+                t_client = time.monotonic()
+                m = daemon.metrics
+                ok = ev.topic == "movelist" and m.stop_press_mono is not None
+                rows.append({"demo": f"{family}:{seed}", "duration_s": sc.recording.duration_s,
+                             "samples": m.samples_recorded, "workpieces": len(daemon.pattern.workpieces),
+                             "ok": ok, "daemon_ms": (m.stop_to_movelist_s or float("nan")) * 1e3,
+                             "client_ms": (t_client - (m.stop_press_mono or t_client)) * 1e3,
+                             "process_ms": (m.processing_s or float("nan")) * 1e3})
+                r = rows[-1]
+                print(f"{r['demo']:<12} {r['duration_s']:5.1f} s {r['samples']:6d} samples "
+                      f"{r['workpieces']} wp  "
+                      f"daemon {r['daemon_ms']:6.0f} ms  client {r['client_ms']:6.0f} ms  "
+                      f"pipeline {r['process_ms']:6.0f} ms  {'ok' if ok else 'FAILED'}", flush=True)
+    return rows
+
+
 def run(args: argparse.Namespace) -> int:
     cfg = load_config(args.config)
     configure_logging("console", level=logging.INFO if args.verbose else logging.WARNING)
+    if args.bench:
+        cases = [(c.split(":")[0], int(c.split(":")[1])) for c in args.bench.split(",")]
+        rows = asyncio.run(bench_latency(cfg, cases, data_dir=args.data_dir))
+        for wp in sorted({r["workpieces"] for r in rows}):
+            vals = sorted(r["client_ms"] for r in rows if r["workpieces"] == wp and r["ok"])
+            if vals:
+                print(f"median over {len(vals)} ({wp} workpiece(s)): {vals[len(vals) // 2]:.0f} ms "
+                      f"(min {vals[0]:.0f}, max {vals[-1]:.0f})")
+        return 0 if all(r["ok"] for r in rows) else 1
     code, _ = asyncio.run(run_cycle(cfg, data_dir=args.data_dir, timeout_s=args.timeout))
     return code
 
