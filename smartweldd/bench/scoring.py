@@ -320,16 +320,22 @@ def score_workpiece(moves: list[Move], truth: dict[str, Any], k: int) -> Workpie
         tg = float(prim_tangent(prims[pi], u)[0])
         return math.degrees(tg) + side * 90.0 + phi
 
+    # a MoveJ carries the heading of the segment after it (the last one, of the segment before it); moves that
+    # draw nothing (< 1 mm) sit at a junction where either side's heading is ambiguous, so they are skipped
+    real = [j for j in range(len(weld)) if weld[j].kind != "MoveJ" and length[j] >= MIN_MOVE_MM]
     diffs = []
     for i, m in enumerate(weld):
         pi = prim_of[i]
         if m.kind == "MoveJ":
-            nxt = [prim_of[j] for j in range(i + 1, len(weld)) if weld[j].kind != "MoveJ"]
-            pi = nxt[0] if nxt else pi
+            nxt = [j for j in real if j > i]
+            prv = [j for j in real if j < i]
+            pi = prim_of[nxt[0]] if nxt else (prim_of[prv[-1]] if prv else pi)
+        elif length[i] < MIN_MOVE_MM:
+            continue
         diffs.append(_heading_deg(m.target.quat_wxyz) - true_heading(m.target.pos_mm, pi))
         if m.via is not None:
             diffs.append(_heading_deg(m.via.quat_wxyz) - true_heading(m.via.pos_mm, pi))
-    first = next((prim_of[j] for j in range(len(weld)) if weld[j].kind != "MoveJ"), prim_of[0])
+    first = prim_of[real[0]] if real else prim_of[0]
     diffs.append(_heading_deg(start.quat_wxyz) - true_heading(start.pos_mm, first))
     d = wrap180(np.asarray(diffs))
     if k == 1:

@@ -326,17 +326,18 @@ def _wp3(rng: np.random.Generator) -> list[Prim] | None:
     d = b - a
     L = float(np.linalg.norm(d))
     u, nrm = d / L, np.array([d[1], -d[0]]) / L  # nrm points outward for a ccw polygon
-    depth = _u(rng, 12, 22) * (1 if rng.random() < 0.5 else -1)
+    dmag = _u(rng, 20, 30)
+    depth = dmag * (1 if rng.random() < 0.5 else -1)
     s0 = _u(rng, 0.25, 0.45) * L
-    wdt = _u(rng, 12, 25)
+    wdt = _u(rng, 20, 32)
     notch = [a + u * s0, a + u * s0 + nrm * depth, a + u * (s0 + wdt) + nrm * depth, a + u * (s0 + wdt)]
     W = np.vstack([V[:k + 1], notch, V[k + 1:]])
     radii = [0.0] * len(W)
-    # one small fillet (r 8-15) on a notch vertex, one larger one on a polygon vertex
-    radii[k + 1 + int(rng.integers(1, 3))] = _u(rng, 8, 15) if rng.random() < 0.7 else 0.0
-    j = int(rng.integers(len(W)))
-    if radii[j] == 0.0 and not (k + 1 <= j <= k + 4):
-        radii[j] = _u(rng, 15, 45)
+    # always a small fillet (r 8-15) on a notch vertex and a larger one on a polygon vertex (bench-public c003:
+    # r 13 and r 48); make_shape retries when they do not fit
+    radii[k + 1 + int(rng.integers(1, 3))] = _u(rng, 8.0, min(12.0, 0.45 * min(dmag, wdt)))
+    others = [j for j in range(len(W)) if not (k + 1 <= j <= k + 4)]
+    radii[others[int(rng.integers(len(others)))]] = _u(rng, 15, 45)
     return polygon_with_fillets(W, radii)
 
 
