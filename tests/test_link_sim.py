@@ -166,6 +166,43 @@ async def test_garbage_ends_the_session_with_a_protocol_error_and_the_link_recov
         await wait_for(link, LinkUp, 3.0)
 
 
+async def test_the_sim_drops_a_silent_daemon() -> None:
+    """Liveness the other way: a daemon that says HELLO and then nothing is dropped after its timeout_ms."""
+    from smartweldd.protocol.codec import Connection
+    from smartweldd.protocol.constants import Channel, Role
+    from smartweldd.protocol.messages import ConnectionClosed, Hello
+
+    async with SimController(Config(), ports=(0, 0)) as sim:
+        reader, writer = await asyncio.open_connection("127.0.0.1", sim.ports[1])
+        conn = Connection(Role.DAEMON, Channel.STREAM)
+        writer.write(conn.send(Hello(Role.DAEMON, Channel.STREAM, 0, 100, 300)))
+        t0 = time.monotonic()
+        events = []
+        async with asyncio.timeout(3.0):
+            while not any(isinstance(e, ConnectionClosed) for e in events):
+                conn.receive_data(await reader.read(4096))
+                while (ev := conn.next_event()) is not None:
+                    events.append(ev)
+        writer.close()
+    assert 0.25 < time.monotonic() - t0 < 1.5
+    assert isinstance(events[0], Hello) and events[0].timeout_ms == 300
+
+
+async def test_a_slow_consumer_loses_joint_samples_but_no_other_event() -> None:
+    async with cell(event_queue_size=16) as (sim, link):
+        await link.connected(3.0)
+        await link.start_stream()
+        await asyncio.sleep(0.3)  # not consuming: ~75 samples arrive, 16 fit
+        await link.set_light(Colour.BLUE)
+        sim.drop_connections()
+        await link.disconnected(2.0)
+        seen: list[LinkEvent] = []
+        await wait_for(link, LinkDown, 2.0, seen)  # everything queued before the link went down
+    assert link.stats.dropped > 30
+    assert sum(isinstance(e, Joints) for e in seen) <= 16
+    assert isinstance(seen[0], LinkUp) and any(isinstance(e, LinkDown) for e in seen)
+
+
 def _short_demo() -> Recording:
     t = np.arange(0.0, 1.0, 0.01)
     q = np.array([0.0, 10.0, 20.0, 0.0, 60.0, -180.0]) + np.outer(t, [5.0, 0, 0, 0, 0, 0])
