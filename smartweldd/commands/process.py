@@ -68,9 +68,8 @@ def summary(res: ProcessResult, pattern: Pattern, cfg: Config, source: str) -> s
             f"{'backward' if p.get('reversed') else 'forward'}, start segment {p.get('start_segment', 0)}, "
             f"torch turn {p.get('torch_turn_deg', 0.0):.0f} deg, J6 branch {p.get('j6_branch', '-')}; {j6s}")
     lo, hi = cfg.robot.joint_min_deg[5], cfg.robot.joint_max_deg[5]
+    # the problems themselves follow in the error message (exit 3), each naming the move and the joint
     lines.append(f"  feasibility: {rep.summary()} (J6 limits {lo:.0f}..{hi:.0f})")
-    for prob in rep.problems[:10]:
-        lines.append(f"    - {prob}")
     return "\n".join(lines)
 
 

@@ -181,12 +181,6 @@ def _workspace_problems(ml: MoveList, cfg: Config) -> list[Infeasibility]:
     return out
 
 
-def _runs(mask: NDArray[np.bool_]) -> list[tuple[int, int]]:
-    """[start, stop) index ranges where mask is True."""
-    d = np.diff(np.concatenate([[0], mask.astype(np.int8), [0]]))
-    return list(zip(np.flatnonzero(d == 1).tolist(), np.flatnonzero(d == -1).tolist(), strict=True))
-
-
 def assess(ml: MoveList, sim: Simulation, cfg: Config, model: RobotModel, *,
            check_conf: bool = True) -> FeasibilityReport:
     """A simulation of ``ml`` -> report: every limit, reach, singularity, box, speed and conf problem."""
@@ -200,18 +194,17 @@ def assess(ml: MoveList, sim: Simulation, cfg: Config, model: RobotModel, *,
     wp_of = np.array([ml.moves[k].workpiece if k >= 0 else 0 for k in mi]) if len(mi) else np.zeros(0, int)
     lo = np.asarray(model.lower_deg)
     hi = np.asarray(model.upper_deg)
-    # joint limits: one problem per (move, joint), with the worst value
+    # joint limits: one problem per (move, joint), with the worst value, in move order
     bad = (q < lo - 1e-6) | (q > hi + 1e-6)
-    for j in range(6):
-        for a, b in _runs(bad[:, j]):
-            for k in np.unique(mi[a:b]).tolist():
-                sel = np.flatnonzero((mi == k) & bad[:, j])
-                vals = q[sel, j]
-                worst = float(vals[np.argmax(np.maximum(vals - hi[j], lo[j] - vals))])
-                problems.append(Infeasibility("joint_limit", int(k), joint=j + 1, value_deg=worst,
-                                              limit_deg=(float(lo[j]), float(hi[j])),
-                                              workpiece=int(wp_of[sel[0]]) or None,
-                                              detail="the home position" if k < 0 else ""))
+    for k in np.unique(mi[np.any(bad, axis=1)]).tolist():
+        for j in np.flatnonzero(np.any(bad[mi == k], axis=0)).tolist():
+            sel = np.flatnonzero((mi == k) & bad[:, j])
+            vals = q[sel, j]
+            worst = float(vals[np.argmax(np.maximum(vals - hi[j], lo[j] - vals))])
+            problems.append(Infeasibility("joint_limit", int(k), joint=j + 1, value_deg=worst,
+                                          limit_deg=(float(lo[j]), float(hi[j])),
+                                          workpiece=int(wp_of[sel[0]]) or None,
+                                          detail="the home position" if k < 0 else ""))
     # unreachable and singular stretches, per move
     cart = np.array([k >= 0 and ml.moves[k].kind != "MoveJ" for k in mi.tolist()], dtype=bool)
     step = np.zeros(len(q))
