@@ -149,3 +149,24 @@ def test_mcap_recording_written_by_the_daemon_logger_is_processed(tmp_path: Path
     a, b = MoveList.load(out_mcap), MoveList.load(out_csv)
     assert [m.kind for m in a.moves] == [m.kind for m in b.moves]
     assert a.speed_mm_s == pytest.approx(b.speed_mm_s, rel=1e-6)
+
+
+def test_process_api_raises_an_infeasible_error_that_carries_the_result() -> None:
+    import pickle
+
+    from smartweldd.adapters.pattern_io import load_pattern
+    from smartweldd.adapters.recording_io import load_csv
+    from smartweldd.config import parse_config
+    from smartweldd.pipeline.process import ProcessInfeasibleError, process
+
+    case = BENCH / "c004_polygon"
+    rec, pat = load_csv(case / "demo.csv"), load_pattern(case / "pattern.json")
+    ok = process(rec, pat, Config())
+    assert ok.report.ok and set(ok.timings) >= {"extract_s", "plan_s", "check_s", "total_s"}
+    tight = parse_config({"robot": {"joint_min_deg": [-180, -180, -225, -180, -180, -90],
+                                    "joint_max_deg": [180, 180, 85, 180, 180, 90]}}, environ={})
+    with pytest.raises(ProcessInfeasibleError) as ei:
+        process(rec, pat, tight)
+    assert ei.value.exit_code == 3 and ei.value.result.movelist.moves
+    again = pickle.loads(pickle.dumps(ei.value))
+    assert str(again) == str(ei.value)

@@ -39,6 +39,10 @@ class ProcessInfeasibleError(InfeasibleError):
         super().__init__(list(result.report.problems))
         self.result = result
 
+    def __reduce__(self) -> tuple[type[ProcessInfeasibleError], tuple[ProcessResult]]:
+        # picklable, so a process pool can hand it back to the daemon
+        return (ProcessInfeasibleError, (self.result,))
+
 
 def program_for_seam(seam: Seam, pattern: Pattern, cfg: Config,
                      model: RobotModel | None = None) -> tuple[MoveList, FeasibilityReport, dict[str, float]]:
