@@ -495,6 +495,7 @@ class Daemon:
         pattern = self.pattern
         t0 = time.perf_counter()
         result = None
+        infeasible = None
         error: str | None = None
         try:
             if t is None or q is None:
@@ -503,9 +504,7 @@ class Daemon:
             result = await asyncio.to_thread(process, rec, pattern, cfg)
         except ProcessInfeasibleError as exc:
             error = str(exc)
-            result_diag = exc.result
-            writer.add_diagnostics(result_diag.seam.diagnostics)
-            writer.add_movelist(result_diag.movelist.to_dict())  # the best plan, for a person to look at
+            infeasible = exc.result
         except SmartweldError as exc:
             error = str(exc)
         except Exception as exc:
@@ -524,12 +523,6 @@ class Daemon:
             self.metrics.processing_s = dt
             log.info("movelist_published", moves=len(result.movelist.moves), ms=round(dt * 1e3, 1),
                      timings=result.timings)
-        writer.add_processing(params=cfg.pipeline.model_dump(mode="json"), pattern=pattern.to_dict(),
-                              ok=result is not None, error=error, duration_s=dt,
-                              extra={"timings": result.timings if result is not None else None})
-        if result is not None:
-            writer.add_movelist(result.movelist.to_dict())
-            writer.add_diagnostics(result.seam.diagnostics)
         if job == self._proc_job:
             if result is not None:
                 self._try_dispatch(m.ProcessingDone())
@@ -540,6 +533,20 @@ class Daemon:
                     self._last_error = ErrorInfo(code="infeasible" if "infeasible" in error else "bad_input",
                                                  reason=error)
                     self._publish_status()
+        if writer.finished:  # the daemon is stopping and closed the file already
+            return
+        writer.add_processing(params=cfg.pipeline.model_dump(mode="json"), pattern=pattern.to_dict(),
+                              ok=result is not None, error=error, duration_s=dt,
+                              extra={"timings": result.timings if result is not None else None})
+        if result is not None:
+            writer.add_movelist(result.movelist.to_dict())
+            writer.add_diagnostics(result.seam.diagnostics)
+        elif infeasible is not None:
+            # no accepted move list (replay must not treat it as one), but the best plan and its problems
+            # are what a person needs to see, so they go with the diagnostics
+            writer.add_diagnostics({**infeasible.seam.diagnostics,
+                                    "infeasible_movelist": infeasible.movelist.to_dict(),
+                                    "problems": [p.as_dict() for p in infeasible.report.problems]})
         if self._writer is writer:
             self._writer = None  # from here on nothing else writes to it
         path = await asyncio.to_thread(writer.finish)

@@ -384,6 +384,11 @@ class DemoWriter:
             raise RuntimeError(f"demo {self.demo_id}: writer already finished")
         self._q.put((kind, item))
 
+    @property
+    def finished(self) -> bool:
+        """True once :meth:`finish` was called: nothing more can be added."""
+        return self._finished
+
     def elapsed_s(self) -> float:
         return time.monotonic() - self._mono0
 
@@ -427,21 +432,17 @@ class DemoWriter:
         extra: Mapping[str, Any] | None = None,
     ) -> None:
         """What produced (or failed to produce) the move list: enough for replay to redo it exactly."""
-        body = {
-            "params": jsonable(params),
-            "pattern": jsonable(pattern),
-            "ok": ok,
-            "error": error,
-            "duration_s": duration_s,
-        }
-        body.update(jsonable(extra or {}))
-        self._put("json", ("/demo/processing", None, body))
+        body = {"params": params, "pattern": pattern, "ok": ok, "error": error, "duration_s": duration_s}
+        body.update(extra or {})
+        self._put("json", ("/demo/processing", None, body))  # made JSON-able in the writer thread
 
     def add_movelist(self, movelist: Mapping[str, Any]) -> None:
-        self._put("movelist", jsonable(movelist))
+        self._put("movelist", movelist)
 
     def add_diagnostics(self, diagnostics: Mapping[str, Any]) -> None:
-        self._put("diagnostics", jsonable(diagnostics))
+        """Seam.diagnostics (numpy arrays welcome): converted in the writer thread, so the caller must not
+        change them afterwards. 15k-sample arrays take ~0.1 s to convert: never on the event loop."""
+        self._put("diagnostics", diagnostics)
 
     def finish(self) -> Path:
         """Drain the queue, write the index, rename to ``.mcap``; blocking (call it off the event loop)."""
@@ -525,7 +526,7 @@ class DemoWriter:
                 )
             elif kind == "json":
                 topic, t, body = item
-                sink.write(topic, self._ns(t), _dumps(body))
+                sink.write(topic, self._ns(t), _dumps(jsonable(body)))
             elif kind == "log":
                 t, level, message = item
                 ns = self._ns(t)
@@ -544,6 +545,7 @@ class DemoWriter:
                     ),
                 )
             elif kind == "movelist":
+                item = jsonable(item)
                 ns = self._clock_ns()
                 sink.write("/demo/movelist", ns, _dumps(item))
                 try:
@@ -564,6 +566,7 @@ class DemoWriter:
                         ),
                     )
             elif kind == "diagnostics":
+                item = jsonable(item)
                 ns = self._clock_ns()
                 sink.write("/demo/diagnostics", ns, _dumps(item))
                 path = next(
