@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import itertools
 import json
 import math
 import time
@@ -76,7 +77,7 @@ def synth(prims: list[tuple], *, v: float = 8.0, rate: float = 100.0, rel: float
     ss = np.interp(ts, knots_t, knots_s)
     xy = np.stack([np.interp(ss, s, P[:, 0]), np.interp(ss, s, P[:, 1])], axis=1)
     tan = np.interp(ss, s, T)
-    for cs in corner_s:  # re-orientation inside the dwell: smoothstep from the incoming to the outgoing tangent
+    for cs in corner_s:  # re-orientation inside the dwell: smoothstep from incoming to outgoing tangent
         k = int(np.searchsorted(s, cs))
         a_in, a_out = T[max(k - 1, 0)], T[min(k + 1, len(T) - 1)]
         still = np.flatnonzero(np.abs(ss - cs) < 1e-9)
@@ -135,7 +136,7 @@ def _as_prims(seam: Seam) -> list[tuple]:
 
 
 def max_dev(seam: Seam, prims: list[tuple]) -> float:
-    """Largest distance of the extracted path from the true path, and of the true path from ours (coverage)."""
+    """Largest distance of the extracted path from the true path and of the true path from ours (coverage)."""
     ours = np.vstack([sg.point_at(np.linspace(0, 1, max(20, int(sg.length_mm * 4))))[:, :2]
                       for sg in seam.segments])
     true = _dense(prims, 0.25)[0]
@@ -185,7 +186,7 @@ def test_closed_rounded_rectangle_heading_crosses_pi() -> None:
     assert seam.z_mm == pytest.approx(20.0, abs=0.05)
     # unwrapped headings: continuous across every (smooth) junction, one full turn in total, no 180 flip
     hs = [(s.heading_start_rad, s.heading_end_rad) for s in seam.segments]
-    for (_, e), (b, _) in zip(hs[:-1], hs[1:], strict=True):
+    for (_, e), (b, _) in itertools.pairwise(hs):
         assert abs(e - b) < math.radians(2)
     assert hs[-1][1] - hs[0][0] == pytest.approx(2 * math.pi, abs=math.radians(2))
     # closure: the last segment ends exactly where the first starts
@@ -219,11 +220,11 @@ def test_polygon_corners_at_line_intersections_not_at_dwell_samples() -> None:
 def test_open_seam_small_arc_short_line_and_wander() -> None:
     # line, 10 mm line after a 90 deg corner, r = 8 mm arc (tangent), line; slow 0.15 mm wander
     p0 = np.array([500.0, 60.0])
-    p1 = p0 + [50.0, 0.0]
-    p2 = p1 + [0.0, -10.0]
-    c = p2 + [-8.0, 0.0]
-    p3 = c + [0.0, -8.0]
-    p4 = p3 + [-40.0, 0.0]
+    p1 = p0 + np.array([50.0, 0.0])
+    p2 = p1 + np.array([0.0, -10.0])
+    c = p2 + np.array([-8.0, 0.0])
+    p3 = c + np.array([0.0, -8.0])
+    p4 = p3 + np.array([-40.0, 0.0])
     prims = [("line", p0, p1), ("line", p1, p2), ("arc", c, 8.0, 0.0, -math.pi / 2), ("line", p3, p4)]
     rec = synth(prims, v=6.0, rate=250.0, wander_mm=0.15, seed=4)
     seam = extract_seam(rec, CFG.pipeline, MODEL)
@@ -283,9 +284,9 @@ def _truth_dev(seam: Seam, truth: dict) -> tuple[float, float]:
 
 
 def _turns_deg(truth: dict) -> list[float]:
-    P, T, ends, turns = _dense([("line", np.asarray(p["p0"]), np.asarray(p["p1"])) if p["type"] == "line"
-                                else ("arc", np.asarray(p["center"]), p["radius"], p["a0"], p["sweep"])
-                                for p in truth["prims"]])
+    turns = _dense([("line", np.asarray(p["p0"]), np.asarray(p["p1"])) if p["type"] == "line"
+                    else ("arc", np.asarray(p["center"]), p["radius"], p["a0"], p["sweep"])
+                    for p in truth["prims"]])[3]
     return [math.degrees(t) for t in turns]
 
 

@@ -79,7 +79,7 @@ def test_joint_refinement_enforces_tangency_and_beats_independent_fits() -> None
     errs_free, errs_joint = [], []
     for _ in range(30):
         s = np.linspace(0, 40, 80)
-        L = np.stack([s - 40.0, np.full_like(s, 20.0)], axis=1)  # ends at (0, 20), tangent to the circle below
+        L = np.stack([s - 40.0, np.full_like(s, 20.0)], axis=1)  # ends at (0, 20), tangent to the circle
         A = _arc((0.0, 0.0), 20.0, np.pi / 2, -np.pi / 4, 30)
         L, A = L + rng.normal(0, 0.2, L.shape), A + rng.normal(0, 0.2, A.shape)
         free = [f.fit_line_tls(L), f.fit_circle(A)]

@@ -86,7 +86,8 @@ def test_segment_headings_follow_arcs_continue_smoothly_and_pick_the_operators_t
     assert hs[1] == pytest.approx((rel + 2 * math.pi, rel + 3 * math.pi))
     assert hs[2][0] == pytest.approx(rel + 3 * math.pi)  # continuous, not wrapped back
     # a corner (MoveJ) re-picks the branch nearest the recording
-    hs2 = segment_headings([0.0, math.pi / 2], [0.0, 0.0], [True, True], rel, [rel, rel + math.pi / 2 - 2 * math.pi])
+    hs2 = segment_headings([0.0, math.pi / 2], [0.0, 0.0], [True, True], rel,
+                           [rel, rel + math.pi / 2 - 2 * math.pi])
     assert hs2[1][0] == pytest.approx(rel + math.pi / 2 - 2 * math.pi)
     assert nearest_turn(0.1, 6.3) == pytest.approx(0.1 + 2 * math.pi)
 

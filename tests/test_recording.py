@@ -131,7 +131,7 @@ def test_csv_short_row_and_empty_file() -> None:
 
 
 def test_unknown_suffix_and_missing_file(tmp_path: Path) -> None:
-    with pytest.raises(RecordingError, match="unknown recording type '.txt'"):
+    with pytest.raises(RecordingError, match=r"unknown recording type '\.txt'"):
         load_recording(tmp_path / "demo.txt")
     with pytest.raises(RecordingError, match="cannot read recording"):
         load_csv(tmp_path / "absent.csv")

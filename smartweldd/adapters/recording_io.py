@@ -1,8 +1,8 @@
 """Read demonstration recordings from files: CSV ``t,j1..j6[,v1..v6]`` and the daemon's MCAP logs.
 
 Parsing only; every check of the numbers is in :func:`smartweldd.pipeline.recording.validate_recording`, so a
-CSV and an MCAP recording are judged by the same rules. Errors are RecordingError (exit 2) naming the file and,
-for CSV, the line.
+CSV and an MCAP recording are judged by the same rules. Errors are RecordingError (exit 2) naming the file
+and, for CSV, the line.
 """
 
 from __future__ import annotations
@@ -32,7 +32,8 @@ def _find_bad_cell(lines: list[str], cols: list[int], path: str) -> RecordingErr
             try:
                 float(cells[c])
             except ValueError:
-                return RecordingError(f"not a number: {cells[c].strip()!r} in column {c + 1}", path=path, line=n)
+                return RecordingError(f"not a number: {cells[c].strip()!r} in column {c + 1}",
+                                      path=path, line=n)
     return RecordingError("cannot parse the data rows", path=path)
 
 

@@ -5,9 +5,9 @@ Pure: no I/O, no logging; the processing diagnostics go into ``Seam.diagnostics`
 daemon's MCAP log and the plot tool.
 
 Where the thesis failed and what is done instead (issue 2, 3.):
-- corners: thesis Algorithm 3.2 took a cluster of close samples and used one *sample* as the MoveJ target. Here
-  a corner is a dwell with re-orientation or a tangent turn >= ``corner_min_deg`` between fitted primitives,
-  and it is placed where those primitives intersect;
+- corners: thesis Algorithm 3.2 took a cluster of close samples and used one *sample* as the MoveJ target.
+  Here a corner is a dwell with re-orientation or a tangent turn >= ``corner_min_deg`` between fitted
+  primitives, and it is placed where those primitives intersect;
 - closure: for a closed seam the last segment ends exactly at the first one's start (the junction is computed
   like any other), and a start point in the middle of a primitive fits one primitive to both of its halves;
 - arcs: Taubin + LM, the sweep taken from the side the data went (not the thesis's s < t test, eq. 3.22);
@@ -27,7 +27,6 @@ from smartweldd.kinematics import RobotModel
 from smartweldd.pipeline import filtering as flt
 from smartweldd.pipeline.fitting import (
     Circle2,
-    Line2,
     Primitive,
     Tangency,
     fit_primitive,
@@ -38,7 +37,13 @@ from smartweldd.pipeline.fitting import (
 from smartweldd.pipeline.orientation import heading_rel_rad, segment_headings
 from smartweldd.pipeline.recording import Recording
 from smartweldd.pipeline.seam import Seam, Segment
-from smartweldd.pipeline.segmentation import L_CORR_MM, STEP_MM, SegParams, resample_by_arclength, segment_points
+from smartweldd.pipeline.segmentation import (
+    L_CORR_MM,
+    STEP_MM,
+    SegParams,
+    resample_by_arclength,
+    segment_points,
+)
 from smartweldd.pipeline.speed import seam_height_mm, shoelace_area_mm2, travel_speed_mm_s
 
 Array = NDArray[np.float64]
@@ -80,6 +85,15 @@ class _Piece:
     extra: dict[str, float] = field(default_factory=dict)
 
 
+@dataclass(frozen=True)
+class _Geo:
+    prim: Primitive
+    p0: Array
+    p1: Array
+    sweep: float
+    tan0: float  # travel direction at the start (rad, any branch)
+
+
 @dataclass
 class _Stretch:
     P: Array          # resampled xy (M, 2)
@@ -89,7 +103,7 @@ class _Stretch:
 
 def _points(pc: _Piece, st: list[_Stretch], trim: bool) -> Array:
     out = []
-    ntrim = int(round(TRIM_MM / STEP_MM)) if trim else 0
+    ntrim = round(TRIM_MM / STEP_MM) if trim else 0
     for s, i0, i1 in pc.chunks:
         a, b = i0, i1
         if b - a > 6 * ntrim:
@@ -135,7 +149,7 @@ def _same_primitive(a: _Piece, b: _Piece, st: list[_Stretch], merge_deg: float, 
 
 
 def _noise_estimate(pieces: list[_Piece]) -> float:
-    """Length-weighted median of the pieces' fit RMS: the operator's wander, robust to a few unfit features."""
+    """Length-weighted median of the pieces' fit RMS: the operator's wander, robust to unfit features."""
     rms = np.array([pc.rms for pc in pieces])
     w = np.array([sum(i1 - i0 for _, i0, i1 in pc.chunks) for pc in pieces], dtype=float)
     order = np.argsort(rms)
@@ -190,7 +204,8 @@ def _heading_turn(a: _Piece, b: _Piece, st: list[_Stretch], J: Array, heading: A
     return turn_angle_rad(a.prim, b.prim, J) + rb - ra
 
 
-def _move_breaks(pieces: list[_Piece], st: list[_Stretch], joints: list[Array], dwell_before: list[bool]) -> None:
+def _move_breaks(pieces: list[_Piece], st: list[_Stretch], joints: list[Array],
+                 dwell_before: list[bool]) -> None:
     """Move each break point inside a stretch to the resampled point nearest the refined junction."""
     for k in range(1, len(pieces)):
         if dwell_before[k]:
@@ -294,7 +309,6 @@ def extract_seam(rec: Recording, cfg: PipelineConfig, model: RobotModel) -> Seam
                 merged = True
                 break
 
-    first_moving = int(np.flatnonzero(moving)[0])
     last_moving = int(np.flatnonzero(moving)[-1])
     start_xy = pos[0, :2]  # the operator put the torch on the first weld point, then pressed record
     end_xy = pf[last_moving, :2]
@@ -364,10 +378,11 @@ def extract_seam(rec: Recording, cfg: PipelineConfig, model: RobotModel) -> Seam
     for k in range(1, n + 1 if closed else n):
         if (k == n and tied) or is_corner[k]:
             continue
-        a, b = pieces[k - 1], pieces[k % n]
-        if "arc" in (a.kind, b.kind) and abs(np.degrees(turns[k])) < cfg.corner_min_deg and \
-                (_tangency_plausible(a, b, stretches, sigma) or
-                 abs(np.degrees(_heading_turn(a, b, stretches, joints[k], heading, h_rel))) < HEADING_SMOOTH_DEG):
+        pa, pb = pieces[k - 1], pieces[k % n]
+        if "arc" in (pa.kind, pb.kind) and abs(np.degrees(turns[k])) < cfg.corner_min_deg and \
+                (_tangency_plausible(pa, pb, stretches, sigma) or
+                 abs(np.degrees(_heading_turn(pa, pb, stretches, joints[k], heading, h_rel)))
+                 < HEADING_SMOOTH_DEG):
             tangencies.append(Tangency(block[k - 1], block[k % n]))
             tangent_at.add(k)
     # anchors: (block, point, weight)
@@ -406,41 +421,36 @@ def extract_seam(rec: Recording, cfg: PipelineConfig, model: RobotModel) -> Seam
     z = seam_height_mm(pos[:, 2], moving)
     v = travel_speed_mm_s(speed, moving)
 
-    # geometry per segment
-    geo: list[dict[str, object]] = []
+    # geometry per segment: end points on the primitive, sweep, tangent angle at the start
+    geo: list[_Geo] = []
     for k, pc in enumerate(pieces):
-        p0 = np.asarray(pc.prim.project(joints[k]) if pc.prim is not None else joints[k])
-        p1 = np.asarray(pc.prim.project(joints[k + 1]) if pc.prim is not None else joints[k + 1])
+        assert pc.prim is not None
+        p0, p1 = np.asarray(pc.prim.project(joints[k])), np.asarray(pc.prim.project(joints[k + 1]))
         if isinstance(pc.prim, Circle2):
             sweep = _arc_sweep(pc.prim, p0, p1, _points(pc, stretches, trim=False))
-            tan0 = pc.prim.tangent_at(p0)
-            geo.append({"kind": "arc", "p0": p0, "p1": p1, "sweep": sweep, "tan0": tan0,
-                        "c": pc.prim.center, "r": pc.prim.radius})
+            t0 = pc.prim.tangent_at(p0)
+            geo.append(_Geo(pc.prim, p0, p1, sweep, float(np.arctan2(t0[1], t0[0]))))
         else:
-            assert isinstance(pc.prim, Line2)
             d = p1 - p0
-            tan0 = d / np.linalg.norm(d) if np.linalg.norm(d) > 1e-9 else pc.prim.direction
-            geo.append({"kind": "line", "p0": p0, "p1": p1, "sweep": 0.0, "tan0": tan0})
+            t0 = d / np.linalg.norm(d) if np.linalg.norm(d) > 1e-9 else pc.prim.direction
+            geo.append(_Geo(pc.prim, p0, p1, 0.0, float(np.arctan2(t0[1], t0[0]))))
     recorded = []
     for pc, g in zip(pieces, geo, strict=True):
         idx = _sample_indices(pc, stretches)
         head = idx[: max(1, len(idx) // 4)].astype(int)
-        tan = float(np.arctan2(g["tan0"][1], g["tan0"][0]))  # type: ignore[index]
         # the operator's heading near the segment start, as the branch of (tangent + h_rel) it sits on
-        rel = np.angle(np.exp(1j * (heading[head] - tan - h_rel)))
+        rel = np.angle(np.exp(1j * (heading[head] - g.tan0 - h_rel)))
         recorded.append(float(np.median(heading[head] - rel)))
     corner_before = [True] + [is_corner[k] for k in range(1, n)]
-    hs = segment_headings([float(np.arctan2(g["tan0"][1], g["tan0"][0])) for g in geo],  # type: ignore[index]
-                          [float(g["sweep"]) for g in geo], corner_before, h_rel, recorded)  # type: ignore[arg-type]
+    hs = segment_headings([g.tan0 for g in geo], [g.sweep for g in geo], corner_before, h_rel, recorded)
     segments = []
     for g, (h0, h1) in zip(geo, hs, strict=True):
-        p0, p1 = g["p0"], g["p1"]
-        s0 = (float(p0[0]), float(p0[1]), z)  # type: ignore[index]
-        s1 = (float(p1[0]), float(p1[1]), z)  # type: ignore[index]
-        if g["kind"] == "arc":
-            c = g["c"]
-            segments.append(Segment("arc", s0, s1, h0, h1, center_mm=(float(c[0]), float(c[1]), z),  # type: ignore[index]
-                                    radius_mm=float(g["r"]), sweep_rad=float(g["sweep"])))  # type: ignore[arg-type]
+        s0 = (float(g.p0[0]), float(g.p0[1]), z)
+        s1 = (float(g.p1[0]), float(g.p1[1]), z)
+        if isinstance(g.prim, Circle2):
+            c = g.prim.center
+            segments.append(Segment("arc", s0, s1, h0, h1, center_mm=(float(c[0]), float(c[1]), z),
+                                    radius_mm=float(g.prim.radius), sweep_rad=float(g.sweep)))
         else:
             segments.append(Segment("line", s0, s1, h0, h0))
     corner_after = tuple(is_corner[k] for k in range(1, n + 1)) if closed else \

@@ -23,7 +23,7 @@ BoolArray = NDArray[np.bool_]
 
 @dataclass(frozen=True)
 class ToolPath:
-    """Per-sample tool pose in the base frame: TCP (N, 3) mm, tool-x heading (N,) rad *unwrapped*, tilt deg."""
+    """Per-sample tool pose in the base frame: TCP (N, 3) mm, tool-x heading (N,) rad *unwrapped*, tilt."""
 
     pos_mm: Array
     heading_rad: Array
@@ -46,7 +46,7 @@ def tool_path(q_deg: Array, model: RobotModel) -> ToolPath:
 def window_samples(t_s: Array, window_s: float, *, minimum: int = 3) -> int:
     """An odd number of samples spanning ``window_s`` at the recording's median rate."""
     dt = float(np.median(np.diff(t_s)))
-    n = int(round(window_s / dt))
+    n = round(window_s / dt)
     n = max(minimum, n)
     if n % 2 == 0:
         n += 1
@@ -71,8 +71,8 @@ def speed_mm_s(pos_f_mm: Array, t_s: Array) -> Array:
 def chord_speed_mm_s(pos_f_mm: Array, t_s: Array, window_s: float) -> Array:
     """Displacement over a centred window divided by its duration (N,).
 
-    Jitter while the operator holds still (a shaky operator's tremor makes the instantaneous speed flicker above
-    1 mm/s at a corner, bench-public c004) averages out over the window; steady travel gives its speed.
+    Jitter while the operator holds still (a shaky operator's tremor makes the instantaneous speed flicker
+    above 1 mm/s at a corner, bench-public c004) averages out over the window; steady travel gives its speed.
     """
     n = len(t_s)
     h = max(1, window_samples(t_s, window_s) // 2)

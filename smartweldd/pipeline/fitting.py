@@ -1,10 +1,10 @@
-"""Stage 5: fitting lines and circles to seam points, and where neighbouring primitives meet. Pure numpy/scipy.
+"""Stage 5: fitting lines and circles to seam points, and where neighbouring primitives meet. numpy/scipy.
 
 - Lines: total least squares (principal axis), so the fit does not depend on the line's direction.
-- Circles: Taubin's algebraic fit, then geometric Levenberg-Marquardt (scipy.optimize.least_squares). The thesis
-  used Kasa's fit (thesis eqs. 3.9-3.17), which minimises ``sum (d^2 - r^2)^2`` and so shrinks the radius on
-  short arcs (the squared residual weighs points inside the circle less); Taubin's normalisation removes that
-  bias to first order and LM then minimises the true distances.
+- Circles: Taubin's algebraic fit, then geometric Levenberg-Marquardt (scipy.optimize.least_squares). The
+  thesis used Kasa's fit (thesis eqs. 3.9-3.17), which minimises ``sum (d^2 - r^2)^2`` and so shrinks the
+  radius on short arcs (the squared residual weighs points inside the circle less); Taubin's normalisation
+  removes that bias to first order and LM then minimises the true distances.
 - Junctions: a corner is placed where the two fitted primitives intersect (nearest the data), never at a
   sample, as issue 2 asks; a tangent junction uses the tangent point.
 
@@ -74,8 +74,7 @@ def fit_line_tls(P: Array) -> Line2:
     c = P.mean(axis=0)
     d = P - c
     cov = d.T @ d
-    w, v = np.linalg.eigh(cov)
-    u = v[:, 1]
+    u = np.linalg.eigh(cov)[1][:, 1]
     if np.dot(P[-1] - P[0], u) < 0:
         u = -u
     return Line2(point=c, direction=u / np.linalg.norm(u))
@@ -329,7 +328,8 @@ def refine_jointly(points: list[Array], prims: list[Primitive], tangencies: list
             row += 1
         return r, J
 
-    sol = least_squares(lambda x: fun_jac(x)[0], np.asarray(x0), jac=lambda x: fun_jac(x)[1], method="lm", xtol=1e-10, ftol=1e-10,
+    sol = least_squares(lambda x: fun_jac(x)[0], np.asarray(x0), jac=lambda x: fun_jac(x)[1], method="lm",
+                        xtol=1e-10, ftol=1e-10,
                         max_nfev=200)
     out: list[Primitive] = []
     for i, p in enumerate(prims):

@@ -2,14 +2,15 @@
 
 The loaders (``smartweldd.adapters.recording_io``: CSV and MCAP) parse bytes into arrays and hand them to
 :func:`validate_recording`, which is the one place that decides whether a demonstration is usable. Every
-rejection is a :class:`~smartweldd.errors.RecordingError` (exit code 2) that names the problem and, where there
-is one, the line and the column.
+rejection is a :class:`~smartweldd.errors.RecordingError` (exit code 2) that names the problem and, where
+there is one, the line and the column.
 
-Radians rule. A recording is taken to be in radians when *every* joint value of the whole recording lies within
-``+-2*pi`` (6.283). In degrees that would mean all six joints within +-6.3 deg for the entire demonstration:
-the GoFa stretched straight up with the wrist at its J5 = 0 singularity, where the torch cannot reach a table
-seam at all (a welding pose has J2, J3 and J5 at tens of degrees, see the bench-public recordings). In radians,
-on the other hand, every possible pose of the arm satisfies it except a J6 winding beyond one turn, so the rule
+Radians rule. A recording is taken to be in radians when *every* joint value of the whole recording lies
+within ``+-2*pi`` (6.283). In degrees that would mean all six joints within +-6.3 deg for the entire
+demonstration: the GoFa stretched straight up with the wrist at its J5 = 0 singularity, where the torch
+cannot reach a table seam at all (a welding pose has J2, J3 and J5 at tens of degrees, see the bench-public
+recordings). In radians, on the other hand, every possible pose of the arm satisfies it except a J6 winding
+beyond one turn, so the rule
 has no false negatives that matter and no false positives on a real weld demonstration.
 """
 
@@ -85,7 +86,8 @@ def validate_recording(t_s: Array, q_deg: Array, source: str = "<memory>",
     if (dt <= 0).any():
         i = int(np.flatnonzero(dt <= 0)[0]) + 1
         raise RecordingError(
-            f"time is not strictly increasing at {_where(i, line_offset)} (t = {t[i]:g} s after {t[i - 1]:g} s)",
+            f"time is not strictly increasing at {_where(i, line_offset)} "
+            f"(t = {t[i]:g} s after {t[i - 1]:g} s)",
             path=source, line=None if line_offset is None else i + line_offset)
     duration = float(t[-1] - t[0])
     if duration < MIN_DURATION_S:

@@ -10,7 +10,7 @@ moves gamma by more than any threshold on a slow line, and small arcs whose gamm
    points every ``CAND_MM``, choose the partition that minimises
    ``sum_seg (integral of squared fit distance) / (sigma^2 * L_CORR) + penalty(kind)``. Line and circle
    residuals of every candidate segment come in O(1) from prefix sums of the point moments (a circle's
-   geometric error is approximated by Kasa's algebraic one divided by 4 r^2), so the whole table is vectorised.
+   geometric error is approximated by Kasa's algebraic one divided by 4 r^2), so the table is vectorised.
    ``L_CORR`` is the correlation length of the operator's wander: points closer than that are not independent
    evidence, which is what stops slow wander from being cut into many short lines. An arc costs more than a
    line, so a stretch is a line unless a circle fits clearly better; arcs need r >= 0.75 * min_arc_radius_mm.
@@ -23,6 +23,7 @@ S-curves split by themselves: no single circle fits two arcs bending opposite wa
 
 from __future__ import annotations
 
+import itertools
 from dataclasses import dataclass
 
 import numpy as np
@@ -112,7 +113,8 @@ class _Moments:
         return line_sse, circ_sse, np.where(np.isfinite(r), r, np.inf)
 
 
-def _seg_cost(mom: _Moments, i: IntArray, j: IntArray, prm: SegParams, step: float) -> tuple[Array, Array]:
+def _seg_cost(mom: _Moments, i: IntArray, j: IntArray, prm: SegParams,
+              step: float) -> tuple[Array, NDArray[np.bool_]]:
     """Model-selection cost of [i, j] as the better of line and arc, and whether that is the arc."""
     line_sse, circ_sse, r = mom.costs(i, j)
     length = (j - i) * step
@@ -123,9 +125,9 @@ def _seg_cost(mom: _Moments, i: IntArray, j: IntArray, prm: SegParams, step: flo
         (sweep_deg >= prm.min_arc_sweep_deg)
     c_arc = np.where(arc_ok, circ_sse * scale + prm.penalty_arc, np.inf)
     too_short = length < prm.min_seg_mm - 1e-9
-    is_arc = c_arc < c_line
+    is_arc = np.asarray(c_arc < c_line)
     cost = np.where(is_arc, c_arc, c_line)
-    return np.where(too_short, np.inf, cost), is_arc
+    return np.asarray(np.where(too_short, np.inf, cost), dtype=float), is_arc
 
 
 def segment_points(P: Array, prm: SegParams, step: float = STEP_MM) -> list[tuple[str, int, int]]:
@@ -135,7 +137,7 @@ def segment_points(P: Array, prm: SegParams, step: float = STEP_MM) -> list[tupl
     if M < 3:
         return [("line", 0, M - 1)]
     mom = _Moments(P)
-    cstep = max(1, int(round(CAND_MM / step)))
+    cstep = max(1, round(CAND_MM / step))
     cand = np.unique(np.concatenate([np.arange(0, M, cstep), [M - 1]]))
     K = len(cand)
     band = max(1, int(np.ceil(MAX_SEG_MM / CAND_MM)))
@@ -162,7 +164,7 @@ def segment_points(P: Array, prm: SegParams, step: float = STEP_MM) -> list[tupl
         cuts.append(int(back[cuts[-1]]))
     cuts.reverse()
     segs = []
-    for a, b in zip(cuts[:-1], cuts[1:], strict=True):
+    for a, b in itertools.pairwise(cuts):
         k = b - 1 - a
         segs.append(("arc" if bool(is_arc[b, k]) else "line", int(cand[a]), int(cand[b])))
     segs = _refine_breaks(mom, segs, prm, step, cstep)
@@ -203,16 +205,16 @@ def _fillets_for_sharp_turns(P: Array, mom: _Moments, segs: list[tuple[str, int,
         n_sharp = m - k
         a0, a1 = segs[k][1], segs[k][2]
         b0, b1 = segs[m][1], segs[m][2]
-        reach = int(round(25.0 / step))
-        lo_min = a0 + int(round(prm.min_seg_mm / step))
-        hi_max = b1 - int(round(prm.min_seg_mm / step))
+        reach = round(25.0 / step)
+        lo_min = a0 + round(prm.min_seg_mm / step)
+        hi_max = b1 - round(prm.min_seg_mm / step)
         ii = np.arange(max(lo_min, a1 - reach), a1 + 1)
         jj = np.arange(b0, min(hi_max, b0 + reach) + 1)
         if ii.size == 0 or jj.size == 0:
             k = m + 1
             continue
         I, J = np.meshgrid(ii, jj, indexing="ij")
-        ok = J - I >= int(round(prm.min_seg_mm / step))
+        ok = round(prm.min_seg_mm / step) <= J - I
         line_a, _, _ = mom.costs(np.full_like(I, a0), I)
         line_b, _, _ = mom.costs(J, np.full_like(J, b1))
         _, circ, r = mom.costs(I, J)
@@ -220,7 +222,8 @@ def _fillets_for_sharp_turns(P: Array, mom: _Moments, segs: list[tuple[str, int,
         sweep = np.degrees((J - I) * step / np.maximum(r, 1e-9))
         valid = ok & (r >= 0.75 * prm.min_arc_radius_mm) & (r <= prm.max_arc_radius_mm) & \
             (sweep >= prm.min_arc_sweep_deg)
-        total = np.where(valid, (line_a + circ + line_b) * scale, np.inf) + 2 * prm.penalty_line + prm.penalty_arc
+        total = np.where(valid, (line_a + circ + line_b) * scale, np.inf) + \
+            2 * prm.penalty_line + prm.penalty_arc
         current = sum(float(_kind_cost(mom, kd, np.array([i0]), np.array([i1]), prm, step)[0])
                       for kd, i0, i1 in segs[k:m + 1]) + (n_sharp + 1) * prm.penalty_line
         best = np.unravel_index(int(np.argmin(total)), total.shape)
