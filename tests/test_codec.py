@@ -122,7 +122,7 @@ FRAMES = [row for row in TABLE if row[1] != 0x13]
 def _direction_role(msg: Message) -> Role:
     d = MESSAGES[msg.TYPE].direction
     if d == Direction.BOTH:
-        return msg.role if isinstance(msg, Hello) else Role.DAEMON  # type: ignore[return-value]
+        return msg.role if isinstance(msg, Hello) else Role.DAEMON
     return Role.DAEMON if d == Direction.TO_CONTROLLER else Role.CONTROLLER
 
 
@@ -253,7 +253,7 @@ def test_clean_close_and_close_mid_frame() -> None:
     (lambda b: b[:4] + struct.pack("<H", 5) + b[6:], "payload length"),
     (lambda b: b[:6] + struct.pack("<H", 9) + b[8:], "seq 9, expected 1"),
 ])
-def test_bad_header_is_a_protocol_error_and_sticks(mutate, match) -> None:  # type: ignore[no-untyped-def]
+def test_bad_header_is_a_protocol_error_and_sticks(mutate, match) -> None:
     d, c = _open_pair()
     c.receive_data(mutate(d.send(Heartbeat(1))))
     with pytest.raises(ProtocolError, match=match):

@@ -177,7 +177,7 @@ async def test_the_sim_drops_a_silent_daemon() -> None:
         conn = Connection(Role.DAEMON, Channel.STREAM)
         writer.write(conn.send(Hello(Role.DAEMON, Channel.STREAM, 0, 100, 300)))
         t0 = time.monotonic()
-        events = []
+        events: list[object] = []
         async with asyncio.timeout(3.0):
             while not any(isinstance(e, ConnectionClosed) for e in events):
                 conn.receive_data(await reader.read(4096))
@@ -242,8 +242,9 @@ async def test_scenario_presses_up_down_down_up_and_streams_the_demo() -> None:
         rec = _short_demo()
         assert abs(j[len(j) // 2].joints_deg[0] - 2.5) < 0.3  # J1 ramps 0 -> 5 deg over the demo
         assert np.allclose(sim.q_deg, rec.q_deg[-1], atol=1e-6)
+        # CRobT matches the joints
         p, _ = fk_pose(np.asarray(j[-1].joints_deg))
-        assert np.allclose(j[-1].tcp_pos_mm, p[0], atol=0.01)  # CRobT matches the joints
+        assert j[-1].tcp_pos_mm is not None and np.allclose(j[-1].tcp_pos_mm, p[0], atol=0.01)
         await asyncio.wait_for(sim.scenario_done.wait(), 2.0)
 
 
@@ -262,8 +263,8 @@ async def test_duplicated_and_reordered_button_edges(faults: Faults, expect: lis
 def _line_list(length_mm: float = 150.0, speed: float = 20.0) -> MoveList:
     home = (0.0, 0.0, 30.0, 0.0, 60.0, -180.0)
     p, q = fk_pose(np.asarray(home))
-    a = RobTarget(tuple(p[0]), tuple(q[0]), (0, 0, -2, 0))  # type: ignore[arg-type]
-    b = RobTarget((p[0][0], p[0][1] + length_mm, p[0][2]), tuple(q[0]), (0, 0, -2, 0))  # type: ignore[arg-type]
+    a = RobTarget(tuple(p[0]), tuple(q[0]), (0, 0, -2, 0))
+    b = RobTarget((p[0][0], p[0][1] + length_mm, p[0][2]), tuple(q[0]), (0, 0, -2, 0))
     return MoveList(speed, None, home, (Move("MoveL", "weld", 1, b), Move("MoveL", "weld", 1, a)))
 
 
@@ -296,7 +297,7 @@ async def test_command_channel_is_quiet_during_motion_without_losing_the_link() 
     """RAPID's motion task sends no heartbeats inside a move; the link must not call that a loss."""
     async with cell(speed_factor=1.0) as (_sim, link):
         await link.connected(3.0)
-        await link.upload(_line_list(length_mm=30.0, speed=20.0))  # 1.5 s + 1.5 s, longer than peer_timeout_s
+        await link.upload(_line_list(length_mm=30.0, speed=30.0))  # 1 s + 1 s, longer than peer_timeout_s
         await link.execute()
         seen: list[LinkEvent] = []
         done = await link.wait_exec_done(10.0)
@@ -316,7 +317,7 @@ async def test_reconnect_while_the_controller_is_still_moving() -> None:
     """Link lost mid-list: motion goes on; the new session must not time out the busy command channel."""
     async with cell() as (sim, link):
         await link.connected(3.0)
-        await link.upload(_line_list(length_mm=30.0, speed=20.0))  # 1.5 s + 1.5 s
+        await link.upload(_line_list(length_mm=30.0, speed=30.0))  # 1 s + 1 s
         await link.execute()
         await wait_for(link, Progress)
         sim.drop_connections()

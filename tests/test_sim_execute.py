@@ -61,11 +61,11 @@ def _case_dir(name: str) -> Path:
     return SHARED / name
 
 
-def _truth_prims(truth: dict, workpiece: int) -> list[dict]:  # type: ignore[type-arg]
+def _truth_prims(truth: dict, workpiece: int) -> list[dict]:
     return transform_truth_prims(truth["prims"], np.asarray(truth["origin"]), truth["pattern"][workpiece - 1])
 
 
-def _seam_points(truth: dict, workpiece: int) -> np.ndarray:  # type: ignore[type-arg]
+def _seam_points(truth: dict, workpiece: int) -> np.ndarray:
     return sample_prims(_truth_prims(truth, workpiece), 0.1)
 
 
@@ -195,8 +195,8 @@ async def test_sim_reports_an_unreachable_target_naming_the_move() -> None:
     cfg = Config()
     home = np.array(cfg.robot.home_deg)
     p, q = fk_pose(home)
-    near = RobTarget(tuple(p[0] + [20.0, 0.0, 0.0]), tuple(q[0]))  # type: ignore[arg-type]
-    far = RobTarget((1500.0, 0.0, 300.0), tuple(q[0]))  # type: ignore[arg-type]
+    near = RobTarget(tuple(p[0] + [20.0, 0.0, 0.0]), tuple(q[0]))
+    far = RobTarget((1500.0, 0.0, 300.0), tuple(q[0]))
     ml = MoveList(10.0, None, tuple(home), (Move("MoveL", "weld", 1, near), Move("MoveL", "weld", 1, far)))
     sim = SimController(cfg, ports=(0, 0), speed_factor=100.0)
     async with sim, ControllerLink(sim.link_config()) as link:
