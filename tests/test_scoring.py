@@ -152,7 +152,7 @@ def test_noise_floor_on_a_fixture_and_on_a_clean_demonstration() -> None:
 
 def test_tiny_bench_run_writes_the_table(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
     out = tmp_path / "accuracy.md"
-    rc = main(["bench", "--cases", "3", "--jobs", "1", "--out", str(out), "--public", "", "--quiet"])
+    rc = main(["bench", "--cases", "3", "--jobs", "1", "--out", str(out), "--public", str(DATA), "--quiet"])
     assert rc == 0
     md = out.read_text()
     assert md.strip() in capsys.readouterr().out  # the same table goes to stdout
@@ -165,6 +165,8 @@ def test_tiny_bench_run_writes_the_table(tmp_path: Path, capsys: pytest.CaptureF
     assert "smartweldd bench --cases 3 --seed 1" in md
     fam_rows = md.split("## Per family")[1].split("##")[0]
     assert "| rounded_rect | 1 |" in fam_rows and "| slot | 1 |" in fam_rows and "| wp2 | 1 |" in fam_rows
+    public = md.split("## bench-public samples")[1].split("##")[0]
+    assert all(f"| {c} |" in public for c in ("c001_slot", "c004_polygon", "c006_open"))
 
 
 def test_bench_rejects_zero_cases() -> None:

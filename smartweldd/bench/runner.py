@@ -249,6 +249,11 @@ def report_markdown(rows: list[CaseResult], public: list[CaseResult], *, command
                      f"{'ok' if r.floor_ok else 'no'} ({r.floor_mm:.2f}) |")
         L.append("")
     L += ["## Notes", "",
+          "- Cases (`smartweldd.bench.cases`): families rounded_rect, slot, wp2 (S-curve), wp3 (small "
+          "features), polygon, lshape, open, kinks, cycled with the skills expert/novice/shaky and "
+          "50/100/250 Hz so that the first 72 cases hold every combination; patterns of 1-3 workpieces in "
+          "rows or rotated by +-90, 180 deg or an arbitrary angle. The operator model and its calibration "
+          "on bench-public are in `smartweldd/sim/demo.py`.",
           "- The noise floor fits each TRUE primitive on its own (least-squares line, geometric circle) to "
           "the moving samples nearest to it and asks for 1.0 mm everywhere along it; it is what a perfect "
           "segmentation with independent fits would reach.",

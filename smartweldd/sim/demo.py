@@ -6,8 +6,9 @@ rotation (so headings cross +-pi), lets an operator of a given skill lead the to
 configuration like the samples' ``q_start`` (torch down, J6 chosen so the whole winding stays inside the J6
 range), and samples at 50, 100 or 250 Hz. ``truth`` has exactly the keys of bench-public ``truth.json``.
 
-Calibration (FK of each bench-public demo.csv against its truth prims; dev = distance of the TCP to the
-nearest true primitive, "moving" = 2 Hz low-passed speed > 1 mm/s):
+Calibration, reproduced by ``.venv/bin/python -m smartweldd.sim.calibrate`` (FK of each bench-public
+demo.csv against its truth prims, and the same numbers for simulated cases beside them; dev = distance of the
+TCP to the nearest true primitive, "moving" = 2 Hz low-passed speed > 1 mm/s):
 
 =========  ========  ============  ===========  ===========  ========  =========  =========
 case       skill     dev p90 (mm)  dev max      tremor (um)  tilt deg  hdg wobble speed cv
