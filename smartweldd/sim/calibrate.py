@@ -42,8 +42,8 @@ def measure(t: np.ndarray, q: np.ndarray, truth: dict[str, Any]) -> dict[str, An
     travel = np.arctan2(vel[:, 1], vel[:, 0])
     rel = np.degrees(np.angle(np.exp(1j * (heading - travel))))[moving]
     edges = np.flatnonzero(np.diff(np.r_[0, still.astype(int), 0]))
-    dwells = [round(float(t[min(e, len(t) - 1)] - t[s]), 2) for s, e in zip(edges[::2], edges[1::2], strict=True)
-              if t[min(e, len(t) - 1)] - t[s] > 0.3]
+    spans = [float(t[min(e, len(t) - 1)] - t[s]) for s, e in zip(edges[::2], edges[1::2], strict=True)]
+    dwells = [round(d, 2) for d in spans if d > 0.3]
     tru = sample_truth(truth["prims"])
     length = float(np.sum(np.linalg.norm(np.diff(tru, axis=0), axis=1)))
     t_still = float(np.sum(still)) / fs

@@ -333,8 +333,8 @@ def _wp3(rng: np.random.Generator) -> list[Prim] | None:
     notch = [a + u * s0, a + u * s0 + nrm * depth, a + u * (s0 + wdt) + nrm * depth, a + u * (s0 + wdt)]
     W = np.vstack([V[:k + 1], notch, V[k + 1:]])
     radii = [0.0] * len(W)
-    # always a small fillet (r 8-15) on a notch vertex and a larger one on a polygon vertex (bench-public c003:
-    # r 13 and r 48); make_shape retries when they do not fit
+    # always a small fillet (r 8-12) on a notch vertex and a larger one on a polygon vertex (bench-public
+    # c003: r 13 and r 48); make_shape retries when they do not fit
     radii[k + 1 + int(rng.integers(1, 3))] = _u(rng, 8.0, min(12.0, 0.45 * min(dmag, wdt)))
     others = [j for j in range(len(W)) if not (k + 1 <= j <= k + 4)]
     radii[others[int(rng.integers(len(others)))]] = _u(rng, 15, 45)
