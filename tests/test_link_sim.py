@@ -336,6 +336,32 @@ async def test_reconnect_while_the_controller_is_still_moving() -> None:
         assert any(isinstance(e, Progress) and e.move_index == 1 for e in seen)  # reported on the new session
 
 
+async def test_a_command_sent_during_motion_is_answered_when_the_list_ends() -> None:
+    """Like the RAPID motion task, the command channel reads the next command only after EXEC_DONE."""
+    async with cell() as (sim, link):
+        await link.connected(3.0)
+        await link.upload(_line_list(length_mm=15.0, speed=30.0))  # 0.5 s + 0.5 s
+        await link.execute()
+        await wait_for(link, Progress)
+        t0 = time.monotonic()
+        await link.set_lead_through(True)
+        assert not sim.executing and sim.lead_through
+        assert 0.5 < time.monotonic() - t0 < 1.5
+        assert sim.log.exec_done[-1].status == ExecStatus.OK
+
+
+async def test_an_upload_beyond_the_controller_capacity_is_refused_before_sending() -> None:
+    ml = _line_list()
+    big = MoveList(ml.speed_mm_s, None, ml.home_joints_deg, ml.moves * (MAX_MOVES // 2 + 1))
+    async with cell() as (sim, link):
+        await link.connected(3.0)
+        with pytest.raises(LinkError, match=f"{len(big.moves)} moves, the controller stores at most "
+                                            f"{MAX_MOVES}"):
+            await link.upload(big)
+        assert await link.upload(ml) == 2  # the link is fine afterwards
+        assert sim.log.protocol_errors == []
+
+
 async def test_refusals_name_the_move_and_the_reason() -> None:
     async with cell(Faults(refuse_move=1)) as (_sim, link):
         await link.connected(3.0)
