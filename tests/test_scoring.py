@@ -171,3 +171,15 @@ def test_tiny_bench_run_writes_the_table(tmp_path: Path, capsys: pytest.CaptureF
 
 def test_bench_rejects_zero_cases() -> None:
     assert main(["bench", "--cases", "0", "--out", "-", "--public", ""]) == 2
+
+
+def test_bench_exports_a_case_that_process_reads(tmp_path: Path) -> None:
+    rc = main(["bench", "--cases", "3", "--only", "b001", "--export", str(tmp_path)])
+    assert rc == 0
+    (folder,) = list(tmp_path.iterdir())
+    assert folder.name.startswith("b001_slot")
+    truth = json.loads((folder / "truth.json").read_text())
+    rec = load_csv(folder / "demo.csv")
+    assert rec.q_deg.shape[0] == pytest.approx(truth["duration_s"] * truth["rate_hz"] + 1, abs=1)
+    assert json.loads((folder / "pattern.json").read_text())["workpieces"] == truth["pattern"]
+    assert main(["bench", "--cases", "3", "--only", "zzz", "--out", "-"]) == 2

@@ -1,24 +1,46 @@
 """``smartweldd bench``: the accuracy benchmark (issue 2 item 9); writes docs/accuracy.md.
 
     smartweldd bench [--cases N] [--seed S] [--jobs J] [--out docs/accuracy.md] [--public DIR] [--config FILE]
+                     [--only NAME...] [--export DIR]
 
-Prints the markdown table to stdout and writes it to ``--out``. Exit code 0 always when the benchmark ran
-(the numbers are the result); 2 for bad arguments or config.
+Prints the markdown table to stdout and writes it to ``--out``. ``--only b114 b080`` runs just the cases
+whose names start with those prefixes (same seeds, so a failure reproduces alone); ``--export DIR`` writes
+every case as a bench-public style folder (demo.csv, pattern.json, truth.json) for ``smartweldd process``
+and does not score. Exit code 0 whenever the benchmark ran (the numbers are the result); 2 for bad
+arguments or config.
 """
 
 from __future__ import annotations
 
 import argparse
+import json
 import sys
 import time
 from pathlib import Path
 
-from smartweldd.bench.cases import case_specs
+import numpy as np
+
+from smartweldd.bench.cases import build_case, case_specs
 from smartweldd.bench.runner import CaseResult, report_markdown, run_cases, run_public, summary_lines
 from smartweldd.config import load_config
 from smartweldd.errors import BadInputError
+from smartweldd.sim.demo import Case
 
 DEFAULT_PUBLIC = Path(__file__).resolve().parents[3] / "shared" / "bench-public"
+
+
+def export_case(case: Case, folder: Path) -> Path:
+    """Write a case like a bench-public folder: demo.csv (t, j1..j6, v1..v6), pattern.json, truth.json."""
+    folder.mkdir(parents=True, exist_ok=True)
+    rec = case.recording
+    v = np.gradient(rec.q_deg, rec.t_s, axis=0)
+    data = np.column_stack([rec.t_s, rec.q_deg, v])
+    header = "t,j1,j2,j3,j4,j5,j6,v1,v2,v3,v4,v5,v6"
+    np.savetxt(folder / "demo.csv", data, delimiter=",", header=header, comments="",
+               fmt=["%.4f"] + ["%.5f"] * 6 + ["%.4f"] * 6)
+    (folder / "pattern.json").write_text(json.dumps({"workpieces": case.truth["pattern"]}, indent=1))
+    (folder / "truth.json").write_text(json.dumps(case.truth, indent=1))
+    return folder
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
@@ -30,6 +52,9 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                    help="bench-public folder to score as well, if present ('' to skip)")
     p.add_argument("--config", default=None, help="config file (default: built-in defaults)")
     p.add_argument("--quiet", action="store_true", help="no per-case progress on stderr")
+    p.add_argument("--only", nargs="+", default=None, metavar="NAME",
+                   help="run only the cases whose names start with these prefixes")
+    p.add_argument("--export", default=None, metavar="DIR", help="write the cases as folders, do not score")
 
 
 def run(args: argparse.Namespace) -> int:
@@ -37,6 +62,15 @@ def run(args: argparse.Namespace) -> int:
         raise BadInputError(f"--cases must be at least 1, got {args.cases}")
     cfg = load_config(args.config)
     specs = case_specs(args.cases, args.seed)
+    if args.only:
+        specs = [s for s in specs if any(s.name.startswith(p) for p in args.only)]
+        if not specs:
+            raise BadInputError(f"no case name starts with {' or '.join(args.only)}")
+    if args.export:
+        for s in specs:
+            d = export_case(build_case(s), Path(args.export) / s.name)
+            print(d, file=sys.stderr)
+        return 0
     t0 = time.perf_counter()
 
     def progress(i: int, n: int, r: CaseResult) -> None:
@@ -51,6 +85,8 @@ def run(args: argparse.Namespace) -> int:
         public = run_public(Path(args.public), cfg)
     wall = time.perf_counter() - t0
     cmd = f"smartweldd bench --cases {args.cases} --seed {args.seed} --jobs {args.jobs}"
+    if args.only:
+        cmd += " --only " + " ".join(args.only)
     md = report_markdown(rows, public, command=cmd, wall_s=wall)
     print(md)
     for line in summary_lines(rows):
