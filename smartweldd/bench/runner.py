@@ -210,6 +210,8 @@ def report_markdown(rows: list[CaseResult], public: list[CaseResult], *, command
              f"{rt_b.mean():.2f} / {rt_b.max():.2f} |")
     fl = sum(r.floor_ok for r in rows)
     L.append(f"| noise floor (each true primitive fitted alone within 1.0 mm) | {_pct(fl, n)} | |")
+    gap = 100.0 * (sum(r.correct for r in ours) - fl) / n if n else 0.0
+    L.append(f"| correct minus noise floor (issue 2: within 3 points, aim above) | {gap:+.0f} points | |")
     L.append("")
     for title, key in (("family", lambda r: r.family), ("skill", lambda r: r.skill),
                        ("rate", lambda r: f"{int(r.rate_hz)} Hz"), ("pattern", lambda r: r.pattern)):
