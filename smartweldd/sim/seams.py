@@ -8,7 +8,7 @@ A primitive is a dict exactly as in ``../shared/bench-public/*/truth.json``::
 listed in the order the operator travels. Closed seams are built as polygons whose vertices may carry
 fillets (rounded rectangle, slot, polygon, L-shape, small-feature shape, kinked polygon) or as a turtle path
 closed by a polygon (S-curve, "wp2"); open seams are turtle paths. Every family is checked before it is
-accepted: no self-intersection, lines >= 10 mm, arcs of r >= 8 mm sweeping >= 30 deg, and every junction is
+accepted: no self-intersection, lines >= 10 mm, arcs of r >= 8 mm sweeping >= 40 deg, and every junction is
 either smooth (tangent), a kink (8-25 deg) or a sharp corner (30-150 deg), the three kinds the bench-public
 README defines.
 """
@@ -29,7 +29,7 @@ FAMILIES = ("rounded_rect", "slot", "wp2", "wp3", "polygon", "lshape", "open", "
 
 MIN_LINE_MM = 10.0
 MIN_RADIUS_MM = 8.0
-MIN_ARC_SWEEP_DEG = 30.0
+MIN_ARC_SWEEP_DEG = 40.0
 KINK_DEG = (8.0, 25.0)
 SHARP_DEG = (30.0, 150.0)
 
@@ -263,7 +263,7 @@ def valid_seam(prims: list[Prim], closed: bool, *, allow_kinks: bool = False) ->
     for p in prims:
         if p["type"] == "line" and prim_length(p) < MIN_LINE_MM - 1e-9:
             return False
-        # an arc must read as an arc: r >= 8 mm, >= 10 mm long and sweeping >= 30 deg (bench-public arcs sweep
+        # an arc must read as an arc: r >= 8 mm, >= 10 mm long and sweeping >= 40 deg (bench-public arcs sweep
         # 53-180 deg); a 6 mm fillet of 19 deg is a kink under any operator's wander
         if p["type"] == "arc" and (p["radius"] < MIN_RADIUS_MM or prim_length(p) < MIN_LINE_MM
                                    or abs(p["sweep"]) < math.radians(MIN_ARC_SWEEP_DEG)):
@@ -367,7 +367,7 @@ def _kinks(rng: np.random.Generator) -> list[Prim] | None:
 def _wp2(rng: np.random.Generator) -> list[Prim] | None:
     """S-curve polygon: two tangent arcs bending opposite ways, a tangent line, closed by sharp corners."""
     t = Turtle(np.zeros(2), 0.0)
-    sw = math.radians(_u(rng, 35, 80))
+    sw = math.radians(_u(rng, 40, 80))
     r1, r2 = _u(rng, 18, 40), _u(rng, 18, 40)
     t.arc(r1, sw)
     t.arc(r2, -sw)
