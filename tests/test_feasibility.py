@@ -239,3 +239,15 @@ def test_analytic_j6_estimate_matches_the_simulation(case: str) -> None:
         j6 = part.sim.q_deg[part.sim.move_index >= 1, 5]
         assert part.j6_est_range_deg[0] == pytest.approx(float(j6.min()), abs=8.0)
         assert part.j6_est_range_deg[1] == pytest.approx(float(j6.max()), abs=8.0)
+
+
+def test_a_degenerate_movec_is_reported_not_raised() -> None:
+    ml = _program()
+    k = next(i for i, m in enumerate(ml.moves) if m.kind == "MoveL" and m.role == "weld")
+    prev, m = ml.moves[k - 1], ml.moves[k]
+    # via on the straight line from the previous target to this one: no circle through the three
+    mid = tuple((a + b) / 2 for a, b in zip(prev.target.pos_mm, m.target.pos_mm, strict=True))
+    bad = replace(m, kind="MoveC", via=replace(m.target, pos_mm=mid))
+    rep = check_program(replace(ml, moves=(*ml.moves[:k], bad, *ml.moves[k + 1:])), CFG)
+    assert [(p.kind, p.move_index) for p in rep.problems if p.kind == "unreachable"] == [("unreachable", k)]
+    assert "collinear" in str(rep.problems[0])

@@ -113,7 +113,12 @@ def simulate(moves: Sequence[Move], home_deg: Sequence[float], model: RobotModel
         vias: list[tuple[int, int]] = []
         T_start = T_prev
         while j < n and moves[j].kind != "MoveJ":
-            P = move_poses(T_start, moves[j], step_mm, step_deg)
+            try:
+                P = move_poses(T_start, moves[j], step_mm, step_deg)
+            except ValueError as exc:  # a MoveC whose start, via and end define no circle
+                problems.append(Infeasibility("unreachable", j, workpiece=moves[j].workpiece,
+                                              detail=str(exc)))
+                P = pose_from_robtarget(moves[j].target)[None]
             via = moves[j].via
             if via is not None:
                 d = np.linalg.norm(P[:, :3, 3] - np.asarray(via.pos_mm), axis=1)
