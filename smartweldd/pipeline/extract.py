@@ -12,6 +12,11 @@ Where the thesis failed and what is done instead (issue 2, 3.):
   like any other), and a start point in the middle of a primitive fits one primitive to both of its halves;
 - arcs: Taubin + LM, the sweep taken from the side the data went (not the thesis's s < t test, eq. 3.22);
 - speed: over moving samples only (thesis 3.2.7 averaged all samples).
+
+``Seam.origin_mm`` is the first TCP sample (in the table plane, at the seam height): the operator puts the
+torch on the first weld point before pressing record, so it is the W1 origin of the pattern (bench-public
+README) to within ~0.1 mm. Copies rotate about it, so an origin taken from the fitted geometry instead would
+move a 180 deg copy by twice its error.
 """
 
 from __future__ import annotations
@@ -358,6 +363,10 @@ def extract_seam(rec: Recording, cfg: PipelineConfig, model: RobotModel) -> Seam
                                 (reorient >= cfg.reorient_min_deg and tdeg >= cfg.kink_min_deg))
             if corner_flags is not None:
                 is_corner[k] = corner_flags[k]
+            if k == n and not is_corner[k]:
+                # a smooth closing junction: along the tangent the geometry cannot place it, the first TCP
+                # sample (on the first weld point by protocol) can
+                J = 0.5 * (a.prim.project(start_xy) + b.prim.project(start_xy))
             joints[k] = J
         if closed:
             joints[0] = joints[n]
@@ -475,5 +484,5 @@ def extract_seam(rec: Recording, cfg: PipelineConfig, model: RobotModel) -> Seam
     }
     return Seam(segments=tuple(segments), corner_after=corner_after, closed=closed,
                 direction=direction, z_mm=z, speed_mm_s=v, heading_rel_rad=h_rel,  # type: ignore[arg-type]
-                origin_mm=segments[0].start_mm, q_start_deg=tuple(float(x) for x in rec.q_deg[0]),
+                origin_mm=(float(start_xy[0]), float(start_xy[1]), z), q_start_deg=tuple(float(x) for x in rec.q_deg[0]),
                 diagnostics=diagnostics)
