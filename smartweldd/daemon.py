@@ -45,6 +45,7 @@ from smartweldd.api.models import (
     AbortRequest,
     Command,
     DiscardRequest,
+    ErrorCode,
     ErrorInfo,
     ExecuteRequest,
     GetMovelistRequest,
@@ -260,7 +261,7 @@ class Daemon:
             await asyncio.wait(pending, timeout=1.0)
 
     # ---------------------------------------------------------------------------------- the state machine
-    def dispatch(self, event: m.Event) -> list[m.Action]:
+    def dispatch(self, event: m.Event, *, error_code: ErrorCode | None = None) -> list[m.Action]:
         """Feed one event to the machine and carry out its actions; StateError propagates, nothing changed."""
         before = self.machine.state
         try:
@@ -275,7 +276,8 @@ class Daemon:
             self._since_mono = time.monotonic()
             reason = self.machine.context.fault_reason if after is m.State.FAULT else None
             if after is m.State.FAULT:
-                self._last_error = ErrorInfo(code="failed", reason=reason or event.name)
+                code = error_code or ("link" if isinstance(event, m.ControllerLost) else "failed")
+                self._last_error = ErrorInfo(code=code, reason=reason or event.name)
             elif before is m.State.IDLE or after is m.State.RECORDING:
                 self._last_error = None  # a new cycle starts
             if after is not m.State.EXECUTING:
@@ -293,9 +295,9 @@ class Daemon:
             self._try_dispatch(m.ExecuteCmd(confirmed=True))
         return actions
 
-    def _try_dispatch(self, event: m.Event) -> bool:
+    def _try_dispatch(self, event: m.Event, *, error_code: ErrorCode | None = None) -> bool:
         try:
-            self.dispatch(event)
+            self.dispatch(event, error_code=error_code)
             return True
         except StateError:
             return False
@@ -528,11 +530,8 @@ class Daemon:
                 self._try_dispatch(m.ProcessingDone())
             else:
                 log.warning("processing_failed", error=error)
-                self._try_dispatch(m.ProcessingFailed(error or "processing failed"))
-                if self.machine.state is m.State.FAULT and isinstance(error, str):
-                    self._last_error = ErrorInfo(code="infeasible" if "infeasible" in error else "bad_input",
-                                                 reason=error)
-                    self._publish_status()
+                self._try_dispatch(m.ProcessingFailed(error or "processing failed"),
+                                   error_code="infeasible" if infeasible is not None else "bad_input")
         if writer.finished:  # the daemon is stopping and closed the file already
             return
         writer.add_processing(params=cfg.pipeline.model_dump(mode="json"), pattern=pattern.to_dict(),

@@ -112,6 +112,32 @@ async def test_duplicate_button_edges_are_ignored(tmp_path: Path) -> None:
     assert daemon.metrics.rejected_events == 0  # a doubled Down would have stopped the recording at once
 
 
+async def test_infeasible_program_faults_with_the_reason(tmp_path: Path) -> None:
+    cfg = sim_config(tmp_path)
+    async with sim_cell(cfg, data_dir=str(tmp_path), autostart=False) as (sim, daemon), \
+            ZenohClient([daemon.cfg.zenoh.listen[0]], cell_id=daemon.cell_id, timeout_s=10.0) as hmi:
+        await hmi.wait_for(_is("idle", "up"))
+        # a second workpiece 800 mm further out: beyond the workspace (x <= 950 mm) whatever the planner does
+        far = {"workpieces": [{"x_mm": 0, "y_mm": 0, "rz_deg": 0}, {"x_mm": 800, "y_mm": 0, "rz_deg": 0}]}
+        r = await hmi.command("set_pattern", far)
+        assert r["ok"] and "2 workpiece" in r["message"]
+        sim.start_scenario()
+        ev = await hmi.wait_for(_is("fault"), timeout_s=15.0)
+        assert isinstance(ev.payload, Status) and ev.payload.last_error is not None
+        assert ev.payload.last_error.code == "infeasible" and "workpiece 2" in ev.payload.last_error.reason
+        assert not ev.payload.has_movelist
+        r = await hmi.command("get_movelist")
+        assert r["ok"] and r["movelist"] is None  # nothing infeasible is ever offered for execution
+        r = await hmi.command("discard")
+        assert r["ok"], r
+        await hmi.wait_for(_is("idle"))
+    (path,) = await _wait_files(daemon, 1)
+    log = await asyncio.to_thread(read_demo, path)
+    assert log.movelist is None and log.processing is not None and log.processing["ok"] is False
+    assert log.pattern is not None and len(log.pattern["workpieces"]) == 2
+    assert log.diagnostics is not None and log.diagnostics["problems"]
+
+
 # ------------------------------------------------------------------------------------ SIGTERM + sd_notify
 async def _notify_messages(sock: socket.socket, out: list[str], seen: asyncio.Event) -> None:
     loop = asyncio.get_running_loop()
