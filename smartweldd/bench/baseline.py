@@ -31,8 +31,10 @@ It is deliberately NOT improved; its known weaknesses are reproduced as the thes
 The thesis gives no numbers for eps_out, eps_in, min_moveLength, neighb_radius, eps_movec,
 min_concavitychange, eps_wrongarc or M. The values below are ours, in seconds / mm/s so that the same
 parameters mean the same at 50, 100 and 250 Hz (the thesis counted samples at one fixed rate); they are the
-only adaptation. Confdata is not in the thesis (the robot picked the nearest configuration); here every target
-gets the confdata of the IK solution nearest to the previous one, walking from home.
+only adaptation. They are the best of a 16-point grid (eps_out 0.2/0.35 rad, min_moveLength 0.5/1 s, M
+0.3/0.6 s, neighb 1/2.5 mm/s) on 24 benchmark cases, by the number of failed geometry criteria, so the
+baseline gets its best shot. Confdata is not in the thesis (the robot picked the nearest configuration);
+here every target gets the confdata of the IK solution nearest to the previous one, walking from home.
 """
 
 from __future__ import annotations
@@ -58,11 +60,11 @@ Array = NDArray[np.float64]
 class ThesisParams:
     """The thesis's parameters (names as in Ch. 3.2); values ours (see the module docstring)."""
 
-    cma_window_s: float = 0.4          # M, the centred moving average window (2.2.2)
-    eps_out_rad: float = 0.25          # leave MoveL when gamma moves this far from its reference
-    eps_in_rad: float = 0.15           # re-enter MoveL when gamma stays this close
-    min_move_length_s: float = 1.0     # min_moveLength (indexes = this * rate)
-    neighb_speed_mm_s: float = 1.5     # neighb_radius = this / rate: points this close per sample are MoveJ
+    cma_window_s: float = 0.6          # M, the centred moving average window (2.2.2)
+    eps_out_rad: float = 0.2           # leave MoveL when gamma moves this far from its reference
+    eps_in_rad: float = 0.12           # re-enter MoveL when gamma stays this close
+    min_move_length_s: float = 0.5     # min_moveLength (indexes = this * rate)
+    neighb_speed_mm_s: float = 2.5     # neighb_radius = this / rate: points this close per sample are MoveJ
     eps_movec_mm: float = 5.0          # MoveC shorter than this merge into the adjacent MoveJ
     min_concavity_change_s: float = 0.5
     eps_wrongarc_mm: float = 2.0
