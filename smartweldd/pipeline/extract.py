@@ -32,6 +32,7 @@ from smartweldd.kinematics import RobotModel
 from smartweldd.pipeline import filtering as flt
 from smartweldd.pipeline.fitting import (
     Circle2,
+    Line2,
     Primitive,
     Tangency,
     fit_primitive,
@@ -60,6 +61,7 @@ TRIM_MM = 1.0
 #: an intersection farther than this from the data junction is not where the operator turned
 MAX_JUNCTION_SHIFT_MM = 6.0
 TANGENT_MAX_SHIFT_MM = 40.0
+LINE_JUNCTION_SHIFT_MM = 15.0
 #: the measured wander is never taken as smaller than this (tremor alone is ~0.02 mm)
 SIGMA_FLOOR_MM = 0.05
 #: a piece keeps at least this many resampled points when its break points move
@@ -69,7 +71,7 @@ TANGENCY_MAX_COST = 8.0
 #: a junction touching an arc whose turn, as the torch heading measures it, is below this is tangent
 HEADING_SMOOTH_DEG = 5.0
 #: an arc bending less than this over its length, or this large, is a line
-MIN_ARC_SWEEP_DEG = 12.0
+MIN_ARC_SWEEP_DEG = 15.0
 MAX_ARC_RADIUS_MM = 2000.0
 #: weights (as a number of path points) of the anchors in the joint fit: the first TCP sample, which the
 #: operator places on the first weld point before pressing record (bench-public README; 0.02-0.12 mm there),
@@ -209,6 +211,32 @@ def _heading_turn(a: _Piece, b: _Piece, st: list[_Stretch], J: Array, heading: A
     return turn_angle_rad(a.prim, b.prim, J) + rb - ra
 
 
+def _demote_flat_arcs(pieces: list[_Piece], st: list[_Stretch], joints: list[Array], sigma: float,
+                      cfg: PipelineConfig) -> bool:
+    """Turn arcs that are not clearly arcs into lines; True if any changed.
+
+    An arc must sweep at least ``MIN_ARC_SWEEP_DEG`` between its refined end points and must fit its points
+    better than a line by more than the extra model-selection penalty of an arc; otherwise a shaky operator's
+    bowed line or a blended kink would become a MoveC on a straight segment.
+    """
+    changed = False
+    scale = STEP_MM / (sigma**2 * L_CORR_MM)
+    for k, pc in enumerate(pieces):
+        if not isinstance(pc.prim, Circle2):
+            continue
+        P = _points(pc, st, trim=True)
+        p0, p1 = pc.prim.project(joints[k]), pc.prim.project(joints[k + 1])
+        sweep = abs(np.degrees(_arc_sweep(pc.prim, p0, p1, _points(pc, st, trim=False))))
+        line = fit_primitive("line", P)
+        gain = (float(np.sum(line.distance(P) ** 2)) - float(np.sum(pc.prim.distance(P) ** 2))) * scale
+        if sweep < MIN_ARC_SWEEP_DEG or pc.prim.radius > MAX_ARC_RADIUS_MM or \
+                gain < cfg.seg_penalty_arc - cfg.seg_penalty_line:
+            pc.kind = "line"
+            _fit(pc, st)
+            changed = True
+    return changed
+
+
 def _move_breaks(pieces: list[_Piece], st: list[_Stretch], joints: list[Array],
                  dwell_before: list[bool]) -> None:
     """Move each break point inside a stretch to the resampled point nearest the refined junction."""
@@ -301,131 +329,142 @@ def extract_seam(rec: Recording, cfg: PipelineConfig, model: RobotModel) -> Seam
         if _pass == 0:
             sigma_measured = sigma
 
-    # merge neighbours that are one primitive (collinear pieces of a long line, a pause mid-line)
-    merged = True
-    while merged and len(pieces) > 1:
-        merged = False
-        for k in range(len(pieces) - 1):
-            m = _same_primitive(pieces[k], pieces[k + 1], stretches, cfg.merge_max_deg,
-                                _end_point(pieces[k], stretches, first=False))
-            if m is not None:
-                pieces[k:k + 2] = [m]
-                dwell_before[k:k + 2] = [dwell_before[k]]
-                merged = True
-                break
-
     last_moving = int(np.flatnonzero(moving)[-1])
     start_xy = pos[0, :2]  # the operator put the torch on the first weld point, then pressed record
     end_xy = pf[last_moving, :2]
-    closed = bool(np.hypot(*(start_xy - end_xy)) <= cfg.closed_tol_mm) and len(pieces) >= 2
-
-    # the closing junction: one primitive through the start point (split there), or a real junction
-    tied = False
-    if closed:
-        m = _same_primitive(pieces[-1], pieces[0], stretches, cfg.merge_max_deg, start_xy)
-        if m is not None:
-            tied = True
-            pieces[0].prim = pieces[-1].prim = m.prim
-
     heading = tp.heading_rad
     h_rel = heading_rel_rad(heading, vel[:, :2], moving & (speed > 2 * cfg.dwell_speed_mm_s))
-    n = len(pieces)
+    # merge / classify / refine until the model is stable: the refinement can show that two pieces are one
+    # primitive after all, or that an "arc" bends less than an arc must (then it is a line and we go again)
+    for _outer in range(3):
+        # merge neighbours that are one primitive (collinear pieces of a long line, a pause mid-line)
+        merged = True
+        while merged and len(pieces) > 1:
+            merged = False
+            for k in range(len(pieces) - 1):
+                m = _same_primitive(pieces[k], pieces[k + 1], stretches, cfg.merge_max_deg,
+                                    _end_point(pieces[k], stretches, first=False))
+                if m is not None:
+                    pieces[k:k + 2] = [m]
+                    dwell_before[k:k + 2] = [dwell_before[k]]
+                    merged = True
+                    break
 
-    def junctions(corner_flags: list[bool] | None) -> tuple[list[Array], list[bool], list[float]]:
-        """J[k] between piece k-1 and k (J[0], J[n] the seam ends); corner flags; signed turns (rad)."""
-        joints: list[Array] = [np.zeros(2)] * (n + 1)
-        is_corner = [False] * (n + 1)
-        turns = [0.0] * (n + 1)
-        for k in range(1, n + 1):
-            if k == n and not closed:
-                break
-            a, b = pieces[k - 1], pieces[k % n]
-            assert a.prim is not None and b.prim is not None
-            if k == n and tied:
-                joints[k] = a.prim.project(start_xy)
-                continue
-            if dwell_before[k % n] or k == n:
-                i_end = stretches[a.chunks[-1][0]].sample_range[1] - 1
-                i_beg = stretches[b.chunks[0][0]].sample_range[0]
-                near = pf[i_end:i_beg + 1, :2].mean(axis=0) if k < n else 0.5 * (start_xy + end_xy)
-                reorient = abs(float(np.degrees(heading[i_beg] - heading[i_end]))) if k < n else 0.0
-            else:
-                near = _end_point(a, stretches, first=False)
-                reorient = 0.0
-            if k in tangent_at:
-                # a tangent junction is the tangent point, wherever the (rounded) data put the break
-                J = junction_point(a.prim, b.prim, near, max_shift_mm=TANGENT_MAX_SHIFT_MM)
-            else:
-                J = junction_point(a.prim, b.prim, near, max_shift_mm=MAX_JUNCTION_SHIFT_MM)
-            turns[k] = turn_angle_rad(a.prim, b.prim, J)
-            tdeg = abs(np.degrees(turns[k]))
-            is_corner[k] = bool(tdeg >= cfg.corner_min_deg or
-                                (reorient >= cfg.reorient_min_deg and tdeg >= cfg.kink_min_deg))
-            if corner_flags is not None:
-                is_corner[k] = corner_flags[k]
-            if k == n and not is_corner[k]:
-                # a smooth closing junction: along the tangent the geometry cannot place it, the first TCP
-                # sample (on the first weld point by protocol) can
-                J = 0.5 * (a.prim.project(start_xy) + b.prim.project(start_xy))
-            joints[k] = J
+        closed = bool(np.hypot(*(start_xy - end_xy)) <= cfg.closed_tol_mm) and len(pieces) >= 2
+
+        # the closing junction: one primitive through the start point (split there), or a real junction
+        tied = False
         if closed:
-            joints[0] = joints[n]
-        else:
-            assert pieces[0].prim is not None and pieces[-1].prim is not None
-            joints[0] = pieces[0].prim.project(start_xy)
-            joints[n] = pieces[-1].prim.project(end_xy)
-        return joints, is_corner, turns
+            m = _same_primitive(pieces[-1], pieces[0], stretches, cfg.merge_max_deg, start_xy)
+            if m is not None:
+                tied = True
+                pieces[0].prim = pieces[-1].prim = m.prim
 
-    tangent_at: set[int] = set()
-    joints, is_corner, turns = junctions(None)
-    # smooth junctions touching an arc are tangent (line-arc, S-curves); fit everything together with that
-    # constraint, move the break points to where the refined primitives meet, and fit once more
-    block = list(range(n))
-    if tied:
-        block[n - 1] = 0
-    tangencies = []
-    for k in range(1, n + 1 if closed else n):
-        if (k == n and tied) or is_corner[k]:
-            continue
-        pa, pb = pieces[k - 1], pieces[k % n]
-        if "arc" in (pa.kind, pb.kind) and abs(np.degrees(turns[k])) < cfg.corner_min_deg and \
-                (_tangency_plausible(pa, pb, stretches, sigma) or
-                 abs(np.degrees(_heading_turn(pa, pb, stretches, joints[k], heading, h_rel)))
-                 < HEADING_SMOOTH_DEG):
-            tangencies.append(Tangency(block[k - 1], block[k % n]))
-            tangent_at.add(k)
-    # anchors: (block, point, weight)
-    anchors: list[tuple[int, Array, float]] = [(block[0], pos[0, :2], START_ANCHOR_WEIGHT)]
-    if closed and not tied:
-        anchors.append((block[n - 1], pos[0, :2], START_ANCHOR_WEIGHT))
-    if not closed and last_moving + 1 < len(t):
-        anchors.append((block[n - 1], pos[last_moving + 1:, :2].mean(axis=0), DWELL_ANCHOR_WEIGHT))
-    for k in range(1, n):
-        if dwell_before[k] and is_corner[k]:
-            i_end = stretches[pieces[k - 1].chunks[-1][0]].sample_range[1]
-            i_beg = stretches[pieces[k].chunks[0][0]].sample_range[0]
-            if i_beg > i_end:
-                dm = pos[i_end:i_beg, :2].mean(axis=0)
-                anchors += [(block[k - 1], dm, DWELL_ANCHOR_WEIGHT), (block[k], dm, DWELL_ANCHOR_WEIGHT)]
-    for it in range(2):
-        pts: list[list[Array]] = [[] for _ in range(n)]
-        wts: list[list[Array]] = [[] for _ in range(n)]
-        for k, pc in enumerate(pieces):
-            P = _points(pc, stretches, trim=True)
-            pts[block[k]].append(P)
-            wts[block[k]].append(np.ones(len(P)))
-        for bi, pt, w in anchors:
-            pts[bi].append(pt[None])
-            wts[bi].append(np.array([np.sqrt(w)]))
-        nb = max(block) + 1
-        prims = [pieces[block.index(i)].prim for i in range(nb)]
-        refined = refine_jointly([np.vstack(pts[i]) for i in range(nb)], prims, tangencies,  # type: ignore[arg-type]
-                                 point_weights=[np.concatenate(wts[i]) for i in range(nb)])
-        for k, pc in enumerate(pieces):
-            pc.prim = refined[block[k]]
-        joints, _, turns = junctions(is_corner)
-        if it == 0:
-            _move_breaks(pieces, stretches, joints, dwell_before)
+        n = len(pieces)
+
+        def junctions(corner_flags: list[bool] | None) -> tuple[list[Array], list[bool], list[float]]:
+            """J[k] between piece k-1 and k (J[0], J[n] the seam ends); corner flags; signed turns (rad)."""
+            joints: list[Array] = [np.zeros(2)] * (n + 1)
+            is_corner = [False] * (n + 1)
+            turns = [0.0] * (n + 1)
+            for k in range(1, n + 1):
+                if k == n and not closed:
+                    break
+                a, b = pieces[k - 1], pieces[k % n]
+                assert a.prim is not None and b.prim is not None
+                if k == n and tied:
+                    joints[k] = a.prim.project(start_xy)
+                    continue
+                if dwell_before[k % n] or k == n:
+                    i_end = stretches[a.chunks[-1][0]].sample_range[1] - 1
+                    i_beg = stretches[b.chunks[0][0]].sample_range[0]
+                    near = pf[i_end:i_beg + 1, :2].mean(axis=0) if k < n else 0.5 * (start_xy + end_xy)
+                    reorient = abs(float(np.degrees(heading[i_beg] - heading[i_end]))) if k < n else 0.0
+                else:
+                    near = _end_point(a, stretches, first=False)
+                    reorient = 0.0
+                if k in tangent_at:
+                    # a tangent junction is the tangent point, wherever the (rounded) data put the break
+                    J = junction_point(a.prim, b.prim, near, max_shift_mm=TANGENT_MAX_SHIFT_MM)
+                elif isinstance(a.prim, Line2) and isinstance(b.prim, Line2):
+                    # two lines meet where they cross; at a kink the DP break can be several mm off
+                    J = junction_point(a.prim, b.prim, near, max_shift_mm=LINE_JUNCTION_SHIFT_MM)
+                else:
+                    J = junction_point(a.prim, b.prim, near, max_shift_mm=MAX_JUNCTION_SHIFT_MM)
+                turns[k] = turn_angle_rad(a.prim, b.prim, J)
+                tdeg = abs(np.degrees(turns[k]))
+                is_corner[k] = bool(tdeg >= cfg.corner_min_deg or
+                                    (reorient >= cfg.reorient_min_deg and tdeg >= cfg.kink_min_deg))
+                if corner_flags is not None:
+                    is_corner[k] = corner_flags[k]
+                if k == n and not is_corner[k]:
+                    # a smooth closing junction: along the tangent the geometry cannot place it, the first TCP
+                    # sample (on the first weld point by protocol) can
+                    J = 0.5 * (a.prim.project(start_xy) + b.prim.project(start_xy))
+                joints[k] = J
+            if closed:
+                joints[0] = joints[n]
+            else:
+                assert pieces[0].prim is not None and pieces[-1].prim is not None
+                joints[0] = pieces[0].prim.project(start_xy)
+                joints[n] = pieces[-1].prim.project(end_xy)
+            return joints, is_corner, turns
+
+        tangent_at: set[int] = set()
+        joints, is_corner, turns = junctions(None)
+        # smooth junctions touching an arc are tangent (line-arc, S-curves); fit everything together with that
+        # constraint, move the break points to where the refined primitives meet, and fit once more
+        block = list(range(n))
+        if tied:
+            block[n - 1] = 0
+        tangencies = []
+        for k in range(1, n + 1 if closed else n):
+            if (k == n and tied) or is_corner[k]:
+                continue
+            pa, pb = pieces[k - 1], pieces[k % n]
+            if "arc" in (pa.kind, pb.kind) and abs(np.degrees(turns[k])) < cfg.corner_min_deg and \
+                    (_tangency_plausible(pa, pb, stretches, sigma) or
+                     abs(np.degrees(_heading_turn(pa, pb, stretches, joints[k], heading, h_rel)))
+                     < HEADING_SMOOTH_DEG):
+                tangencies.append(Tangency(block[k - 1], block[k % n]))
+                tangent_at.add(k)
+        # anchors: (block, point, weight)
+        anchors: list[tuple[int, Array, float]] = [(block[0], pos[0, :2], START_ANCHOR_WEIGHT)]
+        if closed and not tied:
+            anchors.append((block[n - 1], pos[0, :2], START_ANCHOR_WEIGHT))
+        if not closed and last_moving + 1 < len(t):
+            anchors.append((block[n - 1], pos[last_moving + 1:, :2].mean(axis=0), DWELL_ANCHOR_WEIGHT))
+        for k in range(1, n):
+            if dwell_before[k] and is_corner[k]:
+                i_end = stretches[pieces[k - 1].chunks[-1][0]].sample_range[1]
+                i_beg = stretches[pieces[k].chunks[0][0]].sample_range[0]
+                if i_beg > i_end:
+                    dm = pos[i_end:i_beg, :2].mean(axis=0)
+                    anchors += [(block[k - 1], dm, DWELL_ANCHOR_WEIGHT), (block[k], dm, DWELL_ANCHOR_WEIGHT)]
+        for it in range(2):
+            pts: list[list[Array]] = [[] for _ in range(n)]
+            wts: list[list[Array]] = [[] for _ in range(n)]
+            for k, pc in enumerate(pieces):
+                P = _points(pc, stretches, trim=True)
+                pts[block[k]].append(P)
+                wts[block[k]].append(np.ones(len(P)))
+            for bi, pt, w in anchors:
+                pts[bi].append(pt[None])
+                wts[bi].append(np.array([np.sqrt(w)]))
+            nb = max(block) + 1
+            prims = [pieces[block.index(i)].prim for i in range(nb)]
+            refined = refine_jointly([np.vstack(pts[i]) for i in range(nb)], prims, tangencies,  # type: ignore[arg-type]
+                                     point_weights=[np.concatenate(wts[i]) for i in range(nb)])
+            for k, pc in enumerate(pieces):
+                pc.prim = refined[block[k]]
+            joints, _, turns = junctions(is_corner)
+            if it == 0:
+                _move_breaks(pieces, stretches, joints, dwell_before)
+        demoted = _demote_flat_arcs(pieces, stretches, joints, sigma, cfg)
+        mergeable = any(pieces[k].kind == pieces[k + 1].kind == "line" and
+                        abs(np.degrees(turns[k + 1])) <= cfg.merge_max_deg for k in range(len(pieces) - 1))
+        if not (demoted or mergeable):
+            break
 
     z = seam_height_mm(pos[:, 2], moving)
     v = travel_speed_mm_s(speed, moving)
