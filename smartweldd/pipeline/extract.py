@@ -73,6 +73,7 @@ HEADING_SMOOTH_DEG = 5.0
 #: an arc bending less than this over its length, or this large, is a line
 MIN_ARC_SWEEP_DEG = 15.0
 MAX_ARC_RADIUS_MM = 2000.0
+GENTLE_ARC_DEG = 30.0
 #: weights (as a number of path points) of the anchors in the joint fit: the first TCP sample, which the
 #: operator places on the first weld point before pressing record (bench-public README; 0.02-0.12 mm there),
 #: and the mean TCP of a corner dwell, where the operator holds the torch on the corner
@@ -229,8 +230,10 @@ def _demote_flat_arcs(pieces: list[_Piece], st: list[_Stretch], joints: list[Arr
         sweep = abs(np.degrees(_arc_sweep(pc.prim, p0, p1, _points(pc, st, trim=False))))
         line = fit_primitive("line", P)
         gain = (float(np.sum(line.distance(P) ** 2)) - float(np.sum(pc.prim.distance(P) ** 2))) * scale
+        # the gain test only for gentle bends: a tight arc can fit worse than a line while its break points
+        # are still being found, and a line there would need sharp turns without a dwell
         if sweep < MIN_ARC_SWEEP_DEG or pc.prim.radius > MAX_ARC_RADIUS_MM or \
-                gain < cfg.seg_penalty_arc - cfg.seg_penalty_line:
+                (sweep < GENTLE_ARC_DEG and gain < cfg.seg_penalty_arc - cfg.seg_penalty_line):
             pc.kind = "line"
             _fit(pc, st)
             changed = True
