@@ -120,7 +120,11 @@ def plan_workpiece(seam: Seam, pose: WorkpiecePose, workpiece: int, cfg: Config,
              for i, p in enumerate(candidate_plans(seam, workpiece))]
     # the demonstrated workpiece keeps the demonstrated heading unless nothing else fits: a torch turn there
     # would change the skill, on a copy it is one constant turn (which the operator's skill allows)
+    # the thesis rule (candidate 0) is simulated first whenever its estimate is inside the range at all:
+    # deviate from it only when it really fails, not merely when its margin is small
     def tier(r: tuple[float, int, WorkpiecePlan]) -> int:
+        if r[1] == 0 and r[0] >= 0:
+            return -1
         last = workpiece == 1 and r[2].torch_turn_deg != 0.0
         return 2 * last + (0 if r[0] >= need else 1 if r[0] >= 0 else 4)
 
