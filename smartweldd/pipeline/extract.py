@@ -319,7 +319,8 @@ def extract_seam(rec: Recording, cfg: PipelineConfig, model: RobotModel) -> Seam
         boost = PASS1_PENALTY_BOOST if _pass == 0 else 1.0
         prm = SegParams(sigma_mm=sigma, penalty_line=cfg.seg_penalty_line * boost,
                         penalty_arc=cfg.seg_penalty_arc * boost, min_arc_radius_mm=cfg.min_arc_radius_mm,
-                        corner_min_deg=cfg.corner_min_deg, penalty_sharp_turn=cfg.seg_penalty_arc * boost)
+                        corner_min_deg=cfg.corner_min_deg, kink_min_deg=cfg.kink_min_deg,
+                        penalty_sharp_turn=cfg.seg_penalty_arc * boost)
         pieces: list[_Piece] = []
         dwell_before: list[bool] = []  # per piece: is the junction before it a dwell
         for si, stc in enumerate(stretches):

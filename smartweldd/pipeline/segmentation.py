@@ -51,6 +51,7 @@ class SegParams:
     min_seg_mm: float = 4.0
     #: a line-line turn this sharp inside a stretch of movement is suspicious: operators stop at corners
     corner_min_deg: float = 30.0
+    kink_min_deg: float = 8.0
     #: extra cost of such a turn when it competes with a fillet arc
     penalty_sharp_turn: float = 12.0
 
@@ -187,22 +188,32 @@ def _fillets_for_sharp_turns(P: Array, mom: _Moments, segs: list[tuple[str, int,
     as line + arc + line with both break points searched near it; the arc version wins unless the polyline
     is better by more than ``penalty_sharp_turn`` per sharp turn it needs.
     """
-    cos_min = np.cos(np.radians(prm.corner_min_deg))
+    def turn_deg(u: Array, v: Array) -> float:
+        return float(np.degrees(np.arctan2(u[0] * v[1] - u[1] * v[0], u @ v)))
+
     k = 0
     segs = list(segs)
     while k < len(segs) - 1:
         if not (segs[k][0] == "line" and segs[k + 1][0] == "line"):
             k += 1
             continue
-        dirs = [_direction(P[a:b + 1]) for _, a, b in segs[k:k + 3] if _ == "line"]
-        if float(dirs[0] @ dirs[1]) > cos_min:
+        dirs = [_direction(P[a:b + 1]) for kind, a, b in segs[k:k + 3] if kind == "line"]
+        t1 = turn_deg(dirs[0], dirs[1])
+        t2 = turn_deg(dirs[1], dirs[2]) if len(dirs) == 3 else 0.0
+        short_middle = len(dirs) == 3 and (segs[k + 1][2] - segs[k + 1][1]) * step < 15.0
+        m = k + 1
+        if abs(t1) >= prm.corner_min_deg:
+            # extend the chain over a short middle line that turns sharply again
+            if short_middle and abs(t2) >= prm.corner_min_deg:
+                m += 1
+            n_sharp = m - k
+        elif short_middle and min(abs(t1), abs(t2)) >= prm.kink_min_deg and t1 * t2 > 0:
+            # two kinks the same way within 15 mm: kinks sit alone on long sides, so this is an arc
+            m += 1
+            n_sharp = 1
+        else:
             k += 1
             continue
-        m = k + 1  # extend the chain over a short middle line that turns sharply again
-        if m + 1 < len(segs) and segs[m + 1][0] == "line" and (segs[m][2] - segs[m][1]) * step < 15.0 and \
-                len(dirs) == 3 and float(dirs[1] @ dirs[2]) <= cos_min:
-            m += 1
-        n_sharp = m - k
         a0, a1 = segs[k][1], segs[k][2]
         b0, b1 = segs[m][1], segs[m][2]
         reach = round(25.0 / step)
