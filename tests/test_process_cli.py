@@ -59,7 +59,8 @@ def test_stdout_when_no_output_file(capsys) -> None:  # type: ignore[no-untyped-
     assert "process:" in cap.err and "process:" not in cap.out
 
 
-@pytest.mark.parametrize("what", ["missing", "bad_csv", "bad_pattern", "bad_config", "no_folder"])
+@pytest.mark.parametrize("what", ["missing", "bad_csv", "bad_pattern", "bad_config", "no_folder",
+                                  "out_is_dir"])
 def test_bad_input_exits_2_and_writes_nothing(tmp_path: Path, what: str, capsys) -> None:  # type: ignore[no-untyped-def]
     case = BENCH / "c004_polygon"
     demo, pattern = case / "demo.csv", case / "pattern.json"
@@ -84,14 +85,18 @@ def test_bad_input_exits_2_and_writes_nothing(tmp_path: Path, what: str, capsys)
         cfg.write_text("[pipeline]\napproach_ofset_mm = 40\n")
         extra = ["--config", str(cfg)]
         needle = "approach_ofset_mm"
-    else:
+    elif what == "no_folder":
         out = tmp_path / "no" / "such" / "ml.json"
         needle = "output folder"
+    else:
+        out = tmp_path / "already_a_folder"
+        out.mkdir()
+        needle = "cannot write the move list"
     rc = main(["process", str(demo), "--pattern", str(pattern), "-o", str(out), *extra])
     err = capsys.readouterr().err
     assert rc == 2, err
     assert needle in err
-    assert not out.exists()
+    assert not out.is_file()
     assert not list(tmp_path.rglob("*.part"))
 
 

@@ -89,7 +89,10 @@ def run(args: argparse.Namespace) -> int:
     if out is None:
         sys.stdout.write(text)
     else:
-        _write_atomic(out, text)
+        try:
+            _write_atomic(out, text)
+        except OSError as exc:
+            raise BadInputError(f"cannot write the move list: {exc.strerror}", path=str(out)) from exc
     print(summary(res, pattern, cfg, args.recording), file=sys.stderr)
     if out is not None:
         print(f"  wrote {out}", file=sys.stderr)
