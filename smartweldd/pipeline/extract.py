@@ -213,7 +213,7 @@ def _heading_turn(a: _Piece, b: _Piece, st: list[_Stretch], J: Array, heading: A
 
 
 def _demote_flat_arcs(pieces: list[_Piece], st: list[_Stretch], joints: list[Array], sigma: float,
-                      cfg: PipelineConfig) -> bool:
+                      cfg: PipelineConfig, heading: Array) -> bool:
     """Turn arcs that are not clearly arcs into lines; True if any changed.
 
     An arc must sweep at least ``MIN_ARC_SWEEP_DEG`` between its refined end points and must fit its points
@@ -227,13 +227,22 @@ def _demote_flat_arcs(pieces: list[_Piece], st: list[_Stretch], joints: list[Arr
             continue
         P = _points(pc, st, trim=True)
         p0, p1 = pc.prim.project(joints[k]), pc.prim.project(joints[k + 1])
-        sweep = abs(np.degrees(_arc_sweep(pc.prim, p0, p1, _points(pc, st, trim=False))))
+        sweep_signed = float(np.degrees(_arc_sweep(pc.prim, p0, p1, _points(pc, st, trim=False))))
+        sweep = abs(sweep_signed)
         line = fit_primitive("line", P)
+        # the torch turns with an arc and not on a line: the operator's heading change over the piece says
+        # which one a gentle bend is (a shaky operator's wander bows a line by as much as a wide arc bends it)
+        idx = _sample_indices(pc, st)
+        q = max(1, len(idx) // 4)
+        turned = float(np.degrees(np.interp(idx[-q:], np.arange(len(heading)), heading).mean() -
+                                  np.interp(idx[:q], np.arange(len(heading)), heading).mean()))
+        torch_says_line = abs(turned) < abs(turned - 0.75 * sweep_signed)
         gain = (float(np.sum(line.distance(P) ** 2)) - float(np.sum(pc.prim.distance(P) ** 2))) * scale
         # the gain test only for gentle bends: a tight arc can fit worse than a line while its break points
         # are still being found, and a line there would need sharp turns without a dwell
         if sweep < MIN_ARC_SWEEP_DEG or pc.prim.radius > MAX_ARC_RADIUS_MM or \
-                (sweep < GENTLE_ARC_DEG and gain < cfg.seg_penalty_arc - cfg.seg_penalty_line):
+                (sweep < GENTLE_ARC_DEG and (gain < cfg.seg_penalty_arc - cfg.seg_penalty_line or
+                                             torch_says_line)):
             pc.kind = "line"
             _fit(pc, st)
             changed = True
@@ -464,7 +473,7 @@ def extract_seam(rec: Recording, cfg: PipelineConfig, model: RobotModel) -> Seam
             joints, _, turns = junctions(is_corner)
             if it == 0:
                 _move_breaks(pieces, stretches, joints, dwell_before)
-        demoted = _demote_flat_arcs(pieces, stretches, joints, sigma, cfg)
+        demoted = _demote_flat_arcs(pieces, stretches, joints, sigma, cfg, heading)
         mergeable = any(pieces[k].kind == pieces[k + 1].kind == "line" and
                         abs(np.degrees(turns[k + 1])) <= cfg.merge_max_deg for k in range(len(pieces) - 1))
         if not (demoted or mergeable):
