@@ -33,6 +33,7 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
+from pydantic import ValidationError
 
 from smartweldd import __version__
 from smartweldd.adapters.link import ControllerLink, LinkDown, LinkUp
@@ -60,7 +61,7 @@ from smartweldd.api.models import (
 )
 from smartweldd.cell import machine as m
 from smartweldd.config import Config, PipelineConfig
-from smartweldd.errors import ConfigError, LinkError, SmartweldError, StateError
+from smartweldd.errors import BadInputError, ConfigError, LinkError, SmartweldError, StateError
 from smartweldd.kinematics import fk_pose
 from smartweldd.movelist import MoveList
 from smartweldd.pipeline.pattern import Pattern
@@ -471,7 +472,14 @@ class Daemon:
         if not params:
             return self.cfg
         merged = {**self.cfg.pipeline.model_dump(), **params}
-        return self.cfg.model_copy(update={"pipeline": PipelineConfig.model_validate(merged)})
+        try:
+            pipeline = PipelineConfig.model_validate(merged)
+        except ValidationError as exc:
+            err = exc.errors()[0]
+            key = "pipeline." + ".".join(str(x) for x in err["loc"])
+            what = "unknown parameter" if err["type"] == "extra_forbidden" else f"invalid value: {err['msg']}"
+            raise BadInputError(f"reprocess: {what}", key=key) from exc
+        return self.cfg.model_copy(update={"pipeline": pipeline})
 
     def _start_processing(self, params: dict[str, Any]) -> None:
         self._proc_job += 1

@@ -21,6 +21,7 @@ from smartweldd.commands.demo_cycle import free_port, sim_cell
 from smartweldd.config import Config, load_config
 from smartweldd.daemon import Daemon
 from smartweldd.movelist import MoveList
+from smartweldd.protocol.constants import ExecStatus
 
 REPO = Path(__file__).resolve().parents[1]
 SIM_TOML = REPO / "config" / "sim.toml"
@@ -36,6 +37,10 @@ def sim_config(tmp_path: Path, **daemon: object) -> Config:
         "daemon": cfg.daemon.model_copy(update={"data_dir": str(tmp_path), "pattern_file": None,
                                                 "write_plots": False, **daemon}),
     })
+
+
+def _is_state(state: str):  # type: ignore[no-untyped-def]
+    return lambda e: isinstance(e.payload, Status) and e.payload.state == state
 
 
 def _states(events: list[Status]) -> list[str]:
@@ -86,20 +91,37 @@ async def test_full_cycle_over_tcp_and_zenoh(tmp_path: Path) -> None:
                     elif isinstance(ev.payload, Progress):
                         progress.append(ev.payload)
             r = await hmi.command("get_movelist")
+
+            # reprocess with other parameters: a bad key is refused naming it; a good one gives a new list
+            bad = await hmi.command("reprocess", {"params": {"fit_tol": 0.5}})
+            assert bad["ok"] is False and bad["error"]["code"] == "bad_input"
+            assert bad["error"]["field"] == "pipeline.fit_tol"
+            assert "unknown parameter" in bad["error"]["reason"]
+            ok = await hmi.command("reprocess", {"params": {"fit_tol_mm": 0.5}})
+            assert ok["ok"] and ok["status"]["state"] == "processing"
+            ev = await hmi.wait_for(lambda e: e.topic == "movelist", timeout_s=10.0)
+            assert isinstance(ev.payload, MoveListMsg) and ev.payload.demo_id == f"{movelists[0].demo_id}-r1"
+            # auto_confirm runs a new list once; leaving the block stops the daemon while it executes, which
+            # must abort the motion and still stop cleanly
+            await hmi.wait_for(_is_state("executing"), timeout_s=10.0)
+    assert not sim.executing
     assert _states(statuses) == CYCLE
     assert len(movelists) == 1
     ml = movelists[0].to_movelist()
     assert r["ok"] and r["movelist"]["movelist"] == movelists[0].movelist_dict()
     assert [p.move for p in progress] == sorted(p.move for p in progress)
     assert progress[-1].move == len(ml.moves)
-    assert sim.log.exec_done and sim.log.exec_done[-1].n_done == len(ml.moves)
+    first_run, *later = sim.log.exec_done
+    assert first_run.status == ExecStatus.OK and first_run.n_done == len(ml.moves)
+    # the shutdown stopped the second run (or it never started, when the stop came before the upload)
+    assert all(d.status == ExecStatus.ABORTED for d in later)
 
     await asyncio.to_thread(_check_mcap_and_process, tmp_path, movelists[0], daemon, cfg)
 
 
 def _check_mcap_and_process(tmp_path: Path, published: MoveListMsg, daemon: Daemon, cfg: Config) -> None:
     # the MCAP file: finished, with the samples, the button script, the transitions and the same move list
-    mcaps = sorted(tmp_path.glob("*.mcap"))
+    mcaps = sorted(p for p in tmp_path.glob("*.mcap") if "-r" not in p.name)
     assert len(mcaps) == 1 and not list(tmp_path.glob("*.part"))
     log = read_demo(mcaps[0])
     assert log.demo_id == published.demo_id and len(log.t_s) == daemon.metrics.samples_recorded > 50
@@ -109,6 +131,12 @@ def _check_mcap_and_process(tmp_path: Path, published: MoveListMsg, daemon: Daem
                                                                          ("recording", "processing")]
     assert MoveList.from_dict(log.movelist) == published.to_movelist()
     assert log.params == cfg.pipeline.model_dump(mode="json")
+
+    # the reprocessed list has its own file: the same samples, the new parameters
+    (r1,) = tmp_path.glob("*-r1.mcap")
+    log_r1 = read_demo(r1)
+    assert log_r1.params["fit_tol_mm"] == 0.5 and log_r1.meta["reprocess_of"] == published.demo_id
+    assert (log_r1.q_deg == log.q_deg).all() and log_r1.movelist is not None
 
     # `smartweldd process` on the recording the daemon wrote gives exactly the move list it published
     out = tmp_path / "process.json"
