@@ -62,6 +62,7 @@ TRIM_MM = 1.0
 MAX_JUNCTION_SHIFT_MM = 6.0
 TANGENT_MAX_SHIFT_MM = 40.0
 LINE_JUNCTION_SHIFT_MM = 15.0
+SLIVER_MM = 5.0
 #: the measured wander is never taken as smaller than this (tremor alone is ~0.02 mm)
 SIGMA_FLOOR_MM = 0.05
 #: a piece keeps at least this many resampled points when its break points move
@@ -269,6 +270,33 @@ def _move_breaks(pieces: list[_Piece], st: list[_Stretch], joints: list[Array],
         b.chunks[0] = (sb, m, b1)
 
 
+def _absorb_slivers(pieces: list[_Piece], dwell_before: list[bool], st: list[_Stretch]) -> None:
+    """Fold pieces shorter than ``SLIVER_MM`` into their neighbour in the same stretch (true lines are >= 10 mm,
+    arcs >= 6 mm): they are the operator's approach into a corner dwell, cut off by the DP."""
+    k = 0
+    while k < len(pieces) and len(pieces) > 2:
+        pc = pieces[k]
+        length = sum(i1 - i0 for _, i0, i1 in pc.chunks) * STEP_MM
+        if length >= SLIVER_MM:
+            k += 1
+            continue
+        prev_ok = k > 0 and not dwell_before[k]
+        next_ok = k + 1 < len(pieces) and not dwell_before[k + 1]
+        if prev_ok:
+            nb = pieces[k - 1]
+            nb.chunks = _join_chunks(nb.chunks + pc.chunks)
+            _fit(nb, st)
+        elif next_ok:
+            nb = pieces[k + 1]
+            nb.chunks = _join_chunks(pc.chunks + nb.chunks)
+            _fit(nb, st)
+            dwell_before[k + 1] = dwell_before[k]
+        elif k + 1 < len(pieces):
+            dwell_before[k + 1] = True  # an isolated nudge between two dwells: dropped
+        del pieces[k]
+        del dwell_before[k]
+
+
 def _join_chunks(ch: list[tuple[int, int, int]]) -> list[tuple[int, int, int]]:
     out: list[tuple[int, int, int]] = []
     for c in ch:
@@ -351,6 +379,7 @@ def extract_seam(rec: Recording, cfg: PipelineConfig, model: RobotModel) -> Seam
     # primitive after all, or that an "arc" bends less than an arc must (then it is a line and we go again)
     for _outer in range(3):
         # merge neighbours that are one primitive (collinear pieces of a long line, a pause mid-line)
+        _absorb_slivers(pieces, dwell_before, stretches)
         merged = True
         while merged and len(pieces) > 1:
             merged = False
