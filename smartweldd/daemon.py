@@ -140,6 +140,8 @@ class Daemon:
         self._reprocess_n = 0
         self._motion_gen = 0
         self._seen_edges: collections.deque[int] = collections.deque(maxlen=64)
+        #: controller clock (ms) of the last joint sample: the time base of events in the MCAP file
+        self._last_ctrl_ms: int | None = None
         self._robot_q: asyncio.Queue[tuple[int, list[m.Action]]] = asyncio.Queue()
         self._path_decimator = PathDecimator(cfg.zenoh.path_decimation_hz)
         self._background: set[asyncio.Task[Any]] = set()
@@ -284,7 +286,7 @@ class Daemon:
             if after is not m.State.EXECUTING:
                 self._progress = None
             if self._writer is not None:
-                self._writer.add_transition(before.value, after.value, event.name, reason)
+                self._writer.add_transition(before.value, after.value, event.name, reason, t_s=self._demo_t())
             log.info("state_changed", from_state=before.value, to_state=after.value, cell_event=event.name,
                      reason=reason)
         self._carry_out(actions)
@@ -366,7 +368,15 @@ class Daemon:
         colour, blink = m.LIGHT[self.machine.state]
         await link.set_light(Colour[colour.upper()], blink)
 
+    def _demo_t(self, ctrl_ms: int | None = None) -> float | None:
+        """Seconds on the demonstration's clock (the controller's, 0 at its first sample), for the MCAP."""
+        ms = self._last_ctrl_ms if ctrl_ms is None else ctrl_ms
+        if self._t_ms0 is None or ms is None:
+            return None
+        return ((ms - self._t_ms0) % (1 << 32)) / 1000.0
+
     def _on_joints(self, j: Joints) -> None:
+        self._last_ctrl_ms = j.t_ms
         if not self._recording:
             return
         if self._t_ms0 is None:
@@ -396,7 +406,7 @@ class Daemon:
         self._seen_edges.append(ev.edge_no)
         name = "up" if ev.button == Button.UP else "down"
         if self._writer is not None:
-            self._writer.add_button(name, ev.pressed)
+            self._writer.add_button(name, ev.pressed, t_s=self._demo_t(ev.t_ms or None))
         if not ev.pressed:
             return
         event: m.Event = m.UpButton() if ev.button == Button.UP else m.DownButton()
