@@ -85,7 +85,7 @@ class PipelineConfig(_Section):
     #: a re-oriented dwell is a corner only if the tangent also turns by at least this much (a kink)
     kink_min_deg: float = Field(8.0, gt=0)
     #: neighbours whose tangents differ by less than this at a non-corner junction may be one primitive
-    merge_max_deg: float = Field(6.0, gt=0)
+    merge_max_deg: float = Field(8.0, gt=0)
     #: segmentation model selection: cost of starting a new line / arc (in units of squared-noise evidence)
     seg_penalty_line: float = Field(8.0, gt=0)
     seg_penalty_arc: float = Field(12.0, gt=0)

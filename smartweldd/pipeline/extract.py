@@ -142,7 +142,8 @@ def _same_primitive(a: _Piece, b: _Piece, st: list[_Stretch], merge_deg: float, 
     """The merged piece if a and b are one primitive (same kind, tangent, centre; fit not worse)."""
     if a.kind != b.kind or a.prim is None or b.prim is None:
         return None
-    if abs(np.degrees(turn_angle_rad(a.prim, b.prim, at))) > merge_deg:
+    turn = abs(np.degrees(turn_angle_rad(a.prim, b.prim, at)))
+    if turn > merge_deg:
         return None
     if isinstance(a.prim, Circle2) and isinstance(b.prim, Circle2):
         r = max(a.prim.radius, b.prim.radius)
@@ -151,8 +152,11 @@ def _same_primitive(a: _Piece, b: _Piece, st: list[_Stretch], merge_deg: float, 
             return None
     m = _Piece(a.kind, _join_chunks(a.chunks + b.chunks))
     _fit(m, st)
-    # two lines this close to collinear are one line (a real kink turns >= 8 deg); arcs must also fit as one
+    # two lines within 3/4 of merge_deg are one line whatever the fit says (wander bows a line by that
+    # much); up to merge_deg (a real kink turns >= 8 deg) they must fit about as well as one; arcs always
     if m.kind == "arc" and m.rms > 1.25 * max(a.rms, b.rms) + 0.05:
+        return None
+    if m.kind == "line" and turn > 0.75 * merge_deg and m.rms > 1.6 * max(a.rms, b.rms) + 0.1:
         return None
     return m
 
