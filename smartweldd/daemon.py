@@ -81,6 +81,13 @@ def check_config(cfg: Config) -> None:
                           "only with sim.enabled = true", key="daemon.auto_confirm")
 
 
+def _leaves(eg: BaseExceptionGroup) -> list[BaseException]:
+    out: list[BaseException] = []
+    for e in eg.exceptions:
+        out.extend(_leaves(e) if isinstance(e, BaseExceptionGroup) else [e])
+    return out
+
+
 class _Shutdown(Exception):
     """Raised inside the TaskGroup to end it when the shutdown trigger fires."""
 
@@ -159,6 +166,18 @@ class Daemon:
         self._publish_context()
         trigger = shutdown_trigger or asyncio.Event().wait
         try:
+            await self._run(trigger)
+        except BaseExceptionGroup as eg:
+            # one deliberate error (a refused controller link, Zenoh that cannot open) ends the daemon with
+            # its own message and exit code rather than a task group's traceback
+            leaves = _leaves(eg)
+            errors = [e for e in leaves if isinstance(e, SmartweldError)]
+            if errors and len(errors) == len(leaves):
+                raise errors[0] from eg
+            raise
+
+    async def _run(self, trigger: Callable[[], Awaitable[Any]]) -> None:
+        try:
             async with ControllerLink(self.cfg.link) as link, \
                     ZenohApi(self.cfg.zenoh, self.cell_id, self._on_command) as api:
                 self.link, self.api = link, api
@@ -176,8 +195,8 @@ class Daemon:
                     pass
                 finally:
                     self._tg = None
-                await self._close_writer()
-                await self._drain_background()
+                    await self._close_writer()  # also on a failure: the demonstration stays readable
+                    await self._drain_background()
         finally:
             self.link = self.api = None
             self.notifier.notify("STATUS=stopped")

@@ -11,11 +11,15 @@ import socket
 import sys
 from pathlib import Path
 
+import pytest
+
 from smartweldd.adapters.mcap_log import read_demo
 from smartweldd.adapters.zenoh_api import ClientEvent, ZenohClient
 from smartweldd.api.models import Status
-from smartweldd.commands.demo_cycle import free_port, sim_cell
+from smartweldd.commands.demo_cycle import cell_config, free_port, sim_cell
 from smartweldd.config import Config, load_config
+from smartweldd.daemon import Daemon
+from smartweldd.errors import LinkError
 from smartweldd.sim.controller import SimController
 from smartweldd.sim.faults import Faults
 
@@ -136,6 +140,15 @@ async def test_infeasible_program_faults_with_the_reason(tmp_path: Path) -> None
     assert log.movelist is None and log.processing is not None and log.processing["ok"] is False
     assert log.pattern is not None and len(log.pattern["workpieces"]) == 2
     assert log.diagnostics is not None and log.diagnostics["problems"]
+
+
+async def test_a_controller_of_another_protocol_version_ends_the_daemon(tmp_path: Path) -> None:
+    cfg = sim_config(tmp_path)
+    async with SimController(cfg, None, ports=(0, 0), faults=Faults(hello_version=99)) as sim:
+        daemon = Daemon(cell_config(cfg, sim, free_port(), str(tmp_path)))
+        with pytest.raises(LinkError, match="refused") as ei:
+            await asyncio.wait_for(daemon.run(), 10.0)  # no shutdown trigger: it must end by itself
+    assert ei.value.exit_code == 4 and not isinstance(ei.value, BaseExceptionGroup)
 
 
 # ------------------------------------------------------------------------------------ SIGTERM + sd_notify
