@@ -63,6 +63,7 @@ MAX_JUNCTION_SHIFT_MM = 6.0
 TANGENT_MAX_SHIFT_MM = 40.0
 LINE_JUNCTION_SHIFT_MM = 15.0
 SLIVER_MM = 5.0
+SHORT_LINE_MM = 15.0
 #: the measured wander is never taken as smaller than this (tremor alone is ~0.02 mm)
 SIGMA_FLOOR_MM = 0.05
 #: a piece keeps at least this many resampled points when its break points move
@@ -301,6 +302,53 @@ def _absorb_slivers(pieces: list[_Piece], dwell_before: list[bool], st: list[_St
         del dwell_before[k]
 
 
+def _piece_cost(pc: _Piece, st: list[_Stretch], scale: float, cfg: PipelineConfig) -> float:
+    P = _points(pc, st, trim=True)
+    assert pc.prim is not None
+    pen = cfg.seg_penalty_arc if pc.kind == "arc" else cfg.seg_penalty_line
+    return float(np.sum(pc.prim.distance(P) ** 2)) * scale + pen
+
+
+def _absorb_short_lines(pieces: list[_Piece], dwell_before: list[bool], st: list[_Stretch], sigma: float,
+                        cfg: PipelineConfig) -> None:
+    """Let a neighbour take over a short line (< ``SHORT_LINE_MM``) when one primitive explains both better.
+
+    The DP judged the pieces by approximate (Kasa) costs; here the exact fits decide, with the segmentation's
+    penalties: the first 30-40 deg of an arc that the DP gave to a short line with two kinks goes back to the
+    arc, a short line between a kink and its long neighbour goes back to the neighbour.
+    """
+    scale = STEP_MM / (sigma**2 * L_CORR_MM)
+    k = 0
+    while k < len(pieces) and len(pieces) > 2:
+        pc = pieces[k]
+        length = sum(i1 - i0 for _, i0, i1 in pc.chunks) * STEP_MM
+        if pc.kind != "line" or length >= SHORT_LINE_MM:
+            k += 1
+            continue
+        best: tuple[float, int, _Piece] | None = None
+        for side in (-1, 1):
+            j = k + side
+            if j < 0 or j >= len(pieces) or dwell_before[max(j, k)]:
+                continue
+            nb = pieces[j]
+            keep = _piece_cost(pc, st, scale, cfg) + _piece_cost(nb, st, scale, cfg)
+            m = _Piece(nb.kind, _join_chunks(nb.chunks + pc.chunks if side < 0 else pc.chunks + nb.chunks))
+            _fit(m, st)
+            if m.kind != nb.kind:
+                continue
+            gain = keep - _piece_cost(m, st, scale, cfg)
+            if gain > 0 and (best is None or gain > best[0]):
+                best = (gain, j, m)
+        if best is None:
+            k += 1
+            continue
+        _, j, m = best
+        lo = min(j, k)
+        pieces[lo:lo + 2] = [m]
+        dwell_before[lo:lo + 2] = [dwell_before[lo]]
+        k = lo
+
+
 def _join_chunks(ch: list[tuple[int, int, int]]) -> list[tuple[int, int, int]]:
     out: list[tuple[int, int, int]] = []
     for c in ch:
@@ -384,6 +432,7 @@ def extract_seam(rec: Recording, cfg: PipelineConfig, model: RobotModel) -> Seam
     for _outer in range(3):
         # merge neighbours that are one primitive (collinear pieces of a long line, a pause mid-line)
         _absorb_slivers(pieces, dwell_before, stretches)
+        _absorb_short_lines(pieces, dwell_before, stretches, sigma, cfg)
         merged = True
         while merged and len(pieces) > 1:
             merged = False
