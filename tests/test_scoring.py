@@ -183,3 +183,16 @@ def test_bench_exports_a_case_that_process_reads(tmp_path: Path) -> None:
     assert rec.q_deg.shape[0] == pytest.approx(truth["duration_s"] * truth["rate_hz"] + 1, abs=1)
     assert json.loads((folder / "pattern.json").read_text())["workpieces"] == truth["pattern"]
     assert main(["bench", "--cases", "3", "--only", "zzz", "--out", "-"]) == 2
+
+
+def test_a_demonstration_the_pipeline_rejects_is_a_failed_case_not_a_crash() -> None:
+    from smartweldd.bench.runner import run_one
+    from smartweldd.config import Config
+    from smartweldd.pipeline.recording import Recording
+
+    case = make_case("open", 4, "expert", 50.0)
+    short = Recording(case.recording.t_s[:50], case.recording.q_deg[:50], "short")  # 1 s: bad input
+    r = run_one(short, case.truth, Config(), name="short", pattern="single", seed=4)
+    assert not r.ours.correct and r.ours.error is not None
+    assert not r.baseline.correct
+    assert set(r.ours.failed) == set(CRITERIA)
