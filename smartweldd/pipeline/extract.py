@@ -19,6 +19,9 @@ README) to within ~0.1 mm. Copies rotate about it, so an origin taken from the f
 move a 180 deg copy by twice its error.
 """
 
+# ruff: noqa: B023 - extract_seam's junction helper is a closure over the state of the refinement iteration
+# that defines it and is only called within that iteration
+
 from __future__ import annotations
 
 from dataclasses import dataclass, field
@@ -276,8 +279,10 @@ def _move_breaks(pieces: list[_Piece], st: list[_Stretch], joints: list[Array],
 
 
 def _absorb_slivers(pieces: list[_Piece], dwell_before: list[bool], st: list[_Stretch]) -> None:
-    """Fold pieces shorter than ``SLIVER_MM`` into their neighbour in the same stretch (true lines are >= 10 mm,
-    arcs >= 6 mm): they are the operator's approach into a corner dwell, cut off by the DP."""
+    """Fold pieces shorter than ``SLIVER_MM`` into their neighbour in the same stretch.
+
+    True lines are >= 10 mm and arcs >= 6 mm; a sliver is the operator's approach into a corner dwell that
+    the DP cut off."""
     k = 0
     while k < len(pieces) and len(pieces) > 2:
         pc = pieces[k]
@@ -618,5 +623,6 @@ def extract_seam(rec: Recording, cfg: PipelineConfig, model: RobotModel) -> Seam
     }
     return Seam(segments=tuple(segments), corner_after=corner_after, closed=closed,
                 direction=direction, z_mm=z, speed_mm_s=v, heading_rel_rad=h_rel,  # type: ignore[arg-type]
-                origin_mm=(float(start_xy[0]), float(start_xy[1]), z), q_start_deg=tuple(float(x) for x in rec.q_deg[0]),
+                origin_mm=(float(start_xy[0]), float(start_xy[1]), z),
+                q_start_deg=tuple(float(x) for x in rec.q_deg[0]),
                 diagnostics=diagnostics)

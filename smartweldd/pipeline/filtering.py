@@ -21,6 +21,9 @@ Array = NDArray[np.float64]
 BoolArray = NDArray[np.bool_]
 
 
+FK_CHUNK = 4096
+
+
 @dataclass(frozen=True)
 class ToolPath:
     """Per-sample tool pose in the base frame: TCP (N, 3) mm, tool-x heading (N,) rad *unwrapped*, tilt."""
@@ -36,11 +39,19 @@ def tool_path(q_deg: Array, model: RobotModel) -> ToolPath:
     It is unwrapped with np.unwrap, so a heading that crosses +-pi stays continuous (the wrap at -pi broke the
     thesis's experiment 1, thesis 3.2.2).
     """
-    T = fk(np.atleast_2d(q_deg), model)
-    x_axis = T[:, :3, 0]
+    q = np.atleast_2d(q_deg)
+    pos = np.empty((len(q), 3))
+    x_axis = np.empty((len(q), 3))
+    tz = np.empty(len(q))
+    # in chunks: FK builds every link frame (N, 7, 4, 4); whole 10-minute recordings would not stay in cache
+    for a in range(0, len(q), FK_CHUNK):
+        T = fk(q[a:a + FK_CHUNK], model)
+        pos[a:a + FK_CHUNK] = T[:, :3, 3]
+        x_axis[a:a + FK_CHUNK] = T[:, :3, 0]
+        tz[a:a + FK_CHUNK] = T[:, 2, 2]
     heading = np.unwrap(np.arctan2(x_axis[:, 1], x_axis[:, 0]))
-    tilt = np.degrees(np.arccos(np.clip(-T[:, 2, 2], -1.0, 1.0)))
-    return ToolPath(pos_mm=np.ascontiguousarray(T[:, :3, 3]), heading_rad=heading, tilt_deg=tilt)
+    tilt = np.degrees(np.arccos(np.clip(-tz, -1.0, 1.0)))
+    return ToolPath(pos_mm=pos, heading_rad=heading, tilt_deg=tilt)
 
 
 def window_samples(t_s: Array, window_s: float, *, minimum: int = 3) -> int:

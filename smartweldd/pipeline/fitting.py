@@ -13,11 +13,13 @@ All points are (M, 2) arrays in mm in the table plane.
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass
 
 import numpy as np
 from numpy.typing import NDArray
 from scipy.optimize import least_squares
+from scipy.sparse import csr_matrix
 
 Array = NDArray[np.float64]
 
@@ -224,6 +226,43 @@ def turn_angle_rad(a: Primitive, b: Primitive, at: Array) -> float:
 
 
 # ------------------------------------------------------------------------------------------- joint refinement
+def _lm_sparse(fun: Callable[[Array], Array], jac: Callable[[Array], csr_matrix], x0: Array, *,
+               iters: int = 60, tol: float = 1e-10) -> Array:
+    """Plain Levenberg-Marquardt with a sparse Jacobian: (J^T J + lam diag) dx = -J^T r, solved densely."""
+    x = x0.copy()
+    r = fun(x)
+    cost = float(r @ r)
+    lam = 1e-3
+    for _ in range(iters):
+        J = jac(x)
+        A = (J.T @ J).toarray()
+        g = J.T @ r
+        D = np.maximum(np.diag(A), 1e-12)
+        while True:
+            dx = np.linalg.solve(A + lam * np.diag(D), -g)
+            x_new = x + dx
+            r_new = fun(x_new)
+            c_new = float(r_new @ r_new)
+            if c_new <= cost or lam > 1e8:
+                break
+            lam *= 10.0
+        if c_new <= cost:
+            x, r = x_new, r_new
+            done = cost - c_new <= tol * max(cost, 1.0) and float(np.max(np.abs(dx))) < 1e-9
+            cost = c_new
+            lam = max(lam / 10.0, 1e-9)
+            if done:
+                break
+        else:
+            break
+    return x
+
+
+
+#: joint fits with more parameters than this use a sparse Jacobian (trust-region, LSMR) instead of dense LM
+DENSE_MAX_PARAMS = 60
+
+
 @dataclass(frozen=True)
 class Tangency:
     """Primitives ``a`` and ``b`` (block indices) must touch tangentially (a smooth junction)."""
@@ -273,29 +312,39 @@ def refine_jointly(points: list[Array], prims: list[Primitive], tangencies: list
     m = n_pts + len(tangencies)
     is_line = [isinstance(p, Line2) for p in prims]
 
-    def fun_jac(x: Array) -> tuple[Array, Array]:
+    def fun_jac(x: Array) -> tuple[Array, Array, Array, Array]:
+        """Residuals and the Jacobian as COO triplets (rows, cols, values): block-sparse by construction."""
         r = np.empty(m)
-        J = np.zeros((m, len(x)))
+        rows: list[Array] = []
+        cols: list[Array] = []
+        vals: list[Array] = []
+
+        def put(rr: NDArray[np.int_] | int, cc: int, vv: Array | float) -> None:
+            rr_a = np.atleast_1d(np.asarray(rr))
+            rows.append(rr_a)
+            cols.append(np.full(rr_a.shape, cc))
+            vals.append(np.broadcast_to(np.asarray(vv, dtype=float), rr_a.shape).copy())
+
         row = 0
         for i, P in enumerate(points):
             o = offs[i]
             k = len(P)
+            idx = np.arange(row, row + k)
+            w = point_weights[i]
             if is_line[i]:
                 th, d = x[o], x[o + 1]
                 u = np.array([np.cos(th), np.sin(th)])
                 nrm = np.array([-u[1], u[0]])
-                w = point_weights[i]
                 r[row:row + k] = w * (P @ nrm - d)
-                J[row:row + k, o] = -w * (P @ u)
-                J[row:row + k, o + 1] = -w
+                put(idx, o, -w * (P @ u))
+                put(idx, o + 1, -w)
             else:
                 dx, dy = P[:, 0] - x[o], P[:, 1] - x[o + 1]
                 dist = np.maximum(np.hypot(dx, dy), 1e-12)
-                w = point_weights[i]
                 r[row:row + k] = w * (dist - x[o + 2])
-                J[row:row + k, o] = -w * dx / dist
-                J[row:row + k, o + 1] = -w * dy / dist
-                J[row:row + k, o + 2] = -w
+                put(idx, o, -w * dx / dist)
+                put(idx, o + 1, -w * dy / dist)
+                put(idx, o + 2, -w)
             row += k
         for tg, s in zip(tangencies, signs, strict=True):
             a, b = tg.a, tg.b
@@ -309,36 +358,56 @@ def refine_jointly(points: list[Array], prims: list[Primitive], tangencies: list
                 nrm = np.array([-u[1], u[0]])
                 c = x[oc:oc + 2]
                 r[row] = weight * (s * (nrm @ c - d) - x[oc + 2])
-                J[row, ol] = weight * s * -(u @ c)
-                J[row, ol + 1] = weight * -s
-                J[row, oc:oc + 2] = weight * s * nrm
-                J[row, oc + 2] = -weight
+                put(row, ol, weight * s * -(u @ c))
+                put(row, ol + 1, weight * -s)
+                put(row, oc, weight * s * nrm[0])
+                put(row, oc + 1, weight * s * nrm[1])
+                put(row, oc + 2, -weight)
             else:
                 dc = x[oa:oa + 2] - x[ob:ob + 2]
                 D = max(float(np.hypot(dc[0], dc[1])), 1e-12)
                 if s == 0.0:  # external: bending opposite ways (S-curve)
                     r[row] = weight * (D - x[oa + 2] - x[ob + 2])
-                    J[row, oa + 2] = J[row, ob + 2] = -weight
+                    put(row, oa + 2, -weight)
+                    put(row, ob + 2, -weight)
                 else:
                     r[row] = weight * (D - s * (x[oa + 2] - x[ob + 2]))
-                    J[row, oa + 2] = -weight * s
-                    J[row, ob + 2] = weight * s
-                J[row, oa:oa + 2] = weight * dc / D
-                J[row, ob:ob + 2] = -weight * dc / D
+                    put(row, oa + 2, -weight * s)
+                    put(row, ob + 2, weight * s)
+                for j in range(2):
+                    put(row, oa + j, weight * dc[j] / D)
+                    put(row, ob + j, -weight * dc[j] / D)
             row += 1
-        return r, J
+        return r, np.concatenate(rows), np.concatenate(cols), np.concatenate(vals)
 
-    sol = least_squares(lambda x: fun_jac(x)[0], np.asarray(x0), jac=lambda x: fun_jac(x)[1], method="lm",
-                        xtol=1e-10, ftol=1e-10,
-                        max_nfev=200)
+    n_par = len(x0)
+
+    def jac_dense(x: Array) -> Array:
+        _, rr, cc, vv = fun_jac(x)
+        J = np.zeros((m, n_par))
+        np.add.at(J, (rr.astype(np.intp), cc.astype(np.intp)), vv)
+        return J
+
+    def jac_sparse(x: Array) -> csr_matrix:
+        _, rr, cc, vv = fun_jac(x)
+        return csr_matrix((vv, (rr, cc)), shape=(m, n_par))
+
+    if n_par <= DENSE_MAX_PARAMS:
+        sol = least_squares(lambda x: fun_jac(x)[0], np.asarray(x0), jac=jac_dense, method="lm",
+                            xtol=1e-10, ftol=1e-10, max_nfev=200)
+        xs = sol.x
+    else:
+        # many primitives (minutes of seam): Levenberg-Marquardt on the normal equations, built from the
+        # block-sparse Jacobian, so each step costs O(points) plus a small (n x n) solve
+        xs = _lm_sparse(lambda x: fun_jac(x)[0], jac_sparse, np.asarray(x0, dtype=float))
     out: list[Primitive] = []
     for i, p in enumerate(prims):
         o = offs[i]
         if is_line[i]:
-            th, d = sol.x[o], sol.x[o + 1]
+            th, d = xs[o], xs[o + 1]
             u = np.array([np.cos(th), np.sin(th)])
             out.append(Line2(point=d * np.array([-u[1], u[0]]), direction=u))
         else:
             assert isinstance(p, Circle2)
-            out.append(Circle2(center=sol.x[o:o + 2].copy(), radius=float(abs(sol.x[o + 2])), ccw=p.ccw))
+            out.append(Circle2(center=xs[o:o + 2].copy(), radius=float(abs(xs[o + 2])), ccw=p.ccw))
     return out
