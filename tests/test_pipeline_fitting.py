@@ -104,3 +104,19 @@ def test_s_curve_tangency_is_external() -> None:
     ra, rb = f.refine_jointly([A, B], [ca, cb], [f.Tangency(0, 1)])
     assert isinstance(ra, f.Circle2) and isinstance(rb, f.Circle2)
     assert np.hypot(*(ra.center - rb.center)) == pytest.approx(ra.radius + rb.radius, abs=1e-3)
+
+
+def test_sparse_joint_fit_matches_dense(monkeypatch: pytest.MonkeyPatch) -> None:
+    # long seams (many primitives) use the block-sparse LM; it must land where dense LM does
+    rng = np.random.default_rng(8)
+    s = np.linspace(0, 40, 80)
+    L = np.stack([s - 40.0, np.full_like(s, 20.0)], axis=1) + rng.normal(0, 0.1, (80, 2))
+    A = _arc((0.0, 0.0), 20.0, np.pi / 2, -np.pi / 3, 40) + rng.normal(0, 0.1, (40, 2))
+    free = [f.fit_line_tls(L), f.fit_circle(A)]
+    dense = f.refine_jointly([L, A], free, [f.Tangency(0, 1)])
+    monkeypatch.setattr(f, "DENSE_MAX_PARAMS", 0)
+    sparse = f.refine_jointly([L, A], free, [f.Tangency(0, 1)])
+    assert isinstance(dense[1], f.Circle2) and isinstance(sparse[1], f.Circle2)
+    assert np.allclose(dense[1].center, sparse[1].center, atol=1e-5)
+    assert dense[1].radius == pytest.approx(sparse[1].radius, abs=1e-5)
+    assert np.allclose(dense[0].direction, sparse[0].direction, atol=1e-7)
