@@ -60,7 +60,7 @@ Array = NDArray[np.float64]
 #: stretches of movement shorter than this between two dwells are ignored (a nudge, not a seam piece)
 MIN_STRETCH_MM = 3.0
 #: points this close to a junction are left out of the fits: the filter and the operator round junctions
-TRIM_MM = 1.0
+TRIM_MM = 0.5
 #: an intersection farther than this from the data junction is not where the operator turned
 MAX_JUNCTION_SHIFT_MM = 6.0
 TANGENT_MAX_SHIFT_MM = 40.0
