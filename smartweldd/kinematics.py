@@ -299,14 +299,8 @@ def ik(T_target: Array, q_seed_deg: Array, model: RobotModel = DEFAULT_MODEL, *,
     return IKResult(q, ok, pos_err, rot_err, sigma)
 
 
-def ik_path(T_path: Array, q_start_deg: Array, model: RobotModel = DEFAULT_MODEL, *, block: int = 12) -> IKResult:
-    """IK along a dense path (N, 4, 4) from a known start configuration, staying on its branch.
-
-    Points are solved in blocks: every point of a block is seeded with the last solution of the previous block,
-    extrapolated linearly, then all are solved in one batched call. With steps of <= 1 mm / 1 deg the seeds are
-    within a few degrees, where Newton converges to the same branch.
-    """
-    T = np.asarray(T_path, dtype=float)
+def _ik_walk(T: Array, q_start_deg: Array, model: RobotModel, block: int) -> IKResult:
+    """Sequential warm-started walk: each block is seeded from the previous block's end, extrapolated."""
     n = T.shape[0]
     q_out = np.empty((n, 6))
     ok = np.empty(n, dtype=bool)
@@ -326,6 +320,61 @@ def ik_path(T_path: Array, q_start_deg: Array, model: RobotModel = DEFAULT_MODEL
         vel = (new_prev - prev) / (j - i)
         prev = new_prev
         i = j
+    return IKResult(q_out, ok, pe, re, sg)
+
+
+def ik_path(T_path: Array, q_start_deg: Array, model: RobotModel = DEFAULT_MODEL, *, block: int = 12,
+            stride: int = 4) -> IKResult:
+    """IK along a dense path (N, 4, 4) from a known start configuration, staying on its branch.
+
+    Two passes, so the cost is a few batched calls instead of one per block of points:
+    1. every ``stride``-th point is walked sequentially in blocks (:func:`_ik_walk`): every point of a block is
+       seeded with the last solution of the previous block, extrapolated linearly. With path steps of <= 1 mm /
+       1 deg the seeds are within a few degrees, where Newton converges on the same branch;
+    2. all the points in between are solved in ONE batched call, seeded by linear interpolation between the
+       coarse solutions around them (already within a fraction of a degree).
+    Any stretch where pass 2 did not converge, or where the joints jump between neighbours, is redone by the
+    sequential walk, so the result never depends on the shortcut.
+    """
+    T = np.asarray(T_path, dtype=float)
+    n = T.shape[0]
+    q0 = np.asarray(q_start_deg, dtype=float)
+    if n <= 3 * stride or stride <= 1:
+        return _ik_walk(T, q0, model, block)
+    coarse = np.arange(stride - 1, n, stride)
+    if coarse[-1] != n - 1:
+        coarse = np.append(coarse, n - 1)
+    rc = _ik_walk(T[coarse], q0, model, max(1, block // 2))
+    # seeds for every point: interpolate between the start and the coarse solutions
+    knots_i = np.concatenate([[-1], coarse])
+    knots_q = np.vstack([q0[None], rc.q_deg])
+    idx = np.arange(n)
+    seeds = np.empty((n, 6))
+    for jn in range(6):
+        seeds[:, jn] = np.interp(idx, knots_i, knots_q[:, jn])
+    fine = np.setdiff1d(idx, coarse, assume_unique=True)
+    q_out = np.empty((n, 6))
+    ok = np.empty(n, dtype=bool)
+    pe = np.empty(n)
+    re = np.empty(n)
+    sg = np.empty(n)
+    q_out[coarse], ok[coarse], pe[coarse], re[coarse], sg[coarse] = (
+        rc.q_deg, rc.ok, rc.pos_err_mm, rc.rot_err_deg, rc.manipulability)
+    rf = ik(T[fine], seeds[fine], model)
+    q_out[fine], ok[fine], pe[fine], re[fine], sg[fine] = (
+        rf.q_deg, rf.ok, rf.pos_err_mm, rf.rot_err_deg, rf.manipulability)
+    # a branch jump shows as a joint step far above what neighbouring seeds allowed
+    full = np.vstack([q0[None], q_out])
+    step = np.abs(np.diff(full, axis=0)).max(axis=1)
+    seed_step = np.abs(np.diff(np.vstack([q0[None], seeds]), axis=0)).max(axis=1)
+    bad = (~ok & np.isin(idx, fine)) | (step > 2.0 * seed_step + 2.0)
+    if np.any(bad):
+        first = int(np.flatnonzero(bad)[0])
+        start = max(0, first - stride)
+        q_prev = q0 if start == 0 else q_out[start - 1]
+        rw = _ik_walk(T[start:], q_prev, model, block)
+        q_out[start:], ok[start:], pe[start:], re[start:], sg[start:] = (
+            rw.q_deg, rw.ok, rw.pos_err_mm, rw.rot_err_deg, rw.manipulability)
     return IKResult(q_out, ok, pe, re, sg)
 
 

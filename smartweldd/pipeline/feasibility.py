@@ -41,6 +41,20 @@ SeedFn = Callable[[Array], Array]
 #: points per batched IK call along a path; a branch hop within a block would show as a joint jump (flagged)
 _IK_BLOCK = 48
 
+# Cartesian runs already simulated: planning simulates every workpiece on its own, and the final check walks
+# the whole program again from home. A run of MoveL/MoveC from the same joints through the same poses gives the
+# same joints (the conf is only compared afterwards, in assess), so the final check reuses those walks instead
+# of solving the same IK twice. Keys hold the start joints rounded to 1e-3 deg, far below the IK tolerance.
+_RUN_CACHE: dict[tuple[object, ...], tuple[object, ...]] = {}
+_RUN_CACHE_SIZE = 64
+
+
+def _run_key(q_prev: Array, T_prev: Array, moves: Sequence[Move], model: RobotModel, step_mm: float,
+             step_deg: float) -> tuple[object, ...]:
+    geo = tuple((m.kind, m.target.pos_mm, m.target.quat_wxyz,
+                 None if m.via is None else (m.via.pos_mm, m.via.quat_wxyz)) for m in moves)
+    return (np.round(q_prev, 3).tobytes(), np.round(T_prev, 6).tobytes(), model, step_mm, step_deg, geo)
+
 
 @dataclass(frozen=True)
 class Simulation:
@@ -127,7 +141,15 @@ def simulate(moves: Sequence[Move], home_deg: Sequence[float], model: RobotModel
             counts.append(len(P))
             T_start = pose_from_robtarget(moves[j].target)
             j += 1
-        r = ik_path(np.concatenate(poses), q_prev, model, block=_IK_BLOCK)
+        key = _run_key(q_prev, T_prev, moves[i:j], model, step_mm, step_deg)
+        cached = _RUN_CACHE.get(key)
+        if cached is None:
+            r = ik_path(np.concatenate(poses), q_prev, model, block=_IK_BLOCK)
+            if len(_RUN_CACHE) >= _RUN_CACHE_SIZE:
+                _RUN_CACHE.pop(next(iter(_RUN_CACHE)))
+            _RUN_CACHE[key] = (r,)
+        else:
+            r = cached[0]  # type: ignore[assignment]
         qs.append(r.q_deg)
         idx.append(np.repeat(np.arange(i, j), counts))
         oks.append(r.ok)
