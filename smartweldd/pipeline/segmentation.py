@@ -211,6 +211,15 @@ def _fillets_for_sharp_turns(P: Array, mom: _Moments, segs: list[tuple[str, int,
             # two kinks the same way within 15 mm: kinks sit alone on long sides, so this is an arc
             m += 1
             n_sharp = 1
+        elif k + 2 < len(segs) and segs[k + 2][0] == "arc" and \
+                (segs[k + 1][2] - segs[k + 1][1]) * step < 15.0 and abs(t1) >= prm.kink_min_deg:
+            # line, short line, arc with kinks the same way: the short line (and the end of the line before
+            # it) is an arc running into the next one (S-curves after a corner); re-fit as line + arc
+            if _into_arc(P, mom, segs, k, t1, prm, step):
+                k += 2
+            else:
+                k += 1
+            continue
         else:
             k += 1
             continue
@@ -245,6 +254,43 @@ def _fillets_for_sharp_turns(P: Array, mom: _Moments, segs: list[tuple[str, int,
         else:
             k = m + 1
     return segs
+
+
+def _into_arc(P: Array, mom: _Moments, segs: list[tuple[str, int, int]], k: int, t1: float, prm: SegParams,
+              step: float) -> bool:
+    """segs[k] line, segs[k+1] short line, segs[k+2] arc: replace k, k+1 by line + arc if that is cheaper."""
+    _, a0, a1 = segs[k]
+    _, b0, b1 = segs[k + 1]
+    _, c0, c1 = segs[k + 2]
+    # the short line must also turn into the arc the same way
+    d1 = _direction(P[b0:b1 + 1])
+    Q = P[c0:min(c1, c0 + round(8.0 / step)) + 1]
+    if len(Q) < 3:
+        return False
+    d2 = _direction(Q)
+    t2 = float(np.degrees(np.arctan2(d1[0] * d2[1] - d1[1] * d2[0], d1 @ d2)))
+    if abs(t2) < prm.kink_min_deg or t1 * t2 <= 0:
+        return False
+    reach = round(25.0 / step)
+    ii = np.arange(max(a0 + round(prm.min_seg_mm / step), a1 - reach), a1 + 1)
+    ii = ii[b1 - ii >= round(prm.min_seg_mm / step)]
+    if ii.size == 0:
+        return False
+    line_a, _, _ = mom.costs(np.full_like(ii, a0), ii)
+    _, circ, r = mom.costs(ii, np.full_like(ii, b1))
+    scale = step / (prm.sigma_mm**2 * L_CORR_MM)
+    sweep = np.degrees((b1 - ii) * step / np.maximum(r, 1e-9))
+    valid = (r >= 0.75 * prm.min_arc_radius_mm) & (r <= prm.max_arc_radius_mm) & \
+        (sweep >= prm.min_arc_sweep_deg)
+    total = np.where(valid, (line_a + circ) * scale, np.inf) + prm.penalty_line + prm.penalty_arc
+    current = float(_kind_cost(mom, "line", np.array([a0]), np.array([a1]), prm, step)[0]) + \
+        float(_kind_cost(mom, "line", np.array([b0]), np.array([b1]), prm, step)[0]) + 2 * prm.penalty_line
+    j = int(np.argmin(total))
+    if not (np.isfinite(total[j]) and total[j] < current + prm.penalty_sharp_turn):
+        return False
+    i = int(ii[j])
+    segs[k:k + 2] = [("line", a0, i), ("arc", i, b1)]
+    return True
 
 
 def _kind_cost(mom: _Moments, kind: str, i: IntArray, j: IntArray, prm: SegParams, step: float) -> Array:
