@@ -83,7 +83,7 @@ GENTLE_ARC_DEG = 30.0
 #: operator places on the first weld point before pressing record (bench-public README; 0.02-0.12 mm there),
 #: and the mean TCP of a corner dwell, where the operator holds the torch on the corner
 START_ANCHOR_WEIGHT = 100.0
-DWELL_ANCHOR_WEIGHT = 40.0
+DWELL_ANCHOR_WEIGHT = 60.0
 PASS1_PENALTY_BOOST = 3.0
 
 
