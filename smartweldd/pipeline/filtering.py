@@ -13,7 +13,6 @@ from dataclasses import dataclass
 
 import numpy as np
 from numpy.typing import NDArray
-from scipy.signal import savgol_filter
 
 from smartweldd.kinematics import RobotModel, fk
 
@@ -70,7 +69,37 @@ def smooth(x: Array, t_s: Array, window_s: float) -> Array:
     n = window_samples(t_s, window_s, minimum=5)
     if n < 5:
         return np.array(x, dtype=float)
-    return np.asarray(savgol_filter(x, n, 2, axis=0, mode="interp"))
+    return savgol_quadratic(np.asarray(x, dtype=float), n)
+
+
+def savgol_quadratic(x: Array, window: int) -> Array:
+    """Savitzky-Golay smoothing (polynomial order 2) along axis 0, with scipy's ``mode="interp"`` ends.
+
+    Written in numpy because importing scipy.signal for this one call cost 0.6 s of every ``smartweldd
+    process`` run (its budget is 1.5 s). Matches ``scipy.signal.savgol_filter(x, window, 2, axis=0,
+    mode="interp")`` to rounding (tested): the interior is a convolution with the least-squares smoothing
+    coefficients, and the first/last ``window // 2`` samples take the value of a quadratic fitted to the first/
+    last whole window.
+    """
+    if window % 2 == 0:
+        window += 1
+    half = window // 2
+    n = x.shape[0]
+    if n < window:
+        return x.copy()
+    u = np.arange(-half, half + 1, dtype=float)
+    A = np.vander(u, 3, increasing=True)  # (window, 3): 1, u, u^2
+    P = np.linalg.pinv(A)  # rows: coefficients of 1, u, u^2 as weights over the window
+    flat = x.reshape(n, -1)
+    out = np.empty_like(flat)
+    # interior: the fitted value at u = 0 is the dot product with P[0]; a sliding window view keeps it vectorised
+    win = np.lib.stride_tricks.sliding_window_view(flat, window, axis=0)  # (n - window + 1, cols, window)
+    out[half:n - half] = win @ P[0]
+    for lo, rows in ((0, np.arange(0, half)), (n - window, np.arange(n - half, n))):
+        coef = P @ flat[lo:lo + window]  # (3, cols)
+        uu = (rows - lo - half).astype(float)
+        out[rows] = np.vander(uu, 3, increasing=True) @ coef
+    return out.reshape(x.shape)
 
 
 def speed_mm_s(pos_f_mm: Array, t_s: Array) -> Array:
