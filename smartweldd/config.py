@@ -93,14 +93,12 @@ class PipelineConfig(_Section):
     approach_offset_mm: float = Field(50.0, gt=0)
     feas_step_mm: float = Field(1.0, gt=0, le=1.0)
     feas_step_deg: float = Field(1.0, gt=0, le=1.0)
-    max_speed_ratio: float = 1.0
     #: smallest Jacobian singular value (lengths in m) the feasibility check accepts; below: near-singular
     feas_min_manipulability: float = Field(0.02, ge=0)
     #: a joint stepping more than this between two <= 1 mm / 1 deg samples of a MoveL/MoveC: flip/singular
     feas_max_joint_step_deg: float = Field(5.0, gt=0)
     #: J6 margin (deg) the planner keeps from the joint limits in its analytic estimate before simulating
     plan_j6_margin_deg: float = Field(15.0, ge=0)
-    extra: dict[str, float] = Field(default_factory=dict)
 
 
 class LinkConfig(_Section):

@@ -87,3 +87,15 @@ def test_run_refuses_an_unknown_key_with_exit_2(tmp_path: Path, capsys: pytest.C
     assert main(["run", "--config", str(bad)]) == 2
     err = capsys.readouterr().err
     assert "unknown config key" in err and "daemon.shutdown_timeout" in err and str(bad) in err
+
+
+def test_every_config_key_is_documented_in_the_cell_file() -> None:
+    # a key only in the code is a setting an integrator cannot find; optional (None) keys appear commented out
+    text = CELL.read_text(encoding="utf-8")
+    missing = []
+    for section, field in Config.model_fields.items():
+        assert field.annotation is not None
+        for key in field.annotation.model_fields:  # type: ignore[union-attr]
+            if not re.search(rf"^\[{section}\](?:(?!^\[).)*^#? ?{key}\s*=", text, re.S | re.M):
+                missing.append(f"{section}.{key}")
+    assert not missing, f"config/smartweldd.toml lacks {missing}"
