@@ -31,7 +31,13 @@ def _module(name: str):  # type: ignore[no-untyped-def]
 
 
 def build_parser(only: str | None = None) -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(prog="smartweldd", description=__doc__.splitlines()[0])
+    parser = argparse.ArgumentParser(
+        prog="smartweldd",
+        description="Teach a weld seam to an ABB GoFa by leading it once; smartweldd turns the demonstration "
+                    "into a checked ABB program and runs it.",
+        epilog="exit codes: 0 ok, 1 replay differs / failure, 2 bad input, 3 infeasible program, "
+               "4 controller link error, 130 interrupted",
+    )
     sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
     for name, help_text in COMMANDS.items():
         p = sub.add_parser(name, help=help_text, description=help_text)
