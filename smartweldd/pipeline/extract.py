@@ -50,6 +50,7 @@ from smartweldd.pipeline.segmentation import (
     L_CORR_MM,
     STEP_MM,
     SegParams,
+    _Moments,
     resample_by_arclength,
     segment_points,
 )
@@ -85,6 +86,12 @@ GENTLE_ARC_DEG = 30.0
 START_ANCHOR_WEIGHT = 100.0
 DWELL_ANCHOR_WEIGHT = 60.0
 PASS1_PENALTY_BOOST = 3.0
+#: a kink hidden in an "arc": the torch heading must fit a step this much better than a ramp (SSE ratio) ...
+KINK_HEADING_RATIO = 0.35
+#: ... the heading blend the operator makes while passing a kink (mm either side), left out of that test
+KINK_BLEND_MM = 3.0
+#: ... and each of the two lines must be at least this long
+KINK_SIDE_MM = 5.0
 
 
 @dataclass
@@ -255,6 +262,89 @@ def _demote_flat_arcs(pieces: list[_Piece], st: list[_Stretch], joints: list[Arr
             pc.kind = "line"
             _fit(pc, st)
             changed = True
+    return changed
+
+
+def _kink_in_arc(pc: _Piece, st: list[_Stretch], sigma: float, cfg: PipelineConfig,
+                 heading: Array) -> int | None:
+    """The resampled index of a kink that the DP took for an arc (line, 8-25 deg kink, line), or None.
+
+    A wide circle through a kink fits a shaky operator's points about as well as two lines do (the apex is
+    within ~1 mm of the circle and the wander is 0.4 mm), so the points alone often cannot tell. The torch
+    heading can: on an arc it turns steadily with the arc length, at a kink it steps within a few mm while
+    the operator passes it (and is constant along both lines). The kink is accepted when a step fits the
+    heading much better than a ramp (``KINK_HEADING_RATIO``) AND the two lines fit the points at least as
+    well as the arc (no model penalties here: the heading is the evidence that decides the model, the points
+    only have to agree with it).
+    """
+    if pc.kind != "arc" or len(pc.chunks) != 1 or not isinstance(pc.prim, Circle2):
+        return None
+    s_, i0, i1 = pc.chunks[0]
+    side = round(KINK_SIDE_MM / STEP_MM)
+    blend = round(KINK_BLEND_MM / STEP_MM)
+    n = i1 - i0 + 1
+    if n < 2 * side + 2 * blend + 3:
+        return None
+    th = np.unwrap(np.interp(st[s_].idx[i0:i1 + 1], np.arange(len(heading)), heading))
+    x = np.arange(n) * STEP_MM
+    # prefix sums for the heading fits on "all points except the blend window around m"
+    cols = np.stack([np.ones(n), x, x * x, th, x * th, th * th], axis=1)
+    cum = np.vstack([np.zeros((1, 6)), np.cumsum(cols, axis=0)])
+    m = np.arange(side, n - side)
+    lo, hi = np.maximum(m - blend, 0), np.minimum(m + blend + 1, n)
+    L, R = cum[lo], cum[n] - cum[hi]
+    with np.errstate(divide="ignore", invalid="ignore"):
+        sse_step = (L[:, 5] - L[:, 3] ** 2 / L[:, 0]) + (R[:, 5] - R[:, 3] ** 2 / R[:, 0])
+        S = L + R
+        n_, sx, sxx, sy, sxy, syy = (S[:, k] for k in range(6))
+        cxx, cxy, cyy = sxx - sx * sx / n_, sxy - sx * sy / n_, syy - sy * sy / n_
+        sse_ramp = cyy - cxy * cxy / cxx
+        ratio = sse_step / np.maximum(sse_ramp, 1e-12)
+    ratio = np.where(np.isfinite(ratio), ratio, np.inf)
+    kh = int(np.argmin(ratio))
+    if not ratio[kh] < KINK_HEADING_RATIO:
+        return None
+    # the points: best two-line split near the heading step, exact costs in the segmentation's noise units
+    P = st[s_].P[i0:i1 + 1]
+    mom = _Moments(P)
+    near = m[np.abs(m - m[kh]) <= 2 * blend]
+    line_a, _, _ = mom.costs(np.zeros_like(near), near)
+    line_b, _, _ = mom.costs(near, np.full_like(near, n - 1))
+    scale = STEP_MM / (sigma**2 * L_CORR_MM)
+    two = (line_a + line_b) * scale
+    arc = float(np.sum(pc.prim.distance(P) ** 2)) * scale
+    j = int(np.argmin(two))
+    if not two[j] < arc:
+        return None
+    mk = int(near[j])
+    la, lb = fit_primitive("line", P[:mk + 1]), fit_primitive("line", P[mk:])
+    assert isinstance(la, Line2) and isinstance(lb, Line2)
+    u, v = la.direction, lb.direction
+    turn = abs(float(np.degrees(np.arctan2(u[0] * v[1] - u[1] * v[0], u @ v))))
+    turn = min(turn, 180.0 - turn)  # fitted line directions carry no travel sense
+    if turn < cfg.kink_min_deg:
+        return None
+    return i0 + mk
+
+
+def _split_kinked_arcs(pieces: list[_Piece], dwell_before: list[bool], st: list[_Stretch], sigma: float,
+                       cfg: PipelineConfig, heading: Array) -> bool:
+    """Replace each arc that is a line-kink-line (see :func:`_kink_in_arc`) by two lines; True if any."""
+    changed = False
+    k = 0
+    while k < len(pieces):
+        mk = _kink_in_arc(pieces[k], st, sigma, cfg, heading)
+        if mk is None:
+            k += 1
+            continue
+        s_, i0, i1 = pieces[k].chunks[0]
+        a, b = _Piece("line", [(s_, i0, mk)]), _Piece("line", [(s_, mk, i1)])
+        _fit(a, st)
+        _fit(b, st)
+        pieces[k:k + 1] = [a, b]
+        dwell_before[k:k + 1] = [dwell_before[k], False]
+        changed = True
+        k += 2
     return changed
 
 
@@ -449,6 +539,7 @@ def extract_seam(rec: Recording, cfg: PipelineConfig, model: RobotModel) -> Seam
                     dwell_before[k:k + 2] = [dwell_before[k]]
                     merged = True
                     break
+        _split_kinked_arcs(pieces, dwell_before, stretches, sigma, cfg, heading)
 
         closed = bool(np.hypot(*(start_xy - end_xy)) <= cfg.closed_tol_mm) and len(pieces) >= 2
 
