@@ -98,3 +98,56 @@ def test_resample_ignores_standing_still() -> None:
     grid, out = resample_by_arclength(s, v, 0.5)
     assert np.allclose(grid, [0, 0.5, 1.0, 1.5, 2.0])
     assert np.allclose(out[:, 0], [0, 0.5, 1.0, 1.5, 2.0])
+
+
+def _travel_heading(P: np.ndarray) -> np.ndarray:
+    d = np.gradient(P, axis=0)
+    return np.unwrap(np.arctan2(d[:, 1], d[:, 0]))
+
+
+def test_heading_costs_tell_a_line_from_an_arc() -> None:
+    from smartweldd.pipeline.segmentation import _Moments
+
+    line = _path(_line((0, 0), (40, 10)), noise=0.0)
+    arc = _path(_arc((0, 30), 30, -np.pi / 2, np.radians(60)), noise=0.0)
+    for P, is_arc in ((line, False), (arc, True)):
+        mom = _Moments(P, _travel_heading(P))
+        i, j = np.array([5]), np.array([len(P) - 6])
+        r = mom.costs(i, j)[2] if is_arc else np.array([np.inf])
+        h_line, h_arc = mom.heading_costs(i, j, r, STEP_MM)
+        # the wander (0.1 mm over ~10 mm) turns the tangent by ~1 deg; the wrong model misses by tens of deg
+        good, bad = (h_arc, h_line) if is_arc else (h_line, h_arc)
+        assert float(good[0]) < len(P) * np.radians(2.0) ** 2  # rms under 2 deg
+        if is_arc:
+            assert float(bad[0]) > 30 * float(good[0])
+
+
+def test_torch_heading_splits_a_kink_the_points_cannot() -> None:
+    # points exactly on a wide circle (r = 150, 20 deg) that a shaky operator's wander makes of a 20 deg kink;
+    # the torch heading steps at the kink, constant along both chords: two lines with it, an arc without
+    arc = _path(_arc((0, 150), 150, -np.pi / 2, np.radians(20)), noise=0.0)
+    n = len(arc)
+    h = np.where(np.arange(n) < n // 2, np.radians(5.0), np.radians(15.0))  # the two chords
+    prm = SegParams(sigma_mm=0.35)
+    assert _kinds(segment_points(arc, prm)) == "A"
+    with_heading = SegParams(sigma_mm=0.35, wobble_rad=float(np.radians(3.0)))
+    segs = segment_points(arc, with_heading, heading=h)
+    assert _kinds(segs) == "LL"
+    assert abs(segs[0][2] - n // 2) * STEP_MM < 3.0
+
+
+def test_torch_heading_keeps_a_small_arc_on_polyline_points() -> None:
+    # a 45 deg arc of r = 20 between lines, its points those of a two-piece polyline (the fillet rule makes it
+    # an arc without a dwell): the heading turning steadily along it keeps it one
+    c = np.array([30.0, 20.0])
+    a_end = c + 20 * np.array([np.cos(np.radians(-45)), np.sin(np.radians(-45))])
+    mid = np.array([30.0 + 20 * np.tan(np.radians(22.5)), 0.0])
+    P = _path(_line((0, 0), (30, 0)), _line((30, 0), tuple(mid)), _line(tuple(mid), tuple(a_end)),
+              _line(tuple(a_end), tuple(a_end + 30 * np.array([np.sqrt(0.5), np.sqrt(0.5)]))), noise=0.0)
+    s = np.arange(len(P)) * STEP_MM
+    arc_len = 20 * np.radians(45)
+    h = np.interp(s, [0, 30, 30 + arc_len, 1e6], np.radians([0, 0, 45, 45]))
+    kinds_points = _kinds(segment_points(P, SegParams(sigma_mm=0.35)))
+    kinds_heading = _kinds(segment_points(P, SegParams(sigma_mm=0.35, wobble_rad=float(np.radians(3.0))),
+                                          heading=h))
+    assert kinds_points == kinds_heading == "LAL"

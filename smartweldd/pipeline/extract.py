@@ -86,6 +86,8 @@ GENTLE_ARC_DEG = 30.0
 START_ANCHOR_WEIGHT = 100.0
 DWELL_ANCHOR_WEIGHT = 60.0
 PASS1_PENALTY_BOOST = 3.0
+#: the heading wobble is never taken as smaller than this (rad; experts wobble by 2-3 deg)
+WOBBLE_FLOOR_RAD = float(np.radians(1.5))
 #: a kink hidden in an "arc": the torch heading must fit a step this much better than a ramp (SSE ratio) ...
 KINK_HEADING_RATIO = 0.35
 #: ... the heading blend the operator makes while passing a kink (mm either side), left out of that test
@@ -179,6 +181,25 @@ def _noise_estimate(pieces: list[_Piece]) -> float:
     order = np.argsort(rms)
     cw = np.cumsum(w[order])
     return float(rms[order][np.searchsorted(cw, 0.5 * cw[-1])])
+
+
+def _wobble_estimate(pieces: list[_Piece], st_heading: list[Array]) -> float:
+    """Length-weighted median RMS of the torch heading about each piece's model (constant on a line, a ramp
+    on an arc), rad: the operator's heading wobble, robust to the few kinks a first pass leaves in pieces."""
+    rms, w = [], []
+    for pc in pieces:
+        h = np.concatenate([st_heading[s][i0:i1 + 1] for s, i0, i1 in pc.chunks])
+        if len(h) < 4:
+            continue
+        u = np.arange(len(h), dtype=float)
+        res = h - np.polyval(np.polyfit(u, h, 1), u) if pc.kind == "arc" else h - h.mean()
+        rms.append(float(np.sqrt(np.mean(res**2))))
+        w.append(float(len(h)))
+    if not rms:
+        return WOBBLE_FLOOR_RAD
+    order = np.argsort(rms)
+    cw = np.cumsum(np.asarray(w)[order])
+    return float(np.asarray(rms)[order][np.searchsorted(cw, 0.5 * cw[-1])])
 
 
 def _tangency_plausible(a: _Piece, b: _Piece, st: list[_Stretch], sigma: float) -> bool:
@@ -498,17 +519,22 @@ def extract_seam(rec: Recording, cfg: PipelineConfig, model: RobotModel) -> Seam
     # (the fit residual); the second selects models against that measured noise, so an expert's small arcs and
     # kinks are found while a shaky operator's wander is not cut into pieces.
     sigma = cfg.fit_tol_mm
+    heading = tp.heading_rad
+    h_rel = heading_rel_rad(heading, vel[:, :2], moving & (speed > 2 * cfg.dwell_speed_mm_s))
+    # the travel direction the torch heading gives at every resampled point, continuous along each stretch
+    st_heading = [np.unwrap(np.interp(stc.idx, sample_idx, heading) - h_rel) for stc in stretches]
+    wobble: float | None = None
     for _pass in range(2):
         # pass 1 under-segments on purpose (high penalties): over-cut pieces would hide the wander
         boost = PASS1_PENALTY_BOOST if _pass == 0 else 1.0
         prm = SegParams(sigma_mm=sigma, penalty_line=cfg.seg_penalty_line * boost,
                         penalty_arc=cfg.seg_penalty_arc * boost, min_arc_radius_mm=cfg.min_arc_radius_mm,
                         corner_min_deg=cfg.corner_min_deg, kink_min_deg=cfg.kink_min_deg,
-                        penalty_sharp_turn=cfg.seg_penalty_arc * boost)
+                        penalty_sharp_turn=cfg.seg_penalty_arc * boost, wobble_rad=wobble)
         pieces: list[_Piece] = []
         dwell_before: list[bool] = []  # per piece: is the junction before it a dwell
         for si, stc in enumerate(stretches):
-            for j, (kind, i0, i1) in enumerate(segment_points(stc.P, prm)):
+            for j, (kind, i0, i1) in enumerate(segment_points(stc.P, prm, heading=st_heading[si])):
                 pieces.append(_Piece(kind, [(si, i0, i1)]))
                 dwell_before.append(j == 0)
         for pc in pieces:
@@ -516,12 +542,11 @@ def extract_seam(rec: Recording, cfg: PipelineConfig, model: RobotModel) -> Seam
         sigma = max(SIGMA_FLOOR_MM, _noise_estimate(pieces))
         if _pass == 0:
             sigma_measured = sigma
+            wobble = max(WOBBLE_FLOOR_RAD, _wobble_estimate(pieces, st_heading))
 
     last_moving = int(np.flatnonzero(moving)[-1])
     start_xy = pos[0, :2]  # the operator put the torch on the first weld point, then pressed record
     end_xy = pf[last_moving, :2]
-    heading = tp.heading_rad
-    h_rel = heading_rel_rad(heading, vel[:, :2], moving & (speed > 2 * cfg.dwell_speed_mm_s))
     # merge / classify / refine until the model is stable: the refinement can show that two pieces are one
     # primitive after all, or that an "arc" bends less than an arc must (then it is a line and we go again)
     for _outer in range(3):

@@ -36,6 +36,8 @@ STEP_MM = 0.5
 CAND_MM = 2.0
 MAX_SEG_MM = 320.0
 L_CORR_MM = 10.0
+#: correlation length of the operator's heading wobble along the path (0.25 Hz corner at 4-12 mm/s)
+L_CORR_H_MM = 10.0
 
 
 @dataclass(frozen=True)
@@ -54,6 +56,8 @@ class SegParams:
     kink_min_deg: float = 8.0
     #: extra cost of such a turn when it competes with a fillet arc
     penalty_sharp_turn: float = 12.0
+    #: the operator's heading wobble (rad); None: the torch heading is not used
+    wobble_rad: float | None = None
 
 
 def resample_by_arclength(s_mm: Array, values: Array, step_mm: float = STEP_MM) -> tuple[Array, Array]:
@@ -74,13 +78,45 @@ def resample_by_arclength(s_mm: Array, values: Array, step_mm: float = STEP_MM) 
 class _Moments:
     """Prefix sums of point moments for O(1) line/circle residuals of any index range [i, j]."""
 
-    def __init__(self, P: Array) -> None:
+    def __init__(self, P: Array, heading: Array | None = None) -> None:
         self.offset = P.mean(axis=0)
         x = P[:, 0] - self.offset[0]
         y = P[:, 1] - self.offset[1]
         z = x * x + y * y
         cols = np.stack([np.ones_like(x), x, y, x * x, x * y, y * y, z, x * z, y * z, z * z], axis=1)
         self.cum = np.vstack([np.zeros((1, cols.shape[1])), np.cumsum(cols, axis=0)])
+        self.hcum: Array | None = None
+        if heading is not None:
+            # the heading relative to the travel direction, kept unwrapped (it is not centred: a line's
+            # direction is compared with it on the right branch)
+            u = np.arange(len(P), dtype=float)
+            h = np.asarray(heading, dtype=float)
+            hc = np.stack([u, u * u, h, u * h, h * h], axis=1)
+            self.hcum = np.vstack([np.zeros((1, 5)), np.cumsum(hc, axis=0)])
+
+    def heading_costs(self, i: IntArray, j: IntArray, r: Array, step: float) -> tuple[Array, Array]:
+        """Misfit (rad^2, summed over points) of the heading for [i, j] as a line and as an arc.
+
+        Along a line the torch heading (minus the operator's constant offset) is the line's direction, along
+        an arc of radius r it turns by step / r per point, the way the data turn."""
+        assert self.hcum is not None
+        S = self.cum[j + 1] - self.cum[i]
+        n, sx, sy, sxx, sxy, syy = (S[..., k] for k in range(6))
+        cxx = sxx - sx * sx / n
+        cxy = sxy - sx * sy / n
+        cyy = syy - sy * sy / n
+        H = self.hcum[j + 1] - self.hcum[i]
+        su, suu, sh, suh, shh = (H[..., k] for k in range(5))
+        phi0 = 0.5 * np.arctan2(2 * cxy, cxx - cyy)
+        phi = phi0 + np.pi * np.round((sh / n - phi0) / np.pi)
+        line = np.maximum(shh - 2 * phi * sh + n * phi * phi, 0.0)
+        cuu = suu - su * su / n
+        cuh = suh - su * sh / n
+        chh = shh - sh * sh / n
+        with np.errstate(divide="ignore", invalid="ignore"):
+            b = np.sign(cuh) * step / r
+            arc = np.where(np.isfinite(b), np.maximum(chh - 2 * b * cuh + b * b * cuu, 0.0), np.inf)
+        return line, arc
 
     def costs(self, i: IntArray, j: IntArray) -> tuple[Array, Array, Array]:
         """(line SSE, circle SSE, circle radius) for inclusive index ranges [i, j] (broadcast arrays)."""
@@ -121,6 +157,12 @@ def _seg_cost(mom: _Moments, i: IntArray, j: IntArray, prm: SegParams,
     length = (j - i) * step
     scale = step / (prm.sigma_mm**2 * L_CORR_MM)
     c_line = line_sse * scale + prm.penalty_line
+    if prm.wobble_rad is not None and mom.hcum is not None:
+        # the torch heading as a second, independent witness (see segment_points)
+        h_line, h_arc = mom.heading_costs(i, j, r, step)
+        hscale = step / (prm.wobble_rad**2 * L_CORR_H_MM)
+        c_line = c_line + h_line * hscale
+        circ_sse = circ_sse + h_arc * hscale / scale
     sweep_deg = np.degrees(length / np.where(np.isfinite(r) & (r > 0), r, np.inf))
     arc_ok = (r >= 0.75 * prm.min_arc_radius_mm) & (r <= prm.max_arc_radius_mm) & \
         (sweep_deg >= prm.min_arc_sweep_deg)
@@ -131,13 +173,21 @@ def _seg_cost(mom: _Moments, i: IntArray, j: IntArray, prm: SegParams,
     return np.asarray(np.where(too_short, np.inf, cost), dtype=float), is_arc
 
 
-def segment_points(P: Array, prm: SegParams, step: float = STEP_MM) -> list[tuple[str, int, int]]:
+def segment_points(P: Array, prm: SegParams, step: float = STEP_MM,
+                   heading: Array | None = None) -> list[tuple[str, int, int]]:
     """Partition resampled points P (M, 2) into primitives: [(kind, i0, i1 inclusive)], consecutive ones share
-    their break point index."""
+    their break point index.
+
+    ``heading`` (M,, rad, unwrapped), the torch heading at each point minus the operator's offset from the
+    travel direction, with ``prm.wobble_rad``, adds to each candidate's cost the heading's misfit (about the
+    line's direction; about a ramp of the circle's curvature for an arc) in units of the wobble: the torch
+    follows the travel direction, so it tells a small arc (heading turns steadily) from a kink or a short
+    polyline (heading steps, constant in between) where a shaky operator's points cannot.
+    """
     M = len(P)
     if M < 3:
         return [("line", 0, M - 1)]
-    mom = _Moments(P)
+    mom = _Moments(P, heading if prm.wobble_rad is not None else None)
     cstep = max(1, round(CAND_MM / step))
     cand = np.unique(np.concatenate([np.arange(0, M, cstep), [M - 1]]))
     K = len(cand)
