@@ -86,6 +86,11 @@ GENTLE_ARC_DEG = 30.0
 START_ANCHOR_WEIGHT = 100.0
 DWELL_ANCHOR_WEIGHT = 60.0
 PASS1_PENALTY_BOOST = 3.0
+#: a corner without a dwell is anchored at the mean of the samples within this radius of it that move slower
+#: than this many times the dwell speed, if they span at least this long (a brief stop)
+SLOW_CORNER_RADIUS_MM = 3.0
+SLOW_CORNER_SPEED_FACTOR = 2.0
+SLOW_CORNER_MIN_S = 0.3
 #: the heading wobble is never taken as smaller than this (rad; experts wobble by 2-3 deg)
 WOBBLE_FLOOR_RAD = float(np.radians(1.5))
 #: a kink hidden in an "arc": the torch heading must fit a step this much better than a ramp (SSE ratio) ...
@@ -656,6 +661,17 @@ def extract_seam(rec: Recording, cfg: PipelineConfig, model: RobotModel) -> Seam
                 i_beg = stretches[pieces[k].chunks[0][0]].sample_range[0]
                 if i_beg > i_end:
                     dm = pos[i_end:i_beg, :2].mean(axis=0)
+                    anchors += [(block[k - 1], dm, DWELL_ANCHOR_WEIGHT), (block[k], dm, DWELL_ANCHOR_WEIGHT)]
+            elif is_corner[k]:
+                # a sharp corner without a detected dwell: the operator still stopped there, only not long or
+                # still enough for the dwell detector; the slow samples near the corner sit on it, while two
+                # lines meeting at 30-45 deg place their intersection 1.5-2x their offset error along them
+                a_, b_ = stretches[pieces[k].chunks[0][0]].sample_range
+                near = np.flatnonzero((np.hypot(pos[a_:b_, 0] - joints[k][0], pos[a_:b_, 1] - joints[k][1])
+                                       < SLOW_CORNER_RADIUS_MM) &
+                                      (speed[a_:b_] < SLOW_CORNER_SPEED_FACTOR * cfg.dwell_speed_mm_s))
+                if near.size and t[a_ + near[-1]] - t[a_ + near[0]] >= SLOW_CORNER_MIN_S:
+                    dm = pos[a_ + near, :2].mean(axis=0)
                     anchors += [(block[k - 1], dm, DWELL_ANCHOR_WEIGHT), (block[k], dm, DWELL_ANCHOR_WEIGHT)]
         for it in range(2):
             pts: list[list[Array]] = [[] for _ in range(n)]
