@@ -68,6 +68,8 @@ TANGENT_MAX_SHIFT_MM = 40.0
 LINE_JUNCTION_SHIFT_MM = 15.0
 SLIVER_MM = 5.0
 SHORT_LINE_MM = 15.0
+#: a zigzag of lines is one line if that line fits within this many times the measured wander
+ZIGZAG_MAX_RMS = 1.25
 #: the measured wander is never taken as smaller than this (tremor alone is ~0.02 mm)
 SIGMA_FLOOR_MM = 0.05
 #: a piece keeps at least this many resampled points when its break points move
@@ -470,6 +472,37 @@ def _absorb_short_lines(pieces: list[_Piece], dwell_before: list[bool], st: list
         k = lo
 
 
+def _straighten_zigzags(pieces: list[_Piece], dwell_before: list[bool], st: list[_Stretch], sigma: float,
+                        cfg: PipelineConfig) -> None:
+    """Merge line, short line, line turning one way and then back (each less than a corner) into one line.
+
+    Seam kinks stand alone on long sides (a vertex pushed out in the middle of a side), so two turns of
+    opposite sense within ``SHORT_LINE_MM`` and without a dwell are the operator's wander around one line,
+    which the DP can cut into pieces when the wobble of the torch happens to agree. Accepted when the merged
+    line fits about as well as the pieces (the rule :func:`_same_primitive` applies to two lines) or within
+    the operator's measured wander ``sigma`` (short pieces fit a shaky operator's points far better)."""
+    k = 1
+    while k + 1 < len(pieces):
+        a, b, c = pieces[k - 1], pieces[k], pieces[k + 1]
+        length = sum(i1 - i0 for _, i0, i1 in b.chunks) * STEP_MM
+        if not (a.kind == b.kind == c.kind == "line") or dwell_before[k] or dwell_before[k + 1] or \
+                length >= SHORT_LINE_MM or a.prim is None or b.prim is None or c.prim is None:
+            k += 1
+            continue
+        t1 = float(np.degrees(turn_angle_rad(a.prim, b.prim, _end_point(a, st, first=False))))
+        t2 = float(np.degrees(turn_angle_rad(b.prim, c.prim, _end_point(b, st, first=False))))
+        if t1 * t2 >= 0 or max(abs(t1), abs(t2)) >= cfg.corner_min_deg:
+            k += 1
+            continue
+        m = _Piece("line", _join_chunks(a.chunks + b.chunks + c.chunks))
+        _fit(m, st)
+        if m.rms > max(1.6 * max(a.rms, b.rms, c.rms) + 0.1, ZIGZAG_MAX_RMS * sigma):
+            k += 1
+            continue
+        pieces[k - 1:k + 2] = [m]
+        dwell_before[k - 1:k + 2] = [dwell_before[k - 1]]
+
+
 def _join_chunks(ch: list[tuple[int, int, int]]) -> list[tuple[int, int, int]]:
     out: list[tuple[int, int, int]] = []
     for c in ch:
@@ -570,6 +603,7 @@ def extract_seam(rec: Recording, cfg: PipelineConfig, model: RobotModel) -> Seam
                     merged = True
                     break
         _split_kinked_arcs(pieces, dwell_before, stretches, sigma, cfg, heading)
+        _straighten_zigzags(pieces, dwell_before, stretches, sigma, cfg)
 
         closed = bool(np.hypot(*(start_xy - end_xy)) <= cfg.closed_tol_mm) and len(pieces) >= 2
 
