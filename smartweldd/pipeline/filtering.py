@@ -78,8 +78,8 @@ def savgol_quadratic(x: Array, window: int) -> Array:
     Written in numpy because importing scipy.signal for this one call cost 0.6 s of every ``smartweldd
     process`` run (its budget is 1.5 s). Matches ``scipy.signal.savgol_filter(x, window, 2, axis=0,
     mode="interp")`` to rounding (tested): the interior is a convolution with the least-squares smoothing
-    coefficients, and the first/last ``window // 2`` samples take the value of a quadratic fitted to the first/
-    last whole window.
+    coefficients, and the first/last ``window // 2`` samples take the value of a quadratic fitted to the
+    first/last whole window.
     """
     if window % 2 == 0:
         window += 1
@@ -92,7 +92,7 @@ def savgol_quadratic(x: Array, window: int) -> Array:
     P = np.linalg.pinv(A)  # rows: coefficients of 1, u, u^2 as weights over the window
     flat = x.reshape(n, -1)
     out = np.empty_like(flat)
-    # interior: the fitted value at u = 0 is the dot product with P[0]; a sliding window view keeps it vectorised
+    # interior: the fitted value at u = 0 is the dot product with P[0]; a sliding window view vectorises it
     win = np.lib.stride_tricks.sliding_window_view(flat, window, axis=0)  # (n - window + 1, cols, window)
     out[half:n - half] = win @ P[0]
     for lo, rows in ((0, np.arange(0, half)), (n - window, np.arange(n - half, n))):
