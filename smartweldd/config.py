@@ -160,6 +160,8 @@ class DaemonConfig(_Section):
     execute_timeout_s: float = Field(1800.0, gt=0)
     #: write the diagnostic PNGs (smartweldd.diagnostics.plots) next to each MCAP file after processing
     write_plots: bool = True
+    #: run the pipeline in a pre-warmed child process (off the daemon's GIL); false = in a thread
+    process_in_subprocess: bool = True
     #: flush the demonstration's MCAP chunk this often (s): what a crash can lose at most
     mcap_flush_s: float = Field(1.0, gt=0)
     #: log level of the daemon (debug, info, warning, error)

@@ -41,6 +41,7 @@ from smartweldd.adapters.logging import get_logger, set_cell_context
 from smartweldd.adapters.mcap_log import DemoWriter, recover
 from smartweldd.adapters.pattern_io import load_pattern
 from smartweldd.adapters.sdnotify import Notifier
+from smartweldd.adapters.worker import PipelineWorker
 from smartweldd.adapters.zenoh_api import PathDecimator, ZenohApi
 from smartweldd.api.models import (
     AbortRequest,
@@ -155,6 +156,7 @@ class Daemon:
         self._ready_sent = False
         self._stopping = False
         self._started = asyncio.Event()
+        self._worker = PipelineWorker(cfg.daemon.process_in_subprocess)
 
     # ------------------------------------------------------------------------------------------ lifecycle
     async def run(self, shutdown_trigger: Callable[[], Awaitable[Any]] | None = None) -> None:
@@ -165,6 +167,7 @@ class Daemon:
             log.warning("mcap_recovered", path=str(p))
         self._publish_context()
         trigger = shutdown_trigger or asyncio.Event().wait
+        self._worker.start()
         try:
             await self._run(trigger)
         except BaseExceptionGroup as eg:
@@ -175,6 +178,8 @@ class Daemon:
             if errors and len(errors) == len(leaves):
                 raise errors[0] from eg
             raise
+        finally:
+            self._worker.close()
 
     async def _run(self, trigger: Callable[[], Awaitable[Any]]) -> None:
         try:
@@ -540,7 +545,7 @@ class Daemon:
             if t is None or q is None:
                 raise SmartweldError("there is no recording to process")
             rec = validate_recording(t, q, source=str(writer.part_path))
-            result = await asyncio.to_thread(process, rec, pattern, cfg)
+            result = await self._worker.run(process, rec, pattern, cfg)
         except ProcessInfeasibleError as exc:
             error = str(exc)
             infeasible = exc.result

@@ -27,6 +27,9 @@ REPO = Path(__file__).resolve().parents[1]
 SIM_TOML = REPO / "config" / "sim.toml"
 #: the full thesis flow; consecutive repeats (heartbeats) are collapsed
 CYCLE = ["idle", "lead_through", "recording", "processing", "homing", "ready", "executing", "homing", "ready"]
+# processing may also finish before the operator switches lead-through off (thesis 3.1 allows either order)
+CYCLE_PROCESSED_FIRST = ["idle", "lead_through", "recording", "processing", "ready", "homing", "ready",
+                         "executing", "homing", "ready"]
 
 
 def sim_config(tmp_path: Path, **daemon: object) -> Config:
@@ -77,7 +80,7 @@ async def test_full_cycle_over_tcp_and_zenoh(tmp_path: Path) -> None:
             movelists: list[MoveListMsg] = []
             progress: list[Progress] = []
             async with asyncio.timeout(30.0):
-                while _states(statuses) != CYCLE:
+                while _states(statuses) not in (CYCLE, CYCLE_PROCESSED_FIRST):
                     ev = await hmi.next_event(topics=["status", "movelist", "progress"], timeout_s=30.0)
                     if isinstance(ev.payload, Status):
                         statuses.append(ev.payload)
@@ -105,7 +108,7 @@ async def test_full_cycle_over_tcp_and_zenoh(tmp_path: Path) -> None:
             # must abort the motion and still stop cleanly
             await hmi.wait_for(_is_state("executing"), timeout_s=10.0)
     assert not sim.executing
-    assert _states(statuses) == CYCLE
+    assert _states(statuses) in (CYCLE, CYCLE_PROCESSED_FIRST)
     assert len(movelists) == 1
     ml = movelists[0].to_movelist()
     assert r["ok"] and r["movelist"]["movelist"] == movelists[0].movelist_dict()
@@ -125,8 +128,10 @@ def _check_mcap_and_process(tmp_path: Path, published: MoveListMsg, daemon: Daem
     assert len(mcaps) == 1 and not list(tmp_path.glob("*.part"))
     log = read_demo(mcaps[0])
     assert log.demo_id == published.demo_id and len(log.t_s) == daemon.metrics.samples_recorded > 50
-    assert [(b.button, b.pressed) for b in log.buttons if b.pressed][:3] == [("down", True), ("down", True),
-                                                                             ("up", True)]
+    # the file closes when processing ends: the operator's lead-through-off press is in it only if it came first
+    presses = [(b.button, b.pressed) for b in log.buttons if b.pressed]
+    assert presses[:2] == [("down", True), ("down", True)]
+    assert presses[2:3] in ([], [("up", True)])
     assert [(t.from_state, t.to_state) for t in log.transitions][:2] == [("lead_through", "recording"),
                                                                          ("recording", "processing")]
     assert MoveList.from_dict(log.movelist) == published.to_movelist()
