@@ -53,7 +53,7 @@ def quat_from_matrix(R: Array) -> Array:
     m20, m21, m22 = R[..., 2, 0], R[..., 2, 1], R[..., 2, 2]
     # Shepperd's method, branch per element for numerical stability.
     tr = m00 + m11 + m22
-    q = np.empty(R.shape[:-2] + (4,))
+    q = np.empty((*R.shape[:-2], 4))
     cands = np.stack([tr, m00, m11, m22], axis=-1)
     k = np.argmax(cands, axis=-1)
     with np.errstate(invalid="ignore", divide="ignore"):
@@ -75,7 +75,7 @@ def matrix_from_quat(q_wxyz: Array) -> Array:
     q = np.asarray(q_wxyz, dtype=float)
     q = q / np.linalg.norm(q, axis=-1, keepdims=True)
     w, x, y, z = q[..., 0], q[..., 1], q[..., 2], q[..., 3]
-    R = np.empty(q.shape[:-1] + (3, 3))
+    R = np.empty((*q.shape[:-1], 3, 3))
     R[..., 0, 0] = 1 - 2 * (y * y + z * z)
     R[..., 0, 1] = 2 * (x * y - w * z)
     R[..., 0, 2] = 2 * (x * z + w * y)
@@ -92,7 +92,7 @@ def rot_z(angle_rad: Array | float) -> Array:
     """Rotation about z by angle (rad), shape (..., 3, 3)."""
     a = np.asarray(angle_rad, dtype=float)
     c, s = np.cos(a), np.sin(a)
-    R = np.zeros(a.shape + (3, 3))
+    R = np.zeros((*a.shape, 3, 3))
     R[..., 0, 0] = c
     R[..., 0, 1] = -s
     R[..., 1, 0] = s

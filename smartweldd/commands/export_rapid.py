@@ -9,11 +9,10 @@ touched, and it is written to a temporary file in the same folder and renamed ov
 from __future__ import annotations
 
 import argparse
-import os
 import sys
-import tempfile
 from pathlib import Path
 
+from smartweldd.adapters.files import write_text_atomic
 from smartweldd.adapters.rapid_export import TorchTool, export_module, rapid_name
 from smartweldd.config import load_config
 from smartweldd.errors import BadInputError
@@ -27,17 +26,6 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--config", help="config file (travel speed, tool); defaults apply without it")
     parser.add_argument("--travel-speed", type=float, metavar="MM_S",
                         help="approach/depart/homing speed (default: workspace.travel_speed_mm_s)")
-
-
-def _write_atomic(path: Path, text: str) -> None:
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".part", dir=path.parent)
-    try:
-        with os.fdopen(fd, "w", encoding="ascii", newline="\n") as f:
-            f.write(text)
-        os.replace(tmp, path)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
 
 
 def run(args: argparse.Namespace) -> int:
@@ -56,7 +44,7 @@ def run(args: argparse.Namespace) -> int:
         return 0
     if not out.parent.is_dir():
         raise BadInputError("output folder does not exist", path=str(out))
-    _write_atomic(out, text)
+    write_text_atomic(out, text, encoding="ascii")
     n = len(ml.moves)
     print(f"export-rapid: wrote {out} (module {module}, {n} moves, {len(ml.workpieces)} workpiece(s))",
           file=sys.stderr)

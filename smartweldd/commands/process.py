@@ -10,12 +10,11 @@ the move and the joint; nothing is written).
 from __future__ import annotations
 
 import argparse
-import os
 import sys
-import tempfile
 from collections import Counter
 from pathlib import Path
 
+from smartweldd.adapters.files import write_text_atomic
 from smartweldd.adapters.pattern_io import load_pattern
 from smartweldd.adapters.recording_io import load_recording
 from smartweldd.config import Config, load_config
@@ -30,17 +29,6 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help="workpieces to weld (default: the demonstrated one only)")
     parser.add_argument("-o", "--output", metavar="MOVELIST.json", help="where to write (default: stdout)")
     parser.add_argument("--config", metavar="FILE", help="config file (defaults apply without it)")
-
-
-def _write_atomic(path: Path, text: str) -> None:
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".part", dir=path.parent)
-    try:
-        with os.fdopen(fd, "w", encoding="utf-8", newline="\n") as f:
-            f.write(text)
-        os.replace(tmp, path)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
 
 
 def summary(res: ProcessResult, pattern: Pattern, cfg: Config, source: str) -> str:
@@ -90,7 +78,7 @@ def run(args: argparse.Namespace) -> int:
         sys.stdout.write(text)
     else:
         try:
-            _write_atomic(out, text)
+            write_text_atomic(out, text)
         except OSError as exc:
             raise BadInputError(f"cannot write the move list: {exc.strerror}", path=str(out)) from exc
     print(summary(res, pattern, cfg, args.recording), file=sys.stderr)

@@ -90,7 +90,7 @@ def tool_matrix_from_heading(heading_rad: NDArray[np.float64] | float) -> NDArra
     """Vertical torch (tool z = base -z) with tool x at ``heading`` in the table plane: (..., 3, 3)."""
     h = np.asarray(heading_rad, dtype=float)
     c, s = np.cos(h), np.sin(h)
-    R = np.zeros(h.shape + (3, 3))
+    R = np.zeros((*h.shape, 3, 3))
     R[..., 0, 0] = c
     R[..., 1, 0] = s
     R[..., 0, 1] = s
