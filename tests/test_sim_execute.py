@@ -49,7 +49,7 @@ SPEED_FACTOR = 400.0
 #: executed vs commanded geometry (the simulator's own error: IK residuals and sampling)
 EXEC_TOL_MM = 0.05
 #: executed weld path vs the true seam: the pipeline's error is included (see the module docstring)
-SEAM_TOL_MM = 4.0
+SEAM_TOL_MM = 1.0
 HEIGHT_TOL_MM = 1.0
 
 
