@@ -201,6 +201,12 @@ MOVE_COLOURS = {
 LOG_LEVELS = {"debug": 1, "info": 2, "warning": 3, "error": 4, "fatal": 5}
 
 
+def _log_record(ns: int, level: int, message: str) -> bytes:
+    """A foxglove.Log message (levels 1-5) from smartweldd."""
+    return _dumps({"timestamp": _stamp(ns), "level": level, "message": message, "name": "smartweldd",
+                   "file": "", "line": 0})
+
+
 def _stamp(ns: int) -> dict[str, int]:
     return {"sec": ns // 1_000_000_000, "nsec": ns % 1_000_000_000}
 
@@ -530,20 +536,7 @@ class DemoWriter:
             elif kind == "log":
                 t, level, message = item
                 ns = self._ns(t)
-                sink.write(
-                    "/log",
-                    ns,
-                    _dumps(
-                        {
-                            "timestamp": _stamp(ns),
-                            "level": level,
-                            "message": message,
-                            "name": "smartweldd",
-                            "file": "",
-                            "line": 0,
-                        }
-                    ),
-                )
+                sink.write("/log", ns, _log_record(ns, level, message))
             elif kind == "movelist":
                 item = jsonable(item)
                 ns = self._clock_ns()
@@ -551,20 +544,7 @@ class DemoWriter:
                 try:
                     sink.write("/scene/program", ns, _dumps(program_scene(item, ns, self._model)))
                 except Exception as exc:  # the scene is a picture; never lose the move list over it
-                    sink.write(
-                        "/log",
-                        ns,
-                        _dumps(
-                            {
-                                "timestamp": _stamp(ns),
-                                "level": 3,
-                                "message": f"no program scene: {exc}",
-                                "name": "smartweldd",
-                                "file": "",
-                                "line": 0,
-                            }
-                        ),
-                    )
+                    sink.write("/log", ns, _log_record(ns, 3, f"no program scene: {exc}"))
             elif kind == "diagnostics":
                 item = jsonable(item)
                 ns = self._clock_ns()
