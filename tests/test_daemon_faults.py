@@ -43,13 +43,6 @@ def _is(state: str, link: str | None = None):  # type: ignore[no-untyped-def]
     return pred
 
 
-async def _wait_files(daemon, n: int) -> list[Path]:  # type: ignore[no-untyped-def]
-    async with asyncio.timeout(5.0):
-        while len(daemon.metrics.demos) < n:  # noqa: ASYNC110 - the daemon has no event for it (test only)
-            await asyncio.sleep(0.02)
-    return list(daemon.metrics.demos)
-
-
 async def test_controller_lost_while_recording(tmp_path: Path) -> None:
     cfg = sim_config(tmp_path, speed=4.0)  # 9.7 s of demonstration take 2.4 s: time to pull the cable
     async with sim_cell(cfg, data_dir=str(tmp_path), autostart=False) as (sim, daemon), \
@@ -65,7 +58,7 @@ async def test_controller_lost_while_recording(tmp_path: Path) -> None:
         assert ev.payload.controller_link == "down"
         await hmi.wait_for(_is("fault", "up"), timeout_s=10.0)  # it reconnected by itself
         # the partial demonstration was finished into a readable file
-        (path,) = await _wait_files(daemon, 1)
+        (path,) = await daemon.demos_written(1)
         log = await asyncio.to_thread(read_demo, path)
         assert path.suffix == ".mcap" and 10 < len(log.t_s) < 2.4 * 250
         assert [(t.from_state, t.to_state) for t in log.transitions][-1] == ("recording", "fault")
@@ -100,9 +93,9 @@ async def test_controller_lost_while_executing(tmp_path: Path) -> None:
         r = await hmi.command("home")
         assert r["ok"], r
         ev = await hmi.wait_for(_is("ready"), timeout_s=10.0)  # the move list is kept for a new run
-        await asyncio.sleep(0.3)
+        await asyncio.sleep(0.3)  # time passes: an unconfirmed re-run would have left ready by now
         assert daemon.machine.state.value == "ready"  # and is not re-run without a new confirmation
-    files = await _wait_files(daemon, 1)
+    files = await daemon.demos_written(1)
     log = await asyncio.to_thread(read_demo, files[0])
     assert log.movelist is not None and not log.partial
 
@@ -135,7 +128,7 @@ async def test_infeasible_program_faults_with_the_reason(tmp_path: Path) -> None
         r = await hmi.command("discard")
         assert r["ok"], r
         await hmi.wait_for(_is("idle"))
-    (path,) = await _wait_files(daemon, 1)
+    (path,) = await daemon.demos_written(1)
     log = await asyncio.to_thread(read_demo, path)
     assert log.movelist is None and log.processing is not None and log.processing["ok"] is False
     assert log.pattern is not None and len(log.pattern["workpieces"]) == 2

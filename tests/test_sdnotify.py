@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import asyncio
 import io
 import json
 import logging
@@ -13,7 +14,14 @@ from pathlib import Path
 import pytest
 import structlog
 
-from smartweldd.adapters.logging import choose_format, configure_logging, get_logger, set_cell_context
+from smartweldd.adapters.logging import (
+    CellLogContext,
+    bind_cell_context,
+    choose_format,
+    configure_logging,
+    get_logger,
+    set_cell_context,
+)
 from smartweldd.adapters.sdnotify import Notifier
 
 
@@ -111,3 +119,30 @@ def test_console_renderer_on_a_terminal(restore_logging) -> None:  # type: ignor
     get_logger().info("hello")
     text = out.getvalue()
     assert "hello" in text and "state=idle" in text and not text.lstrip().startswith("{")
+
+
+async def test_two_cells_in_one_process_keep_their_own_log_context(restore_logging) -> None:  # type: ignore[no-untyped-def]
+    """Each daemon binds its own context before starting tasks; a change reaches its tasks started earlier,
+    and never the other cell's lines."""
+    out = io.StringIO()
+    configure_logging("json", stream=out)
+    a_changed = asyncio.Event()
+
+    async def cell(cell_id: str) -> None:
+        ctx = CellLogContext(cell_id=cell_id, state="idle")
+        bind_cell_context(ctx)
+
+        async def worker() -> None:  # a task started before the state changes, like the link pump
+            if cell_id == "a":
+                await a_changed.wait()
+            get_logger().info("tick")
+        task = asyncio.create_task(worker())
+        if cell_id == "a":
+            ctx.update(state="recording", demo_id="d-a")
+            a_changed.set()
+        await task
+
+    await asyncio.gather(asyncio.create_task(cell("a")), asyncio.create_task(cell("b")))
+    lines = {ln["cell_id"]: ln for ln in map(json.loads, out.getvalue().splitlines())}
+    assert lines["a"]["state"] == "recording" and lines["a"]["demo_id"] == "d-a"
+    assert lines["b"]["state"] == "idle" and lines["b"]["demo_id"] is None

@@ -1,9 +1,12 @@
 """structlog set-up: JSON lines under systemd/journald or when not on a terminal, the console renderer on one.
 
-Every line carries the cell ``state`` and ``demo_id``. They are kept in one process-wide holder
-(:func:`set_cell_context`) rather than only in contextvars, because asyncio tasks copy the context when they
-are created: a state bound in the state-machine task would never reach the lines of the link or recorder
-tasks. Task-local extras bound with ``structlog.contextvars.bind_contextvars`` are merged as well.
+Every line carries the cell's ``cell_id``, ``state`` and ``demo_id``. They live in one :class:`CellLogContext`
+per daemon, bound with ``structlog.contextvars`` (:func:`bind_cell_context`) by the daemon before it starts its
+tasks. asyncio tasks copy the context when they are created, so a plain value bound later in one task would never
+reach the others; the bound holder is shared by reference, so every task of *that* daemon sees its changes, and a
+second daemon in the same process (its own task, its own holder) does not overwrite them. Other task-local extras
+bound with ``structlog.contextvars.bind_contextvars`` are merged as usual. Lines logged from threads no daemon
+started (zenoh's own callbacks) carry no cell fields: they belong to no one cell.
 
 The standard library's logs (zenoh's ``zenoh.*`` loggers, asyncio) go through
 ``structlog.stdlib.ProcessorFormatter``, so the journal holds one stream in one format.
@@ -19,17 +22,40 @@ from typing import IO, Any, Literal
 
 import structlog
 
-_cell: dict[str, Any] = {"state": None, "demo_id": None}
+#: the contextvars key (structlog adds its own prefix) holding the current daemon's CellLogContext
+_CELL_KEY = "smartweldd_cell"
+
+
+class CellLogContext:
+    """What every log line shows about one cell; mutable, so a change reaches tasks started before it."""
+
+    def __init__(self, **values: Any) -> None:
+        self.values: dict[str, Any] = {"cell_id": None, "state": None, "demo_id": None, **values}
+
+    def update(self, **values: Any) -> None:
+        self.values.update(values)
+
+
+def bind_cell_context(ctx: CellLogContext) -> None:
+    """Bind ``ctx`` in the current context (and so in every task created from it from now on)."""
+    structlog.contextvars.bind_contextvars(**{_CELL_KEY: ctx})
 
 
 def set_cell_context(**values: Any) -> None:
-    """Set what every log line shows about the cell (``state=...``, ``demo_id=...``)."""
-    _cell.update(values)
+    """Update the bound cell context (``state=...``, ``demo_id=...``); binds a new one if there is none."""
+    ctx = structlog.contextvars.get_contextvars().get(_CELL_KEY)
+    if not isinstance(ctx, CellLogContext):
+        ctx = CellLogContext()
+        bind_cell_context(ctx)
+    ctx.update(**values)
 
 
 def _add_cell(_logger: Any, _name: str, event: MutableMapping[str, Any]) -> MutableMapping[str, Any]:
-    for k, v in _cell.items():
-        event.setdefault(k, v)
+    # merge_contextvars (which runs first) put the holder itself under _CELL_KEY: expand it into fields
+    ctx = event.pop(_CELL_KEY, None)
+    if isinstance(ctx, CellLogContext):
+        for k, v in ctx.values.items():
+            event.setdefault(k, v)
     return event
 
 

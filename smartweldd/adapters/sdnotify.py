@@ -7,6 +7,7 @@ Without ``NOTIFY_SOCKET`` (not started by systemd) every call is a no-op returni
 
 from __future__ import annotations
 
+import asyncio
 import os
 import socket
 
@@ -34,6 +35,16 @@ class Notifier:
     def watchdog_interval_s(self) -> float | None:
         """How often to send WATCHDOG=1 (half the configured timeout), or None when no watchdog is set."""
         return self._watchdog_s
+
+    async def watchdog(self) -> None:
+        """Send WATCHDOG=1 every :meth:`watchdog_interval_s` from the event loop (a stalled loop stops the
+        pings, which is the point); returns at once when no watchdog is set."""
+        interval = self._watchdog_s
+        if interval is None:
+            return
+        while True:
+            self.notify("WATCHDOG=1")
+            await asyncio.sleep(interval)  # the period between pings, not a wait for something
 
     def notify(self, *fields: str) -> bool:
         if self._sock is None:

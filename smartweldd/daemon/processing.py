@@ -1,0 +1,179 @@
+"""The processing runner: a recording in, a published move list (or a named failure) out.
+
+The pipeline runs in :class:`~smartweldd.adapters.worker.PipelineWorker` (a pre-warmed child process, so it does
+not share the event loop's GIL). A reprocess writes a new MCAP file ``<demo>-r<n>`` holding the same samples, so
+a replay of that file reproduces its list; the first processing of a demonstration writes into the
+demonstration's own file, which keeps logging buttons and transitions until this job ends. Only the latest job's
+result counts: an older one still running when a reprocess starts is logged as stale and changes nothing.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import time
+from collections.abc import Callable
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+from pydantic import ValidationError
+
+from smartweldd.adapters.logging import get_logger
+from smartweldd.adapters.mcap_log import DemoWriter
+from smartweldd.adapters.pattern_io import load_pattern
+from smartweldd.adapters.worker import PipelineWorker
+from smartweldd.adapters.zenoh_api import ZenohApi
+from smartweldd.api.models import ErrorCode
+from smartweldd.cell import machine as m
+from smartweldd.config import Config, PipelineConfig
+from smartweldd.daemon.demo import DemoState
+from smartweldd.daemon.metrics import Metrics
+from smartweldd.daemon.recorder import Recorder
+from smartweldd.daemon.tasks import BackgroundTasks
+from smartweldd.errors import BadInputError, SmartweldError
+from smartweldd.pipeline.pattern import Pattern
+from smartweldd.pipeline.process import ProcessInfeasibleError, ProcessResult, process
+from smartweldd.pipeline.recording import validate_recording
+
+log = get_logger("smartweldd.daemon")
+
+#: feeds one event to the state machine (with the error code a fault gets); False if rejected
+TryDispatch = Callable[..., bool]
+
+
+@dataclass
+class Outcome:
+    """One processing job's result: the move list, or why not (``infeasible`` = the best plan and its problems)."""
+
+    result: ProcessResult | None
+    infeasible: ProcessResult | None
+    error: str | None
+    duration_s: float
+
+
+class ProcessingRunner:
+    """``start(params)`` runs the pipeline on ``demo``'s recording; the outcome is dispatched to the machine."""
+
+    def __init__(self, cfg: Config, demo: DemoState, recorder: Recorder, metrics: Metrics,
+                 tasks: BackgroundTasks, dispatch: TryDispatch) -> None:
+        self.cfg, self.demo, self.recorder, self.metrics = cfg, demo, recorder, metrics
+        self.tasks, self.dispatch = tasks, dispatch
+        self.pattern: Pattern = load_pattern(cfg.daemon.pattern_file)
+        #: where the move list goes (set by the daemon while Zenoh is open)
+        self.api: ZenohApi | None = None
+        self.worker = PipelineWorker(cfg.daemon.process_in_subprocess)
+        self._job = 0
+
+    def pipeline_cfg(self, params: dict[str, Any]) -> Config:
+        """The config with ``params`` over ``[pipeline]``; BadInputError names an unknown or invalid key."""
+        if not params:
+            return self.cfg
+        merged = {**self.cfg.pipeline.model_dump(), **params}
+        try:
+            pipeline = PipelineConfig.model_validate(merged)
+        except ValidationError as exc:
+            err = exc.errors()[0]
+            key = "pipeline." + ".".join(str(x) for x in err["loc"])
+            what = "unknown parameter" if err["type"] == "extra_forbidden" else f"invalid value: {err['msg']}"
+            raise BadInputError(f"reprocess: {what}", key=key) from exc
+        return self.cfg.model_copy(update={"pipeline": pipeline})
+
+    def start(self, params: dict[str, Any]) -> None:
+        self._job += 1
+        self.tasks.spawn(self._run(self._job, params), f"process-{self._job}")
+
+    async def _run(self, job: int, params: dict[str, Any]) -> None:
+        writer, demo_id = self._writer_for(params)
+        cfg = self.pipeline_cfg(params)
+        pattern = self.pattern
+        out = await self._compute(writer, cfg, pattern)
+        if job != self._job:
+            log.info("processing_result_stale", job=job)
+        else:
+            self._hand_over(out, demo_id)
+        if writer.finished:  # the daemon is stopping and closed the file already
+            return
+        self._write_extras(writer, cfg, pattern, out)
+        self.recorder.detach(writer)  # from here on nothing else writes to it
+        path = await self.recorder.finish(writer)
+        if self.cfg.daemon.write_plots and out.result is not None:
+            await self._write_plots(path)
+
+    def _writer_for(self, params: dict[str, Any]) -> tuple[DemoWriter, str | None]:
+        writer = self.recorder.writer
+        if writer is not None and not params:
+            return writer, self.demo.demo_id
+        # a reprocess: a new file holding the same samples, so replay of that file reproduces its list
+        self.demo.reprocesses += 1
+        demo_id = f"{self.demo.base_id}-r{self.demo.reprocesses}"
+        writer = self.recorder.new_writer(demo_id, reprocess_of=self.demo.base_id)
+        t, q = self.demo.t_s, self.demo.q_deg
+        if t is not None and q is not None:
+            for ti, qi in zip(t, q, strict=True):
+                writer.add_joints(float(ti), qi)
+        return writer, demo_id
+
+    async def _compute(self, writer: DemoWriter, cfg: Config, pattern: Pattern) -> Outcome:
+        t, q = self.demo.t_s, self.demo.q_deg
+        t0 = time.perf_counter()
+        result = infeasible = None
+        error: str | None = None
+        try:
+            if t is None or q is None:
+                raise SmartweldError("there is no recording to process")
+            rec = validate_recording(t, q, source=str(writer.part_path))
+            result = await self.worker.run(process, rec, pattern, cfg)
+        except ProcessInfeasibleError as exc:
+            error, infeasible = str(exc), exc.result
+        except SmartweldError as exc:
+            error = str(exc)
+        except Exception as exc:
+            log.exception("processing_crashed")
+            error = f"internal error while processing: {type(exc).__name__}: {exc}"
+        return Outcome(result, infeasible, error, time.perf_counter() - t0)
+
+    def _hand_over(self, out: Outcome, demo_id: str | None) -> None:
+        """The latest job's outcome: publish the move list and tell the machine."""
+        if out.result is None:
+            log.warning("processing_failed", error=out.error)
+            code: ErrorCode = "infeasible" if out.infeasible is not None else "bad_input"
+            self.dispatch(m.ProcessingFailed(out.error or "processing failed"), error_code=code)
+            return
+        ml = out.result.movelist
+        self.demo.movelist, self.demo.demo_id = ml, demo_id
+        self.demo.movelist_gen += 1
+        if self.api is not None:
+            self.api.publish_movelist(ml, demo_id)
+        self.metrics.movelist_published_mono = time.monotonic()
+        self.metrics.processing_s = out.duration_s
+        log.info("movelist_published", moves=len(ml.moves), ms=round(out.duration_s * 1e3, 1),
+                 timings=out.result.timings)
+        self.dispatch(m.ProcessingDone())
+
+    @staticmethod
+    def _write_extras(writer: DemoWriter, cfg: Config, pattern: Pattern, out: Outcome) -> None:
+        res = out.result
+        writer.add_processing(params=cfg.pipeline.model_dump(mode="json"), pattern=pattern.to_dict(),
+                              ok=res is not None, error=out.error, duration_s=out.duration_s,
+                              extra={"timings": res.timings if res is not None else None})
+        if res is not None:
+            writer.add_movelist(res.movelist.to_dict())
+            writer.add_diagnostics(res.seam.diagnostics)
+        elif out.infeasible is not None:
+            # no accepted move list (replay must not treat it as one), but the best plan and its problems
+            # are what a person needs to see, so they go with the diagnostics
+            bad = out.infeasible
+            writer.add_diagnostics({**bad.seam.diagnostics, "infeasible_movelist": bad.movelist.to_dict(),
+                                    "problems": [p.as_dict() for p in bad.report.problems]})
+
+    @staticmethod
+    async def _write_plots(mcap_path: Path) -> None:
+        try:
+            from smartweldd.diagnostics.plots import write_demo_plots
+        except ImportError:
+            return
+        try:
+            pngs = await asyncio.to_thread(write_demo_plots, mcap_path)
+            log.info("plots_written", count=len(pngs) if pngs else 0)
+        except Exception as exc:  # pictures must never break the cycle
+            log.warning("plots_failed", error=f"{type(exc).__name__}: {exc}")

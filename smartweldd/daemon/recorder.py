@@ -1,0 +1,183 @@
+"""The recorder: the demonstration's MCAP file, its joint samples, and the live TCP path on Zenoh.
+
+One :class:`~smartweldd.adapters.mcap_log.DemoWriter` (its own thread) per demonstration. While recording, every
+joint sample goes into the file and into the sample buffers that become the recording the pipeline reads; the
+live path is decimated here, and only here, to ``zenoh.path_decimation_hz`` of *sample* time. Buttons,
+transitions and controller errors are logged into the open file on the demonstration's clock (the controller's,
+0 at its first sample).
+"""
+
+from __future__ import annotations
+
+import asyncio
+import itertools
+import math
+from collections.abc import Sequence
+from datetime import UTC, datetime
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from smartweldd import __version__
+from smartweldd.adapters.logging import CellLogContext, get_logger
+from smartweldd.adapters.mcap_log import DemoWriter
+from smartweldd.adapters.zenoh_api import ZenohApi
+from smartweldd.config import Config
+from smartweldd.daemon.demo import DemoState
+from smartweldd.daemon.metrics import Metrics
+from smartweldd.daemon.tasks import BackgroundTasks, Signal
+from smartweldd.kinematics import RobotModel, fk_pose
+from smartweldd.protocol.messages import Joints
+
+log = get_logger("smartweldd.daemon")
+
+
+class PathDecimator:
+    """Keeps at most ``rate_hz`` TCP points per second of *sample* time (not wall time, so a replayed or
+    sped-up recording decimates the same). A time that goes backwards means a new recording: start over."""
+
+    def __init__(self, rate_hz: float) -> None:
+        if not (rate_hz > 0 and math.isfinite(rate_hz)):
+            raise ValueError(f"rate_hz must be positive, got {rate_hz}")
+        self.period_s = 1.0 / rate_hz
+        self._next_t: float | None = None
+
+    def reset(self) -> None:
+        self._next_t = None
+
+    def keep(self, t_s: float) -> bool:
+        """True if the sample at ``t_s`` is to be published."""
+        if self._next_t is not None and t_s < self._next_t - self.period_s:
+            self._next_t = None  # time went back past the last kept point: a new recording
+        if self._next_t is not None and t_s < self._next_t:
+            return False
+        # advance on a fixed grid, so jitter in the sample times does not slow the rate; after a gap, restart
+        nxt = t_s + self.period_s if self._next_t is None else self._next_t + self.period_s
+        self._next_t = nxt if nxt > t_s else t_s + self.period_s
+        return True
+
+
+def _wrap_s(ms: int, ms0: int) -> float:
+    """Seconds from ``ms0`` on the controller's 32-bit millisecond clock (it wraps after 49.7 days)."""
+    return ((ms - ms0) % (1 << 32)) / 1000.0
+
+
+class Recorder:
+    """Start, stop and cancel a recording; feed it samples; finish its file. ``written`` fires per file."""
+
+    def __init__(self, cfg: Config, demo: DemoState, metrics: Metrics, tasks: BackgroundTasks, *,
+                 model: RobotModel, log_ctx: CellLogContext) -> None:
+        self.cfg = cfg
+        self.data_dir = Path(cfg.daemon.data_dir)
+        self.demo, self.metrics, self.tasks, self.model, self.log_ctx = demo, metrics, tasks, model, log_ctx
+        #: where the live path goes (set by the daemon while Zenoh is open)
+        self.api: ZenohApi | None = None
+        #: the open file: the demonstration's own until processing of it ends
+        self.writer: DemoWriter | None = None
+        self.recording = False
+        #: fires each time a file is finished (``metrics.demos`` has grown)
+        self.written = Signal()
+        self._t_ms0: int | None = None
+        #: controller clock (ms) of the last joint sample: the time base of events in the MCAP file
+        self._last_ctrl_ms: int | None = None
+        self._samples_t: list[float] = []
+        self._samples_q: list[tuple[float, ...]] = []
+        self._decimator = PathDecimator(cfg.zenoh.path_decimation_hz)
+
+    # ------------------------------------------------------------------------------------ the recording
+    def new_writer(self, demo_id: str, **meta: Any) -> DemoWriter:
+        """A writer for ``demo_id`` with the cell's metadata (and ``meta``) in the file's header."""
+        return DemoWriter(self.data_dir, demo_id, model=self.model, flush_interval_s=self.cfg.daemon.mcap_flush_s,
+                          meta={"cell_id": self.cfg.daemon.cell_id, "version": __version__, **meta,
+                                "config": self.cfg.model_dump(mode="json")})
+
+    def start(self) -> None:
+        if self.writer is not None:
+            self.tasks.spawn(self.close(), "mcap-finish")
+        self.demo.demo_id = self.demo.base_id = self._new_demo_id()
+        self.demo.reprocesses = 0
+        self.writer = self.new_writer(self.demo.demo_id)
+        self.writer.add_transition("lead_through", "recording", "down_button")
+        self._samples_t, self._samples_q, self._t_ms0 = [], [], None
+        self.demo.forget_recording()
+        self.demo.movelist = None
+        self._decimator.reset()
+        self.recording = True
+        self.log_ctx.update(demo_id=self.demo.demo_id)
+        log.info("recording_started", path=str(self.writer.part_path))
+
+    def stop(self) -> None:
+        """End the recording: the samples become ``demo.t_s`` / ``demo.q_deg``; the file stays open."""
+        if not self.recording:
+            return
+        self.recording = False
+        t = np.asarray(self._samples_t, dtype=float)
+        self.demo.t_s, self.demo.q_deg = t, np.asarray(self._samples_q, dtype=float).reshape(-1, 6)
+        log.info("recording_stopped", samples=len(t), duration_s=round(float(t[-1]), 2) if len(t) else 0.0)
+
+    def cancel(self) -> None:
+        self.stop()
+        self.demo.forget_recording()
+        self.tasks.spawn(self.close(), "mcap-finish")
+
+    def on_joints(self, j: Joints) -> None:
+        self._last_ctrl_ms = j.t_ms
+        if not self.recording:
+            return
+        if self._t_ms0 is None:
+            self._t_ms0 = j.t_ms
+        t_s = _wrap_s(j.t_ms, self._t_ms0)
+        if self._samples_t and t_s <= self._samples_t[-1]:
+            return  # a duplicate or reordered sample: the recording must be strictly increasing
+        q = tuple(float(x) for x in j.joints_deg)
+        self._samples_t.append(t_s)
+        self._samples_q.append(q)
+        self.metrics.samples_recorded += 1
+        if self.writer is not None:
+            self.writer.add_joints(t_s, q, ctrl_ms=j.t_ms)
+        if self.api is not None and self._decimator.keep(t_s):
+            self.api.publish_path(t_s, self._tcp_mm(q, j.tcp_pos_mm), demo_id=self.demo.demo_id)
+
+    def _tcp_mm(self, q: tuple[float, ...], reported: Sequence[float] | None) -> list[float]:
+        if reported is not None:
+            return [float(x) for x in reported]
+        return [float(x) for x in fk_pose(np.asarray(q)[None], self.model)[0][0]]
+
+    def demo_t(self, ctrl_ms: int | None = None) -> float | None:
+        """Seconds on the demonstration's clock for an event at ``ctrl_ms`` (default: the last sample)."""
+        ms = self._last_ctrl_ms if ctrl_ms is None else ctrl_ms
+        if self._t_ms0 is None or ms is None:
+            return None
+        return _wrap_s(ms, self._t_ms0)
+
+    def _new_demo_id(self) -> str:
+        base = f"{datetime.now(UTC):%Y%m%dT%H%M%S}Z-{self.cfg.daemon.cell_id}"
+        for n in itertools.count():
+            demo_id = base if n == 0 else f"{base}-{n}"
+            if not any((self.data_dir / f"{demo_id}{s}").exists() for s in (".mcap", ".mcap.part")):
+                return demo_id
+        raise AssertionError("unreachable")
+
+    # ------------------------------------------------------------------------------------------ the file
+    def detach(self, writer: DemoWriter) -> None:
+        """``writer`` is being finished by its owner (processing): log nothing more into it."""
+        if self.writer is writer:
+            self.writer = None
+
+    async def close(self) -> Path | None:
+        """Finish the open file, if any (off the loop); returns its final path."""
+        w, self.writer = self.writer, None
+        return None if w is None else await self.finish(w)
+
+    async def finish(self, writer: DemoWriter) -> Path:
+        path = await asyncio.to_thread(writer.finish)
+        self.metrics.demos.append(path)
+        log.info("mcap_written", path=str(path), samples=writer.samples)
+        self.written.fire()
+        return path
+
+    async def wait_written(self, n: int, timeout_s: float) -> list[Path]:
+        """Every finished file, once there are at least ``n``."""
+        await self.written.wait_until(lambda: len(self.metrics.demos) >= n, timeout_s)
+        return list(self.metrics.demos)
