@@ -34,7 +34,9 @@ log = get_logger("smartweldd.daemon")
 
 
 class PathDecimator:
-    """Keeps at most ``rate_hz`` TCP points per second of *sample* time (not wall time, so a replayed or
+    """The one decimation of the live path (the daemon's recorder owns it; publishers send what they get).
+
+    Keeps at most ``rate_hz`` TCP points per second of *sample* time (not wall time, so a replayed or
     sped-up recording decimates the same). A time that goes backwards means a new recording: start over."""
 
     def __init__(self, rate_hz: float) -> None:
