@@ -1,6 +1,10 @@
 """The command line: ``smartweldd <command> ...``; ``main(argv) -> int`` is tested directly.
 
 Each command lives in ``smartweldd/commands/<name>.py`` with ``add_arguments(parser)`` and ``run(args) -> int``.
+The arguments themselves are defined in :mod:`smartweldd.commands.arguments`, which imports only the standard
+library: ``--help`` and argument errors are answered before any command module (and numpy, scipy, zenoh, mcap,
+pydantic) is imported, in tens of ms instead of 2 s (issue 10). Keep this module's imports that light too.
+
 Exit codes (smartweldd.errors): 0 ok, 1 replay differs / failure, 2 bad input, 3 infeasible program,
 4 controller link error, 130 interrupted.
 """
@@ -10,7 +14,9 @@ from __future__ import annotations
 import argparse
 import importlib
 import sys
+from types import ModuleType
 
+from smartweldd.commands.arguments import ADD_ARGUMENTS
 from smartweldd.errors import SmartweldError
 
 COMMANDS = {
@@ -26,11 +32,15 @@ COMMANDS = {
 }
 
 
-def _module(name: str):  # type: ignore[no-untyped-def]
-    return importlib.import_module(f"smartweldd.commands.{name.replace('-', '_')}")
+def _module(name: str) -> ModuleType:
+    return importlib.import_module(_module_name(name))
 
 
-def build_parser(only: str | None = None) -> argparse.ArgumentParser:
+def _module_name(name: str) -> str:
+    return f"smartweldd.commands.{name.replace('-', '_')}"
+
+
+def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(
         prog="smartweldd",
         description="Teach a weld seam to an ABB GoFa by leading it once; smartweldd turns the demonstration "
@@ -40,24 +50,23 @@ def build_parser(only: str | None = None) -> argparse.ArgumentParser:
     )
     sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
     for name, help_text in COMMANDS.items():
-        p = sub.add_parser(name, help=help_text, description=help_text)
-        if only is None or only == name:
-            try:
-                _module(name).add_arguments(p)
-            except ModuleNotFoundError:
-                p.set_defaults(_missing=True)
+        ADD_ARGUMENTS[name](sub.add_parser(name, help=help_text, description=help_text))
     return parser
 
 
 def main(argv: list[str] | None = None) -> int:
     argv = list(sys.argv[1:] if argv is None else argv)
-    only = argv[0] if argv and argv[0] in COMMANDS else None
-    args = build_parser(only).parse_args(argv)
-    if getattr(args, "_missing", False):
+    args = build_parser().parse_args(argv)
+    try:
+        # imported only now: everything above answers --help and usage errors without the heavy libraries
+        module = _module(args.command)
+    except ModuleNotFoundError as exc:
+        if exc.name != _module_name(args.command):
+            raise  # a missing dependency is a broken install, not a missing command: show it as such
         print(f"smartweldd: command {args.command!r} is not available in this build", file=sys.stderr)
         return 1
     try:
-        return int(_module(args.command).run(args))
+        return int(module.run(args))
     except SmartweldError as exc:
         print(f"smartweldd {args.command}: error: {exc}", file=sys.stderr)
         return exc.exit_code

@@ -22,11 +22,10 @@ import numpy as np
 
 from smartweldd.bench.cases import build_case, case_specs
 from smartweldd.bench.runner import CaseResult, report_markdown, run_cases, run_public, summary_lines
+from smartweldd.commands.arguments import bench_arguments as add_arguments  # noqa: F401  (the parser)
 from smartweldd.config import load_config
 from smartweldd.errors import BadInputError
 from smartweldd.sim.demo import Case
-
-DEFAULT_PUBLIC = Path(__file__).resolve().parents[3] / "shared" / "bench-public"
 
 
 def export_case(case: Case, folder: Path) -> Path:
@@ -41,20 +40,6 @@ def export_case(case: Case, folder: Path) -> Path:
     (folder / "pattern.json").write_text(json.dumps({"workpieces": case.truth["pattern"]}, indent=1))
     (folder / "truth.json").write_text(json.dumps(case.truth, indent=1))
     return folder
-
-
-def add_arguments(p: argparse.ArgumentParser) -> None:
-    p.add_argument("--cases", type=int, default=120, help="number of seeded cases (default 120)")
-    p.add_argument("--seed", type=int, default=1, help="run seed: the same seed gives the same cases")
-    p.add_argument("--jobs", type=int, default=2, help="worker processes (at most 2)")
-    p.add_argument("--out", default="docs/accuracy.md", help="markdown report to write ('-' for none)")
-    p.add_argument("--public", default=str(DEFAULT_PUBLIC),
-                   help="bench-public folder to score as well, if present ('' to skip)")
-    p.add_argument("--config", default=None, help="config file (default: built-in defaults)")
-    p.add_argument("--quiet", action="store_true", help="no per-case progress on stderr")
-    p.add_argument("--only", nargs="+", default=None, metavar="NAME",
-                   help="run only the cases whose names start with these prefixes")
-    p.add_argument("--export", default=None, metavar="DIR", help="write the cases as folders, do not score")
 
 
 def run(args: argparse.Namespace) -> int:

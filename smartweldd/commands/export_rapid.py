@@ -14,18 +14,10 @@ from pathlib import Path
 
 from smartweldd.adapters.files import write_text_atomic
 from smartweldd.adapters.rapid_export import TorchTool, export_module, rapid_name
+from smartweldd.commands.arguments import export_rapid_arguments as add_arguments  # noqa: F401  (the parser)
 from smartweldd.config import load_config
 from smartweldd.errors import BadInputError
 from smartweldd.movelist import MoveList
-
-
-def add_arguments(parser: argparse.ArgumentParser) -> None:
-    parser.add_argument("movelist", metavar="MOVELIST.json", help="a move list from `smartweldd process`")
-    parser.add_argument("-o", "--output", metavar="WELD.mod", help="the module to write (default: stdout)")
-    parser.add_argument("--module", help="RAPID module name (default: the output stem, or SmartWeldProgram)")
-    parser.add_argument("--config", help="config file (travel speed, tool); defaults apply without it")
-    parser.add_argument("--travel-speed", type=float, metavar="MM_S",
-                        help="approach/depart/homing speed (default: workspace.travel_speed_mm_s)")
 
 
 def run(args: argparse.Namespace) -> int:

@@ -9,15 +9,11 @@ from __future__ import annotations
 
 import argparse
 
+from smartweldd.commands.arguments import inspect_arguments as add_arguments  # noqa: F401  (the parser)
 from smartweldd.diagnostics.demofile import open_demo
 from smartweldd.diagnostics.summary import Event, render
 from smartweldd.errors import BadInputError
 from smartweldd.movelist import MoveList
-
-
-def add_arguments(parser: argparse.ArgumentParser) -> None:
-    parser.add_argument("demo", help="a demonstration file (.mcap, or .mcap.part of an unfinished one)")
-    parser.add_argument("--events", type=int, default=8, help="list at most this many events of each kind")
 
 
 def run(args: argparse.Namespace) -> int:

@@ -13,17 +13,11 @@ import argparse
 import sys
 from pathlib import Path
 
+from smartweldd.commands.arguments import plot_arguments as add_arguments  # noqa: F401  (the parser)
 from smartweldd.config import load_config
 from smartweldd.diagnostics import plots
 from smartweldd.errors import BadInputError
 from smartweldd.movelist import MoveList
-
-
-def add_arguments(parser: argparse.ArgumentParser) -> None:
-    parser.add_argument("input", help="a demonstration (.mcap, .mcap.part, .csv) or a move list (.json)")
-    parser.add_argument("-o", "--output", help="write every picture on one sheet to this PNG")
-    parser.add_argument("--config", help="config file (robot model, limits, pipeline parameters)")
-    parser.add_argument("--pattern", help="pattern JSON for a CSV recording (default: one workpiece)")
 
 
 def run(args: argparse.Namespace) -> int:

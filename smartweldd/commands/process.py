@@ -17,18 +17,11 @@ from pathlib import Path
 from smartweldd.adapters.files import write_text_atomic
 from smartweldd.adapters.pattern_io import load_pattern
 from smartweldd.adapters.recording_io import load_recording
+from smartweldd.commands.arguments import process_arguments as add_arguments  # noqa: F401  (the parser)
 from smartweldd.config import Config, load_config
 from smartweldd.errors import BadInputError
 from smartweldd.pipeline.pattern import Pattern
 from smartweldd.pipeline.process import ProcessInfeasibleError, ProcessResult, process
-
-
-def add_arguments(parser: argparse.ArgumentParser) -> None:
-    parser.add_argument("recording", metavar="DEMO.csv|DEMO.mcap", help="the demonstration recording")
-    parser.add_argument("--pattern", metavar="PATTERN.json",
-                        help="workpieces to weld (default: the demonstrated one only)")
-    parser.add_argument("-o", "--output", metavar="MOVELIST.json", help="where to write (default: stdout)")
-    parser.add_argument("--config", metavar="FILE", help="config file (defaults apply without it)")
 
 
 def summary(res: ProcessResult, pattern: Pattern, cfg: Config, source: str) -> str:

@@ -21,32 +21,11 @@ from __future__ import annotations
 import argparse
 import sys
 
+from smartweldd.commands.arguments import replay_arguments as add_arguments  # noqa: F401  (the parser)
 from smartweldd.diagnostics.compare import diff_movelists
 from smartweldd.diagnostics.demofile import demo_config, open_demo
 from smartweldd.errors import EXIT_DIFFERS, EXIT_OK, BadInputError, SmartweldError
 from smartweldd.movelist import MoveList
-
-
-def add_arguments(parser: argparse.ArgumentParser) -> None:
-    parser.add_argument("demo", help="a demonstration file written by the daemon (.mcap or .mcap.part)")
-    parser.add_argument("--config", help="use this config instead of the one recorded in the file")
-    parser.add_argument("--param", action="append", default=[], metavar="KEY=VALUE",
-                        help="override one config key, e.g. pipeline.filter_window_s=0.5 (repeatable)")
-    parser.add_argument("--tol-mm", type=float, default=0.1, help="position tolerance (default 0.1 mm)")
-    parser.add_argument("--tol-deg", type=float, default=0.1, help="orientation tolerance (default 0.1 deg)")
-    parser.add_argument("-o", "--output", help="also write the reprocessed move list to this JSON file")
-    pub = parser.add_argument_group("playback over Zenoh")
-    pub.add_argument("--publish", action="store_true", help="play the recording back over Zenoh")
-    pub.add_argument("--rate", type=float, default=1.0, help="playback speed factor (default 1 = real time)")
-    pub.add_argument("--listen", action="append", default=[], metavar="ENDPOINT",
-                     help="listen on this Zenoh endpoint, e.g. tcp/127.0.0.1:7447 (repeatable)")
-    pub.add_argument("--connect", action="append", default=[], metavar="ENDPOINT",
-                     help="connect to this Zenoh router/peer (repeatable)")
-    pub.add_argument("--cell-id", help="publish as this cell (default: the cell recorded in the file)")
-    pub.add_argument("--wait-hmi", type=float, default=5.0, metavar="S",
-                     help="wait at most S seconds for a subscriber before playing (default 5)")
-    pub.add_argument("--hold", type=float, default=1.0,
-                     help="keep answering get_status/get_movelist this many seconds after the end")
 
 
 def run(args: argparse.Namespace) -> int:

@@ -12,12 +12,9 @@ import logging
 import signal
 
 from smartweldd.adapters.logging import configure_logging
+from smartweldd.commands.arguments import run_arguments as add_arguments  # noqa: F401  (the parser)
 from smartweldd.config import load_config
 from smartweldd.daemon import Daemon, check_config
-
-
-def add_arguments(parser: argparse.ArgumentParser) -> None:
-    parser.add_argument("--config", metavar="FILE", help="config file (config/smartweldd.toml documents it)")
 
 
 async def serve(daemon: Daemon) -> None:

@@ -16,20 +16,10 @@ import signal
 import sys
 
 from smartweldd.adapters.recording_io import load_recording
+from smartweldd.commands.arguments import sim_arguments as add_arguments  # noqa: F401  (the parser)
 from smartweldd.config import Config, load_config
 from smartweldd.sim.controller import SimController
 from smartweldd.sim.scenario import Scenario
-
-
-def add_arguments(parser: argparse.ArgumentParser) -> None:
-    parser.add_argument("--config", metavar="FILE", help="config file (link ports, sim section, robot)")
-    parser.add_argument("--host", default="127.0.0.1", help="address to listen on (default 127.0.0.1)")
-    parser.add_argument("--command-port", type=int, metavar="PORT", help="link.command_port (0: any free)")
-    parser.add_argument("--stream-port", type=int, metavar="PORT", help="link.stream_port (0: any free)")
-    parser.add_argument("--speed-factor", type=float, metavar="X", help="override sim.speed_factor")
-    parser.add_argument("--recording", metavar="FILE", help="override sim.recording (CSV or MCAP)")
-    parser.add_argument("--no-scenario", action="store_true", help="no scripted operator")
-    parser.add_argument("--duration", type=float, metavar="S", help="stop after S seconds (default: never)")
 
 
 def scenario_from(cfg: Config, recording: str | None = None) -> Scenario:

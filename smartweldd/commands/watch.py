@@ -27,6 +27,7 @@ from typing import Any, TextIO
 
 from smartweldd.adapters.zenoh_api import ApiError, ClientEvent, ZenohClient
 from smartweldd.api.models import ErrorReply, LivePath, MoveListMsg, Progress, Reply, Status
+from smartweldd.commands.arguments import watch_arguments as add_arguments  # noqa: F401  (the parser)
 
 HELP = "keys: x execute  a abort  h home  d discard  r reprocess  s status  m move list  q quit"
 KEY_COMMANDS = {"a": "abort", "h": "home", "d": "discard", "r": "reprocess", "s": "get_status",
@@ -369,14 +370,6 @@ async def watch(client: ZenohClient, keys: AsyncIterator[str], out: TextIO, *, s
 
 
 # ---------------------------------------------------------------------------------------------- CLI
-
-def add_arguments(parser: argparse.ArgumentParser) -> None:
-    parser.add_argument("--connect", action="append", metavar="ENDPOINT",
-                        help="Zenoh endpoint of the daemon or the plant router (repeatable; default "
-                             "tcp/127.0.0.1:7447)")
-    parser.add_argument("--cell", default="cell1", help="cell id to watch (default cell1)")
-    parser.add_argument("--prefix", default="smartweld", help="Zenoh key prefix (default smartweld)")
-    parser.add_argument("--timeout", type=float, default=3.0, help="seconds to wait for a command's answer")
 
 
 def run(args: argparse.Namespace, *, stdin_is_tty: Callable[[], bool] | None = None) -> int:
