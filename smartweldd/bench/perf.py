@@ -41,7 +41,6 @@ from smartweldd.adapters.recording_io import load_recording
 from smartweldd.config import Config
 from smartweldd.errors import SmartweldError
 from smartweldd.movelist import MoveList
-from smartweldd.pipeline import feasibility
 from smartweldd.pipeline.extract import extract_seam
 from smartweldd.pipeline.pattern import Pattern
 from smartweldd.pipeline.process import ProcessInfeasibleError, ProcessResult, process
@@ -116,26 +115,13 @@ def ping_pong(rec: Recording, duration_s: float) -> Recording:
     return validate_recording(t[keep], q[keep], f"ping-pong {rec.source} {duration_s:.0f} s")
 
 
-def fresh() -> None:
-    """Forget the feasibility check's walk cache (module-level, 64 runs, kept across calls).
-
-    It lets the final check reuse the planner's identical walks within ONE process() call, but it would
-    also let a repeated call on the same recording skip most simulations: 110 ms instead of 170 ms for
-    slot1. A daemon never sees the same demonstration twice, so every timed call here starts without it.
-    """
-    feasibility._RUN_CACHE.clear()
-
-
 def median_s(fn: Callable[[], Any], runs: int, warmup: int = 1) -> tuple[float, Any]:
-    """Median wall time (s) of ``runs`` calls after ``warmup`` (walk cache cleared before each); also the
-    last result."""
+    """Median wall time (s) of ``runs`` calls after ``warmup``; also the last result."""
     res = None
     for _ in range(warmup):
-        fresh()
         res = fn()
     times = []
     for _ in range(runs):
-        fresh()
         t0 = time.perf_counter()
         res = fn()
         times.append(time.perf_counter() - t0)
@@ -169,8 +155,7 @@ def robtargets(seam: Seam, pattern: Pattern, cfg: Config) -> MoveList:
 
 
 def _process_any(rec: Recording, pattern: Pattern, cfg: Config) -> ProcessResult:
-    """process() without the walk cache; an infeasible program still has its timings."""
-    fresh()
+    """process(); an infeasible program still has its timings."""
     try:
         return process(rec, pattern, cfg)
     except ProcessInfeasibleError as exc:

@@ -25,7 +25,7 @@ from numpy.typing import NDArray
 
 from smartweldd.config import Config
 from smartweldd.errors import Infeasibility, InfeasibleError
-from smartweldd.kinematics import RobotModel, confdata, fk, ik, ik_path
+from smartweldd.kinematics import IKResult, RobotModel, confdata, fk, ik, ik_path
 from smartweldd.movelist import Move, MoveList
 from smartweldd.pipeline.interpolate import (
     conf_matches,
@@ -41,19 +41,56 @@ SeedFn = Callable[[Array], Array]
 #: points per batched IK call along a path; a branch hop within a block would show as a joint jump (flagged)
 _IK_BLOCK = 48
 
-# Cartesian runs already simulated: planning simulates every workpiece on its own, and the final check walks
-# the whole program again from home. A run of MoveL/MoveC from the same joints through the same poses gives the
-# same joints (the conf is only compared afterwards, in assess), so the final check reuses those walks instead
-# of solving the same IK twice. Keys hold the start joints rounded to 1e-3 deg, far below the IK tolerance.
-_RUN_CACHE: dict[tuple[object, ...], tuple[object, ...]] = {}
-_RUN_CACHE_SIZE = 64
 
+class WalkCache:
+    """Cartesian walks already simulated, handed explicitly to every :func:`simulate` of one processing.
 
-def _run_key(q_prev: Array, T_prev: Array, moves: Sequence[Move], model: RobotModel, step_mm: float,
+    Planning simulates every workpiece on its own, and the final check walks the whole program again from
+    home. A run of MoveL/MoveC through the same poses from the same start joints gives the same joints (the
+    conf is only compared afterwards, in :func:`assess`), so the final check reuses the planner's walks
+    instead of solving the same IK twice. "The same start joints": the final check solves each MoveJ target
+    again from its confdata, which lands on the same IK root as the planner's seeded solve but not on the same
+    bits (differences of 1e-5 deg, below the IK tolerance of 1e-4 deg), so a stored walk is reused when its
+    start is within ``start_tol_deg`` of the new one. Two distinct IK roots lie degrees apart, never that
+    close, so a different branch is never mistaken for this one.
+
+    One cache per :func:`smartweldd.pipeline.process.process` call (it was a module-level dict before, which
+    let a second call on the same recording skip its simulations and made benchmarks clear it by hand).
+    """
+
+    def __init__(self, start_tol_deg: float = 1e-3, max_runs: int = 256) -> None:
+        self._runs: dict[tuple[object, ...], list[tuple[Array, IKResult]]] = {}
+        self._tol = start_tol_deg
+        self._max = max_runs
+        self._size = 0
+        #: lookups answered from the cache, and walks solved (for the benchmark and the tests)
+        self.hits = 0
+        self.misses = 0
+
+    @staticmethod
+    def _key(T_prev: Array, moves: Sequence[Move], model: RobotModel, step_mm: float,
              step_deg: float) -> tuple[object, ...]:
-    geo = tuple((m.kind, m.target.pos_mm, m.target.quat_wxyz,
-                 None if m.via is None else (m.via.pos_mm, m.via.quat_wxyz)) for m in moves)
-    return (np.round(q_prev, 3).tobytes(), np.round(T_prev, 6).tobytes(), model, step_mm, step_deg, geo)
+        geo = tuple((m.kind, m.target.pos_mm, m.target.quat_wxyz,
+                     None if m.via is None else (m.via.pos_mm, m.via.quat_wxyz)) for m in moves)
+        return (np.asarray(T_prev, dtype=float).tobytes(), model, step_mm, step_deg, geo)
+
+    def get(self, q_start: Array, T_prev: Array, moves: Sequence[Move], model: RobotModel, step_mm: float,
+            step_deg: float) -> IKResult | None:
+        for q0, res in self._runs.get(self._key(T_prev, moves, model, step_mm, step_deg), ()):
+            if float(np.max(np.abs(q0 - q_start))) <= self._tol:
+                self.hits += 1
+                return res
+        self.misses += 1
+        return None
+
+    def put(self, q_start: Array, T_prev: Array, moves: Sequence[Move], model: RobotModel, step_mm: float,
+            step_deg: float, result: IKResult) -> None:
+        if self._size >= self._max:  # bounded: drop the oldest run
+            oldest = next(iter(self._runs))
+            self._size -= len(self._runs.pop(oldest))
+        self._runs.setdefault(self._key(T_prev, moves, model, step_mm, step_deg), []).append(
+            (np.array(q_start, dtype=float), result))
+        self._size += 1
 
 
 @dataclass(frozen=True)
@@ -73,12 +110,14 @@ class Simulation:
 
 
 def simulate(moves: Sequence[Move], home_deg: Sequence[float], model: RobotModel, *, step_mm: float = 1.0,
-             step_deg: float = 1.0, movej_seed: Mapping[int, SeedFn] | None = None) -> Simulation:
+             step_deg: float = 1.0, movej_seed: Mapping[int, SeedFn] | None = None,
+             cache: WalkCache | None = None) -> Simulation:
     """Walk ``moves`` from ``home_deg`` as the controller would.
 
     A MoveJ goes to :func:`solve_target` of its robtarget (honouring the conf) seeded with the joints before
     it, unless ``movej_seed`` holds a seed function for its index: then plain IK from that seed decides the
-    branch (used while the program is built, before confdata exists).
+    branch (used while the program is built, before confdata exists). ``cache`` holds walks simulated
+    earlier in the same processing (planning, then the final check); None simulates everything.
     """
     home = np.asarray(home_deg, dtype=float)
     qs: list[Array] = [home[None]]
@@ -141,15 +180,11 @@ def simulate(moves: Sequence[Move], home_deg: Sequence[float], model: RobotModel
             counts.append(len(P))
             T_start = pose_from_robtarget(moves[j].target)
             j += 1
-        key = _run_key(q_prev, T_prev, moves[i:j], model, step_mm, step_deg)
-        cached = _RUN_CACHE.get(key)
-        if cached is None:
+        r = None if cache is None else cache.get(q_prev, T_prev, moves[i:j], model, step_mm, step_deg)
+        if r is None:
             r = ik_path(np.concatenate(poses), q_prev, model, block=_IK_BLOCK)
-            if len(_RUN_CACHE) >= _RUN_CACHE_SIZE:
-                _RUN_CACHE.pop(next(iter(_RUN_CACHE)))
-            _RUN_CACHE[key] = (r,)
-        else:
-            r = cached[0]  # type: ignore[assignment]
+            if cache is not None:
+                cache.put(q_prev, T_prev, moves[i:j], model, step_mm, step_deg, r)
         qs.append(r.q_deg)
         idx.append(np.repeat(np.arange(i, j), counts))
         oks.append(r.ok)
@@ -282,11 +317,14 @@ def assess(ml: MoveList, sim: Simulation, cfg: Config, model: RobotModel, *,
 
 
 def check_program(movelist: MoveList, cfg: Config, model: RobotModel | None = None, *,
-                  check_conf: bool = True) -> FeasibilityReport:
-    """Simulate the whole program from home and report every problem (issue 2 item 5)."""
+                  check_conf: bool = True, cache: WalkCache | None = None) -> FeasibilityReport:
+    """Simulate the whole program from home and report every problem (issue 2 item 5).
+
+    ``cache``: the walks the planner simulated for this move list (see :class:`WalkCache`).
+    """
     model = cfg.robot.model() if model is None else model
     sim = simulate(movelist.moves, movelist.home_joints_deg, model, step_mm=cfg.pipeline.feas_step_mm,
-                   step_deg=cfg.pipeline.feas_step_deg)
+                   step_deg=cfg.pipeline.feas_step_deg, cache=cache)
     return assess(movelist, sim, cfg, model, check_conf=check_conf)
 
 

@@ -30,7 +30,7 @@ from smartweldd.config import Config
 from smartweldd.errors import Infeasibility
 from smartweldd.kinematics import RobotModel
 from smartweldd.movelist import MoveList
-from smartweldd.pipeline.feasibility import assess
+from smartweldd.pipeline.feasibility import WalkCache, assess
 from smartweldd.pipeline.pattern import Pattern, WorkpiecePose
 from smartweldd.pipeline.program import (
     PlannedWorkpiece,
@@ -110,8 +110,8 @@ def _problems(part: PlannedWorkpiece, seam: Seam, cfg: Config, model: RobotModel
     return list(rep.problems)
 
 
-def plan_workpiece(seam: Seam, pose: WorkpiecePose, workpiece: int, cfg: Config,
-                   model: RobotModel) -> tuple[PlannedWorkpiece, list[Infeasibility], int]:
+def plan_workpiece(seam: Seam, pose: WorkpiecePose, workpiece: int, cfg: Config, model: RobotModel, *,
+                   cache: WalkCache | None = None) -> tuple[PlannedWorkpiece, list[Infeasibility], int]:
     """The first plan (in preference order among those rated safe) whose full simulation is clean."""
     need = cfg.pipeline.plan_j6_margin_deg
     home = home_joints(seam, cfg)
@@ -134,7 +134,7 @@ def plan_workpiece(seam: Seam, pose: WorkpiecePose, workpiece: int, cfg: Config,
     for _margin, _i, plan in order:
         if sims >= _MAX_SIMS:
             break
-        part = build_workpiece(seam, pose, workpiece, plan, cfg, model, home)
+        part = build_workpiece(seam, pose, workpiece, plan, cfg, model, home, cache=cache)
         sims += 1
         probs = _problems(part, seam, cfg, model)
         if not probs:
@@ -147,15 +147,20 @@ def plan_workpiece(seam: Seam, pose: WorkpiecePose, workpiece: int, cfg: Config,
     return best[0], best[1], sims
 
 
-def plan_program(seam: Seam, pattern: Pattern, cfg: Config, model: RobotModel | None = None) -> PlanOutcome:
-    """Plan every workpiece (independently: they are joined by joint-space MoveJs) and assemble them."""
+def plan_program(seam: Seam, pattern: Pattern, cfg: Config, model: RobotModel | None = None, *,
+                 cache: WalkCache | None = None) -> PlanOutcome:
+    """Plan every workpiece (independently: they are joined by joint-space MoveJs) and assemble them.
+
+    ``cache`` collects the walks simulated here, so that the final check of the assembled program can
+    reuse them (see :class:`feasibility.WalkCache`).
+    """
     model = cfg.robot.model() if model is None else model
     parts = []
     problems: list[Infeasibility] = []
     sims = 0
     offset = 0
     for k, pose in enumerate(pattern.workpieces):
-        part, probs, n = plan_workpiece(seam, pose, k + 1, cfg, model)
+        part, probs, n = plan_workpiece(seam, pose, k + 1, cfg, model, cache=cache)
         for p in probs:
             if p.move_index >= 0:
                 p.move_index += offset

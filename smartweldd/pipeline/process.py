@@ -14,7 +14,7 @@ from smartweldd.errors import InfeasibleError
 from smartweldd.kinematics import RobotModel
 from smartweldd.movelist import MoveList
 from smartweldd.pipeline.extract import extract_seam
-from smartweldd.pipeline.feasibility import FeasibilityReport, check_program
+from smartweldd.pipeline.feasibility import FeasibilityReport, WalkCache, check_program
 from smartweldd.pipeline.pattern import Pattern
 from smartweldd.pipeline.planning import plan_program
 from smartweldd.pipeline.program import assemble
@@ -48,15 +48,17 @@ def program_for_seam(seam: Seam, pattern: Pattern, cfg: Config,
                      model: RobotModel | None = None) -> tuple[MoveList, FeasibilityReport, dict[str, float]]:
     """Plan, build and check the program for an extracted seam (no extraction); does not raise on problems."""
     model = cfg.robot.model() if model is None else model
+    cache = WalkCache()  # the planner's walks, reused by the final check; lives for this call only
     t0 = time.perf_counter()
-    outcome = plan_program(seam, pattern, cfg, model)
+    outcome = plan_program(seam, pattern, cfg, model, cache=cache)
     ml = assemble(seam, outcome.parts, cfg)
     t1 = time.perf_counter()
     # the final word: the whole program, from home, honouring every conf, as the controller will run it
-    report = check_program(ml, cfg, model)
+    report = check_program(ml, cfg, model, cache=cache)
     t2 = time.perf_counter()
     return ml, report, {"plan_s": t1 - t0, "check_s": t2 - t1,
-                        "full_simulations": float(outcome.full_simulations + 1)}
+                        "full_simulations": float(outcome.full_simulations + 1),
+                        "walks_reused": float(cache.hits), "walks_solved": float(cache.misses)}
 
 
 def process(rec: Recording, pattern: Pattern, cfg: Config) -> ProcessResult:

@@ -32,7 +32,7 @@ from numpy.typing import NDArray
 from smartweldd.config import Config
 from smartweldd.kinematics import RobotModel, confdata, ik, quat_from_matrix
 from smartweldd.movelist import Move, MoveList, RobTarget
-from smartweldd.pipeline.feasibility import SeedFn, Simulation, simulate
+from smartweldd.pipeline.feasibility import SeedFn, Simulation, WalkCache, simulate
 from smartweldd.pipeline.interpolate import pose_from_robtarget
 from smartweldd.pipeline.pattern import Pattern, WorkpiecePose, reverse_seam, rotate_seam_start, turn_torch
 from smartweldd.pipeline.seam import Seam, tool_matrix_from_heading
@@ -282,9 +282,11 @@ class PlannedWorkpiece:
 
 
 def build_workpiece(seam: Seam, pose: WorkpiecePose, workpiece: int, plan: WorkpiecePlan, cfg: Config,
-                    model: RobotModel, home: Sequence[float]) -> PlannedWorkpiece:
+                    model: RobotModel, home: Sequence[float], *,
+                    cache: WalkCache | None = None) -> PlannedWorkpiece:
     """Build, place and simulate one workpiece under ``plan`` (simulated alone from home: the MoveJ between
-    workpieces runs in joint space between in-range ends, so the workpieces do not interact)."""
+    workpieces runs in joint space between in-range ends, so the workpieces do not interact). ``cache``
+    keeps the walks for the final check of the assembled program."""
     built = place(seam_moves(seam_variant(seam, plan), cfg, workpiece), pose, seam.origin_mm)
     q_app, _ok = approach_solution(built, demo_seed(seam, built), model)
     rel = estimate_j6(*_built_points(built), 0.0)
@@ -294,7 +296,7 @@ def build_workpiece(seam: Seam, pose: WorkpiecePose, workpiece: int, plan: Workp
         j6 = float(q_app[5] + 360.0 * round((plan.j6_approach_deg - q_app[5]) / 360.0))
     q_app[5] = j6
     sim = simulate(built.moves, home, model, step_mm=cfg.pipeline.feas_step_mm,
-                   step_deg=cfg.pipeline.feas_step_deg, movej_seed=corner_seeds(built, 0, q_app))
+                   step_deg=cfg.pipeline.feas_step_deg, movej_seed=corner_seeds(built, 0, q_app), cache=cache)
     moves = with_conf(built.moves, sim, model)
     est = rel + j6
     return PlannedWorkpiece(workpiece, replace(plan, j6_approach_deg=j6), moves, sim,
