@@ -1,7 +1,7 @@
-"""Stage 5: fitting lines and circles to seam points, and where neighbouring primitives meet. numpy/scipy.
+"""Stage 5: fitting lines and circles to seam points, and where neighbouring primitives meet. numpy.
 
 - Lines: total least squares (principal axis), so the fit does not depend on the line's direction.
-- Circles: Taubin's algebraic fit, then geometric Levenberg-Marquardt (scipy.optimize.least_squares). The
+- Circles: Taubin's algebraic fit, then geometric Levenberg-Marquardt (:func:`levenberg_marquardt`). The
   thesis used Kasa's fit (thesis eqs. 3.9-3.17), which minimises ``sum (d^2 - r^2)^2`` and so shrinks the
   radius on short arcs (the squared residual weighs points inside the circle less); Taubin's normalisation
   removes that bias to first order and LM then minimises the true distances.
@@ -9,17 +9,24 @@
   sample, as issue 2 asks; a tangent junction uses the tangent point.
 
 All points are (M, 2) arrays in mm in the table plane.
+
+The least-squares solver is our own small Levenberg-Marquardt in numpy, not ``scipy.optimize.least_squares``:
+importing scipy.optimize costs 0.4 s of every ``smartweldd process`` run (issue 10), and these problems
+(3 to ~250 parameters, well started) need nothing of MINPACK's. scipy.sparse is imported only for the joint
+refinement of minutes of seam.
 """
 
 from __future__ import annotations
 
 from collections.abc import Callable
 from dataclasses import dataclass
+from typing import TYPE_CHECKING
 
 import numpy as np
 from numpy.typing import NDArray
-from scipy.optimize import least_squares
-from scipy.sparse import csr_matrix
+
+if TYPE_CHECKING:
+    from scipy.sparse import csr_matrix
 
 Array = NDArray[np.float64]
 
@@ -122,9 +129,8 @@ def refine_circle_lm(P: Array, center: Array, radius: float) -> tuple[Array, flo
         d = np.maximum(np.hypot(dx, dy), 1e-12)
         return np.column_stack([-dx / d, -dy / d, -np.ones(len(P))])
 
-    sol = least_squares(res, np.array([center[0], center[1], radius]), jac=jac, method="lm", xtol=1e-10,
-                        ftol=1e-10)
-    return sol.x[:2].copy(), float(abs(sol.x[2]))
+    x = levenberg_marquardt(res, _dense_normal(res, jac), np.array([center[0], center[1], radius]))
+    return x[:2].copy(), float(abs(x[2]))
 
 
 def travel_is_ccw(P: Array, center: Array) -> bool:
@@ -226,17 +232,20 @@ def turn_angle_rad(a: Primitive, b: Primitive, at: Array) -> float:
 
 
 # ------------------------------------------------------------------------------------------- joint refinement
-def _lm_sparse(fun: Callable[[Array], Array], jac: Callable[[Array], csr_matrix], x0: Array, *,
-               iters: int = 60, tol: float = 1e-10) -> Array:
-    """Plain Levenberg-Marquardt with a sparse Jacobian: (J^T J + lam diag) dx = -J^T r, solved densely."""
-    x = x0.copy()
+def levenberg_marquardt(fun: Callable[[Array], Array], normal: Callable[[Array, Array], tuple[Array, Array]],
+                        x0: Array, *, iters: int = 100, tol: float = 1e-10) -> Array:
+    """Minimise ``|fun(x)|^2``: Levenberg-Marquardt steps ``(J^T J + lam diag(J^T J)) dx = -J^T r``.
+
+    ``normal(x, r)`` returns ``(J^T J, J^T r)`` at ``x`` (dense (n, n) and (n,)), so the caller decides how
+    the Jacobian is stored. Stops when a step lowers the cost by less than ``tol`` (relative) and moves no
+    parameter by more than 1e-9, or when no damping lowers the cost any more.
+    """
+    x = np.asarray(x0, dtype=float).copy()
     r = fun(x)
     cost = float(r @ r)
     lam = 1e-3
     for _ in range(iters):
-        J = jac(x)
-        A = (J.T @ J).toarray()
-        g = J.T @ r
+        A, g = normal(x, r)
         D = np.maximum(np.diag(A), 1e-12)
         while True:
             dx = np.linalg.solve(A + lam * np.diag(D), -g)
@@ -246,17 +255,23 @@ def _lm_sparse(fun: Callable[[Array], Array], jac: Callable[[Array], csr_matrix]
             if c_new <= cost or lam > 1e8:
                 break
             lam *= 10.0
-        if c_new <= cost:
-            x, r = x_new, r_new
-            done = cost - c_new <= tol * max(cost, 1.0) and float(np.max(np.abs(dx))) < 1e-9
-            cost = c_new
-            lam = max(lam / 10.0, 1e-9)
-            if done:
-                break
-        else:
+        if c_new > cost:
+            break
+        x, r = x_new, r_new
+        done = cost - c_new <= tol * max(cost, 1.0) and float(np.max(np.abs(dx))) < 1e-9
+        cost = c_new
+        lam = max(lam / 10.0, 1e-9)
+        if done:
             break
     return x
 
+
+def _dense_normal(fun: Callable[[Array], Array],
+                  jac: Callable[[Array], Array]) -> Callable[[Array, Array], tuple[Array, Array]]:
+    def normal(x: Array, r: Array) -> tuple[Array, Array]:
+        J = jac(x)
+        return J.T @ J, J.T @ r
+    return normal
 
 
 #: joint fits with more parameters than this use a sparse Jacobian (trust-region, LSMR) instead of dense LM
@@ -388,18 +403,23 @@ def refine_jointly(points: list[Array], prims: list[Primitive], tangencies: list
         np.add.at(J, (rr.astype(np.intp), cc.astype(np.intp)), vv)
         return J
 
-    def jac_sparse(x: Array) -> csr_matrix:
+    def sparse_normal(x: Array, r: Array) -> tuple[Array, Array]:
+        from scipy.sparse import csr_matrix  # only for minutes of seam: its import costs 0.35 s
+
         _, rr, cc, vv = fun_jac(x)
-        return csr_matrix((vv, (rr, cc)), shape=(m, n_par))
+        J: csr_matrix = csr_matrix((vv, (rr, cc)), shape=(m, n_par))
+        return (J.T @ J).toarray(), J.T @ r
+
+    def residuals(x: Array) -> Array:
+        return fun_jac(x)[0]
 
     if n_par <= DENSE_MAX_PARAMS:
-        sol = least_squares(lambda x: fun_jac(x)[0], np.asarray(x0), jac=jac_dense, method="lm",
-                            xtol=1e-10, ftol=1e-10, max_nfev=200)
-        xs = sol.x
+        xs = levenberg_marquardt(residuals, _dense_normal(residuals, jac_dense), np.asarray(x0, dtype=float),
+                                 iters=200)
     else:
-        # many primitives (minutes of seam): Levenberg-Marquardt on the normal equations, built from the
-        # block-sparse Jacobian, so each step costs O(points) plus a small (n x n) solve
-        xs = _lm_sparse(lambda x: fun_jac(x)[0], jac_sparse, np.asarray(x0, dtype=float))
+        # many primitives (minutes of seam): the normal equations from the block-sparse Jacobian, so each
+        # step costs O(points) plus a small (n x n) solve
+        xs = levenberg_marquardt(residuals, sparse_normal, np.asarray(x0, dtype=float), iters=60)
     out: list[Primitive] = []
     for i, p in enumerate(prims):
         o = offs[i]
