@@ -206,24 +206,62 @@ def fk_pose(q_deg: Array, model: RobotModel = DEFAULT_MODEL) -> tuple[Array, Arr
     return T[:, :3, 3], quat_from_matrix(T[:, :3, :3])
 
 
+def _tool_jacobian(q_deg: Array, model: RobotModel) -> tuple[Array, Array, Array]:
+    """(J (N, 6, 6), R (N, 3, 3), p (N, 3)): :func:`jacobian` without the (N, 7, 4, 4) frame stack.
+
+    The IK calls this a few times per batch on small batches, where allocating and filling the frame stack and
+    ``np.cross`` (which moves axes) cost more than the arithmetic; the same column-wise composition as
+    :func:`_dh_frames`, keeping only each joint's axis and origin.
+    """
+    q = np.atleast_2d(np.asarray(q_deg, dtype=float))
+    th = np.radians(q + np.asarray(model.offset_deg))
+    al = np.radians(np.asarray(model.alpha_deg))
+    ct, st = np.cos(th), np.sin(th)
+    ca, sa = np.cos(al), np.sin(al)
+    n = q.shape[0]
+    x = np.zeros((n, 3))
+    y = np.zeros((n, 3))
+    z = np.zeros((n, 3))
+    x[:, 0] = 1.0
+    y[:, 1] = 1.0
+    z[:, 2] = 1.0
+    p = np.zeros((n, 3))
+    axes = np.empty((6, n, 3))
+    origins = np.empty((6, n, 3))
+    for i in range(6):
+        axes[i] = z
+        origins[i] = p
+        c, s_ = ct[:, i:i + 1], st[:, i:i + 1]
+        x1 = x * c + y * s_
+        y1 = y * c - x * s_
+        y2 = y1 * ca[i] + z * sa[i]
+        z2 = z * ca[i] - y1 * sa[i]
+        p = p + model.a_mm[i] * x1 + model.d_mm[i] * z
+        x, y, z = x1, y2, z2
+    tool = model.tool_mm
+    p = p + x * tool[0] + y * tool[1] + z * tool[2]
+    r = p[None] - origins  # (6, N, 3)
+    J = np.empty((n, 6, 6))
+    a = axes
+    J[:, 0, :] = (a[:, :, 1] * r[:, :, 2] - a[:, :, 2] * r[:, :, 1]).T
+    J[:, 1, :] = (a[:, :, 2] * r[:, :, 0] - a[:, :, 0] * r[:, :, 2]).T
+    J[:, 2, :] = (a[:, :, 0] * r[:, :, 1] - a[:, :, 1] * r[:, :, 0]).T
+    J[:, 3:, :] = a.transpose(1, 2, 0)
+    R = np.stack([x, y, z], axis=2)
+    return J, R, p
+
+
 def jacobian(q_deg: Array, model: RobotModel = DEFAULT_MODEL) -> tuple[Array, Array]:
     """Geometric Jacobian of the TCP (N, 6, 6) w.r.t. joint angles in *radians*, and the TCP transforms.
 
     Rows 0-2 are linear velocity (mm/rad), rows 3-5 angular velocity (rad/rad), both in the base frame.
     """
-    F = _dh_frames(q_deg, model)
-    n = F.shape[0]
-    z = np.empty((n, 6, 3))
-    o = np.empty((n, 6, 3))
-    z[:, 0] = (0.0, 0.0, 1.0)
-    o[:, 0] = 0.0
-    z[:, 1:] = F[:, :5, :3, 2]
-    o[:, 1:] = F[:, :5, :3, 3]
-    p = F[:, 6, :3, 3]
-    J = np.empty((n, 6, 6))
-    J[:, :3, :] = np.cross(z, p[:, None, :] - o).transpose(0, 2, 1)
-    J[:, 3:, :] = z.transpose(0, 2, 1)
-    return J, F[:, 6]
+    J, R, p = _tool_jacobian(q_deg, model)
+    T = np.zeros((J.shape[0], 4, 4))
+    T[:, :3, :3] = R
+    T[:, :3, 3] = p
+    T[:, 3, 3] = 1.0
+    return J, T
 
 
 # ---------------------------------------------------------------------------------------------------- inverse
@@ -254,28 +292,33 @@ def ik(T_target: Array, q_seed_deg: Array, model: RobotModel = DEFAULT_MODEL, *,
     active = np.ones(n, dtype=bool)
     pos_err = np.full(n, np.inf)
     rot_err = np.full(n, np.inf)
-    sigma = np.zeros(n)
+    # the Jacobian at each row's final q: a converged row's last evaluation is its final one, so only the rows
+    # still moving when the iterations ran out are evaluated again at the end
+    J_final = np.empty((n, 6, 6))
+    stale = np.ones(n, dtype=bool)
     lam = 1e-4
+    # scale: 1 rad of orientation error ~ 100 mm, so both parts weigh alike
+    S = np.array([1.0, 1.0, 1.0, 100.0, 100.0, 100.0])
     for _ in range(iters):
         idx = np.flatnonzero(active)
         if idx.size == 0:
             break
-        J, Tc = jacobian(q[idx], model)
-        dp = T[idx, :3, 3] - Tc[:, :3, 3]
-        Rerr = T[idx, :3, :3] @ Tc[:, :3, :3].transpose(0, 2, 1)
+        J, Rc, pc = _tool_jacobian(q[idx], model)
+        dp = T[idx, :3, 3] - pc
+        Rerr = T[idx, :3, :3] @ Rc.transpose(0, 2, 1)
         dr = rotvec_from_matrix(Rerr)
         pe = np.linalg.norm(dp, axis=1)
         re = np.degrees(np.linalg.norm(dr, axis=1))
         pos_err[idx] = pe
         rot_err[idx] = re
+        J_final[idx] = J
+        stale[idx] = False
         done = (pe < tol_mm) & (re < tol_deg)
         active[idx[done]] = False
         idx_go = idx[~done]
         if idx_go.size == 0:
             break
         Jg = J[~done]
-        # scale: 1 rad of orientation error ~ 100 mm, so both parts weigh alike
-        S = np.array([1.0, 1.0, 1.0, 100.0, 100.0, 100.0])
         Js = Jg * S[None, :, None]
         e = np.concatenate([dp[~done], dr[~done]], axis=1) * S
         JT = Js.transpose(0, 2, 1)
@@ -285,12 +328,16 @@ def ik(T_target: Array, q_seed_deg: Array, model: RobotModel = DEFAULT_MODEL, *,
         m = np.max(np.abs(dq_deg), axis=1, keepdims=True)
         dq_deg = dq_deg * np.minimum(1.0, max_step_deg / np.maximum(m, 1e-12))
         q[idx_go] += dq_deg
-    # final residuals and conditioning
-    J, Tc = jacobian(q, model)
-    dp = T[:, :3, 3] - Tc[:, :3, 3]
-    pos_err = np.linalg.norm(dp, axis=1)
-    rot_err = np.degrees(np.linalg.norm(rotvec_from_matrix(T[:, :3, :3] @ Tc[:, :3, :3].transpose(0, 2, 1)), axis=1))
-    Jm = J.copy()
+        stale[idx_go] = True
+    # final residuals and conditioning of the rows that moved after their last evaluation
+    redo = np.flatnonzero(stale)
+    if redo.size:
+        J, Rc, pc = _tool_jacobian(q[redo], model)
+        pos_err[redo] = np.linalg.norm(T[redo, :3, 3] - pc, axis=1)
+        rot_err[redo] = np.degrees(np.linalg.norm(rotvec_from_matrix(T[redo, :3, :3] @ Rc.transpose(0, 2, 1)),
+                                                  axis=1))
+        J_final[redo] = J
+    Jm = J_final
     Jm[:, :3] /= 1000.0
     sigma = np.linalg.svd(Jm, compute_uv=False)[:, -1]
     ok = (pos_err < max(tol_mm, 1e-3) * 10) & (rot_err < max(tol_deg, 1e-3) * 10)

@@ -33,6 +33,7 @@ from smartweldd.pipeline.interpolate import (
     movej_joints,
     pose_from_robtarget,
     solve_target,
+    solve_targets,
 )
 
 Array = NDArray[np.float64]
@@ -83,6 +84,12 @@ class WalkCache:
         self.misses += 1
         return None
 
+    def peek(self, T_prev: Array, moves: Sequence[Move], model: RobotModel, step_mm: float,
+             step_deg: float) -> IKResult | None:
+        """The first walk stored for this geometry from any start (a prediction, not an answer)."""
+        runs = self._runs.get(self._key(T_prev, moves, model, step_mm, step_deg))
+        return runs[0][1] if runs else None
+
     def put(self, q_start: Array, T_prev: Array, moves: Sequence[Move], model: RobotModel, step_mm: float,
             step_deg: float, result: IKResult) -> None:
         if self._size >= self._max:  # bounded: drop the oldest run
@@ -129,6 +136,8 @@ def simulate(moves: Sequence[Move], home_deg: Sequence[float], model: RobotModel
     problems: list[Infeasibility] = []
     q_prev = home
     T_prev = fk(home, model)
+    presolved = {} if cache is None else _presolve_movej(moves, home, T_prev, model, step_mm, step_deg, cache,
+                                                          movej_seed)
     i = 0
     n = len(moves)
     while i < n:
@@ -144,7 +153,13 @@ def simulate(moves: Sequence[Move], home_deg: Sequence[float], model: RobotModel
                                                   detail=f"MoveJ target {_fmt(m.target.pos_mm)} mm"))
             else:
                 try:
-                    q_to = solve_target(m.target, q_prev, model, move_index=i)
+                    pre = presolved.get(i)
+                    if pre is not None and np.array_equal(pre[0], q_prev):
+                        if isinstance(pre[1], InfeasibleError):
+                            raise pre[1]
+                        q_to = pre[1]  # solved in the batch from exactly these joints
+                    else:
+                        q_to = solve_target(m.target, q_prev, model, move_index=i)
                 except InfeasibleError as exc:
                     for p in exc.problems:
                         p.workpiece = m.workpiece
@@ -197,6 +212,45 @@ def simulate(moves: Sequence[Move], home_deg: Sequence[float], model: RobotModel
         i = j
     return Simulation(np.concatenate(qs), np.concatenate(idx), np.concatenate(oks), np.concatenate(man),
                       target_q, via_q, problems)
+
+
+def _presolve_movej(moves: Sequence[Move], home: Array, T_home: Array, model: RobotModel, step_mm: float,
+                    step_deg: float, cache: WalkCache,
+                    movej_seed: Mapping[int, SeedFn] | None) -> dict[int, tuple[Array, Array | InfeasibleError]]:
+    """Every MoveJ target solved in one batched IK, from the joints the walk is predicted to reach before it.
+
+    A program's MoveJs are solved one after the other (each from the joints the previous walk ended on), and
+    each solve is a small batched IK whose cost is mostly per call. When the planner has simulated the walks
+    already (``cache``), the joints before each MoveJ are known in advance: home, or the end of the stored
+    walk before it. :func:`simulate` uses an answer from here only when the joints it actually reached are
+    exactly the predicted ones, so the result is the one the sequential solve would give.
+    Returns move index -> (predicted joints before it, solution or the InfeasibleError of its solve).
+    """
+    pred: list[tuple[int, Array]] = []
+    q_prev: Array | None = home  # None: not predictable (after a MoveJ, or after a walk not simulated yet)
+    T_prev = T_home
+    i, n = 0, len(moves)
+    while i < n:
+        m = moves[i]
+        if m.kind == "MoveJ":
+            if q_prev is not None and (movej_seed is None or i not in movej_seed):
+                pred.append((i, q_prev))
+            q_prev = None  # the joints after a MoveJ are its own solution, not known here
+            T_prev = pose_from_robtarget(m.target)
+            i += 1
+            continue
+        j = i
+        while j < n and moves[j].kind != "MoveJ":
+            j += 1
+        walk = cache.peek(T_prev, moves[i:j], model, step_mm, step_deg)
+        q_prev = None if walk is None else walk.q_deg[-1]
+        T_prev = pose_from_robtarget(moves[j - 1].target)
+        i = j
+    if not pred:
+        return {}
+    sols = solve_targets([moves[k].target for k, _ in pred], np.stack([q for _, q in pred]), model,
+                         move_indices=[k for k, _ in pred])
+    return {k: (q, sol) for (k, q), sol in zip(pred, sols, strict=True)}
 
 
 @dataclass(frozen=True)

@@ -169,33 +169,66 @@ def solve_target(target: RobTarget, q_seed_deg: Array, model: RobotModel, *, mov
     "unreachable") when no seed converges; a solution in the wrong quadrant is still returned (the
     feasibility check compares it with the conf).
     """
-    seed = np.asarray(q_seed_deg, dtype=float)
-    conf = np.asarray(target.conf, dtype=int)
-    # nearest point of each cf quadrant: the solution lies in it, so Newton starts within 90 deg of it
-    j6_in = seed.copy()
-    j6_in[5] = np.clip(j6_in[5], conf[2] * 90.0 + 1.0, conf[2] * 90.0 + 89.0)
-    all_in = j6_in.copy()
-    all_in[0] = np.clip(all_in[0], conf[0] * 90.0 + 1.0, conf[0] * 90.0 + 89.0)
-    all_in[3] = np.clip(all_in[3], conf[1] * 90.0 + 1.0, conf[1] * 90.0 + 89.0)
-    flipped = seed.copy()
-    flipped[3] += 180.0
-    flipped[4] = -flipped[4]
-    flipped[5] += 180.0
-    seeds = np.stack([seed, shift_to_conf(seed, conf), j6_in, all_in, shift_to_conf(flipped, conf)])
-    T = np.broadcast_to(pose_from_robtarget(target), (seeds.shape[0], 4, 4))
-    r = ik(T, seeds, model, iters=60)
-    if not np.any(r.ok):
-        raise InfeasibleError([Infeasibility(
-            "unreachable", move_index, detail=f"no IK solution for target at {list(target.pos_mm)} mm "
-            f"(residual {float(np.min(r.pos_err_mm)):.1f} mm)")])
-    best: Array | None = None
-    best_key: tuple[int, float] | None = None
-    for q in r.q_deg[r.ok]:
-        qs = shift_to_conf(q, conf)
-        c = confdata(qs, model)
-        miss = int(np.sum(c[:3] != conf[:3])) * 2 + int(check_cfx and c[3] != conf[3])
-        key = (miss, float(np.max(np.abs(qs - seed))))
-        if best_key is None or key < best_key:
-            best, best_key = qs, key
-    assert best is not None
-    return best
+    out = solve_targets([target], np.asarray(q_seed_deg, dtype=float)[None], model, move_indices=[move_index],
+                        check_cfx=check_cfx)[0]
+    if isinstance(out, InfeasibleError):
+        raise out
+    return out
+
+
+def solve_targets(targets: list[RobTarget], q_seeds_deg: Array, model: RobotModel, *,
+                  move_indices: list[int] | None = None,
+                  check_cfx: bool = True) -> list[Array | InfeasibleError]:
+    """:func:`solve_target` for many targets in one batched IK (one row of ``q_seeds_deg`` (K, 6) each).
+
+    Each entry is the joints, or the InfeasibleError :func:`solve_target` would raise. The rows of the batch
+    do not interact, so each answer is the one :func:`solve_target` gives alone; the feasibility check uses
+    this to solve every MoveJ of a program at once.
+    """
+    n_seeds = 5
+    all_seeds = []
+    all_T = []
+    for target, seed in zip(targets, np.asarray(q_seeds_deg, dtype=float), strict=True):
+        conf = np.asarray(target.conf, dtype=int)
+        # nearest point of each cf quadrant: the solution lies in it, so Newton starts within 90 deg of it
+        j6_in = seed.copy()
+        j6_in[5] = np.clip(j6_in[5], conf[2] * 90.0 + 1.0, conf[2] * 90.0 + 89.0)
+        all_in = j6_in.copy()
+        all_in[0] = np.clip(all_in[0], conf[0] * 90.0 + 1.0, conf[0] * 90.0 + 89.0)
+        all_in[3] = np.clip(all_in[3], conf[1] * 90.0 + 1.0, conf[1] * 90.0 + 89.0)
+        flipped = seed.copy()
+        flipped[3] += 180.0
+        flipped[4] = -flipped[4]
+        flipped[5] += 180.0
+        all_seeds.append(np.stack([seed, shift_to_conf(seed, conf), j6_in, all_in, shift_to_conf(flipped, conf)]))
+        all_T.append(np.broadcast_to(pose_from_robtarget(target), (n_seeds, 4, 4)))
+    if not targets:
+        return []
+    r = ik(np.concatenate(all_T), np.concatenate(all_seeds), model, iters=60)
+    # every candidate shifted to its target's quadrants, and their confdata in one call
+    shifted = np.stack([shift_to_conf(q, targets[k // n_seeds].conf) for k, q in enumerate(r.q_deg)])
+    confs = confdata(shifted, model)
+    out: list[Array | InfeasibleError] = []
+    for t, target in enumerate(targets):
+        rows = range(t * n_seeds, (t + 1) * n_seeds)
+        seed = all_seeds[t][0]
+        conf = np.asarray(target.conf, dtype=int)
+        if not any(r.ok[k] for k in rows):
+            move_index = -1 if move_indices is None else move_indices[t]
+            out.append(InfeasibleError([Infeasibility(
+                "unreachable", move_index, detail=f"no IK solution for target at {list(target.pos_mm)} mm "
+                f"(residual {float(np.min(r.pos_err_mm[rows.start:rows.stop])):.1f} mm)")]))
+            continue
+        best: Array | None = None
+        best_key: tuple[int, float] | None = None
+        for k in rows:
+            if not r.ok[k]:
+                continue
+            qs, c = shifted[k], confs[k]
+            miss = int(np.sum(c[:3] != conf[:3])) * 2 + int(check_cfx and c[3] != conf[3])
+            key = (miss, float(np.max(np.abs(qs - seed))))
+            if best_key is None or key < best_key:
+                best, best_key = qs, key
+        assert best is not None
+        out.append(best)
+    return out
