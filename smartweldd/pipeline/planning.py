@@ -116,8 +116,8 @@ def plan_workpiece(seam: Seam, pose: WorkpiecePose, workpiece: int, cfg: Config,
     need = cfg.pipeline.plan_j6_margin_deg
     home = home_joints(seam, cfg)
     ref = _reference(seam, pose, cfg, model)
-    rated = [(rate(seam, pose, p, cfg, model, ref), i, p)
-             for i, p in enumerate(candidate_plans(seam, workpiece))]
+    plans = list(candidate_plans(seam, workpiece))
+
     # the demonstrated workpiece keeps the demonstrated heading unless nothing else fits: a torch turn there
     # would change the skill, on a copy it is one constant turn (which the operator's skill allows)
     # the thesis rule (candidate 0) is simulated first whenever its estimate is inside the range at all:
@@ -128,10 +128,21 @@ def plan_workpiece(seam: Seam, pose: WorkpiecePose, workpiece: int, cfg: Config,
         last = workpiece == 1 and r[2].torch_turn_deg != 0.0
         return 2 * last + (0 if r[0] >= need else 1 if r[0] >= 0 else 4)
 
-    order = sorted(rated, key=lambda r: (tier(r), r[1] if r[0] >= need else -r[0]))
+    def order() -> Iterator[tuple[float, int, WorkpiecePlan]]:
+        # candidate 0 rated alone first: when it goes first and its simulation is clean (the usual case) the
+        # other 30-100 candidates are never rated (that rating was a quarter of the planning time); the order
+        # is the one sorting all of them gives, since candidate 0's tier -1 sorts before every other
+        first = (rate(seam, pose, plans[0], cfg, model, ref), 0, plans[0])
+        if tier(first) == -1:
+            yield first
+            rest = [(rate(seam, pose, p, cfg, model, ref), i, p) for i, p in enumerate(plans) if i > 0]
+        else:
+            rest = [first] + [(rate(seam, pose, p, cfg, model, ref), i, p) for i, p in enumerate(plans) if i > 0]
+        yield from sorted(rest, key=lambda r: (tier(r), r[1] if r[0] >= need else -r[0]))
+
     best: tuple[PlannedWorkpiece, list[Infeasibility]] | None = None
     sims = 0
-    for _margin, _i, plan in order:
+    for _margin, _i, plan in order():
         if sims >= _MAX_SIMS:
             break
         part = build_workpiece(seam, pose, workpiece, plan, cfg, model, home, cache=cache)
