@@ -1,21 +1,20 @@
-"""Timing benchmark for issue 2: ``python -m smartweldd.bench.perf [--runs 5] [--dir /tmp/smartweldd-perf]``.
+"""Timing benchmark (issues 2 and 10): ``python -m smartweldd.bench.perf [--runs 5] [--only ITEMS]``.
 
 Measures, and prints as markdown tables (the figures of ``docs/performance.md``):
 
-1. ``smartweldd process`` as a subprocess (interpreter start included) on 60 s-class 250 Hz simulator
-   recordings with a three-workpiece pattern: median wall time of ``--runs`` runs;
-2. the pipeline alone, without any feasibility simulation: ``extract_seam`` (FK, filtering, segmentation,
-   fitting, speed) plus the move list's robtargets for every workpiece under the default plans (thesis 4.2
-   alternation: ``seam_variant`` -> ``seam_moves`` -> ``place``, then one :class:`MoveList`); confdata is left
-   unset because in this design it is read off the simulation. For comparison also ``build_program`` (the
-   same plans plus the one simulation per workpiece that sets confdata, still no planning search and no
-   ``check_program``) and the full in-process :func:`process` with its stage timings;
-3. linear cost in the duration: ``extract_seam`` and :func:`process` on 1, 5 and 10 min recordings at
-   250 Hz. The simulator makes single demonstrations of about a minute, so the long ones are a real
-   simulated open-seam demonstration (30 s) played forwards, backwards, forwards, ... (joint-continuous: the
-   operator welding back along the seam) and cut at exactly 1, 5 or 10 min.
+0. ``help``: ``smartweldd --help`` wall time (the console script, interpreter start included), median;
+1. ``cli``: ``smartweldd process`` as a subprocess on 60 s-class 250 Hz simulator recordings with a
+   three-workpiece pattern, and ``ratio``: the same against the thesis baseline as a command
+   (:mod:`smartweldd.bench.baseline_cli`), the two runs interleaved in the same run, as a ratio of medians;
+2. ``pipeline``: the pipeline in process: ``extract_seam``, the move list's robtargets without any simulation,
+   ``build_program``, and the stages of :func:`process`;
+3. ``linear``: ``extract_seam`` and :func:`process` on 1, 5 and 10 min recordings at 250 Hz (a real simulated
+   open-seam demonstration of 30 s played forwards, backwards, ... and cut);
+4. ``latency``: stop press to move list at a Zenoh client, through the whole daemon and the simulated controller
+   at real speed (250 Hz over TCP), as ``smartweldd.commands.demo_cycle --bench`` does, for every seam family
+   with 1 and 3 workpieces (``config/pattern-sim.json``), and for the long open-seam recordings. Also split:
+   stop press -> publish in the daemon, publish -> the client's Zenoh thread, -> the client's event loop.
 
-The stop-press-to-move-list latency of the daemon (issue 4) is ``smartweldd.commands.demo_cycle --bench``.
 This is a benchmark, not a test: it reports the load average (the VM's 2 cores are shared) with the figures.
 """
 
@@ -55,6 +54,7 @@ from smartweldd.pipeline.program import (
 from smartweldd.pipeline.recording import Recording, validate_recording
 from smartweldd.pipeline.seam import Seam
 from smartweldd.sim.demo import make_case
+from smartweldd.sim.seams import FAMILIES
 
 REPO = Path(__file__).resolve().parents[2]
 
@@ -65,6 +65,8 @@ CASES = (("slot1", "slot", 1), ("poly4", "polygon", 4))
 #: and forth gives overlapping laps that no J6 plan fits, and process() then spends its time searching plans)
 LONG_BASE = ("open", 5)
 LONG_MIN = (1, 5, 10)
+#: what ``--only`` / ``--skip`` select
+ITEMS = ("help", "cli", "ratio", "pipeline", "linear", "latency")
 
 
 @dataclass(frozen=True)
@@ -193,18 +195,111 @@ def load() -> str:
     return "/".join(f"{x:.2f}" for x in os.getloadavg())
 
 
+def help_item(runs: int) -> None:
+    """Item 0: ``smartweldd --help`` (the console script beside this interpreter, else ``-m smartweldd``)."""
+    script = Path(sys.executable).with_name("smartweldd")
+    cmd = [str(script), "--help"] if script.exists() else [sys.executable, "-m", "smartweldd", "--help"]
+    n = max(runs, 20)
+    med, lo, hi = subprocess_median(cmd, n)
+    print(f"\n### 0. `smartweldd --help`, median of {n}\n")
+    print("| command | wall median, ms | min-max, ms | load |")
+    print("|---|---|---|---|")
+    print(f"| `{' '.join(Path(c).name if i == 0 else c for i, c in enumerate(cmd))}` | **{med * 1e3:.0f}** | "
+          f"{lo * 1e3:.0f}-{hi * 1e3:.0f} | {load()} |", flush=True)
+
+
+def ratio_item(cases: list[CaseFiles], runs: int) -> None:
+    """Item 1b: ``smartweldd process`` against the thesis baseline command, interleaved, in the same run."""
+    print(f"\n### 1b. `smartweldd process` / thesis baseline (subprocesses, interleaved, median of {runs})\n")
+    print("| recording (250 Hz) | workpieces | smartweldd process, s | thesis baseline, s | ratio | load |")
+    print("|---|---|---|---|---|---|")
+    for c in cases:
+        ours = [sys.executable, "-m", "smartweldd", "process", str(c.csv), "--pattern", str(c.pattern),
+                "-o", str(c.csv.parent / "movelist.json")]
+        base = [sys.executable, "-m", "smartweldd.bench.baseline_cli", str(c.csv), str(c.pattern),
+                str(c.csv.parent / "movelist-thesis.json")]
+        t_ours, t_base = [], []
+        for _ in range(runs):  # interleaved, so a change of load hits both alike
+            t_ours.append(subprocess_median(ours, 1)[0])
+            t_base.append(subprocess_median(base, 1)[0])
+        mo, mb = statistics.median(t_ours), statistics.median(t_base)
+        print(f"| {c.name}, {c.duration_s:.1f} s | {c.workpieces} | {mo:.2f} | {mb:.2f} | **{mo / mb:.2f}** | "
+              f"{load()} |", flush=True)
+
+
+def demo_near(family: str, duration_s: float, seeds: range = range(1, 9)) -> tuple[int, Recording]:
+    """The simulator's 250 Hz demonstration of ``family`` whose duration is nearest ``duration_s``."""
+    best: tuple[float, int, Recording] | None = None
+    for seed in seeds:
+        rec = make_case(family, seed, "novice", 250.0).recording
+        d = abs(rec.duration_s - duration_s)
+        if best is None or d < best[0]:
+            best = (d, seed, rec)
+    assert best is not None
+    return best[1], best[2]
+
+
+def latency_item(cfg: Config, out: Path, families: list[str], long_min: list[int], workpieces: list[int]) -> None:
+    """Item 4: stop press -> move list at a Zenoh client, daemon and simulated controller at real speed."""
+    from smartweldd.bench import latency  # zenoh, the daemon and the simulator: only for this item
+
+    pattern3 = str(REPO / "config" / "pattern-sim.json")
+    cases: list[tuple[str, Recording, str | None]] = []
+    for fam in families:
+        seed, rec = demo_near(fam, 60.0)
+        for n in workpieces:
+            cases.append((f"{fam}:{seed}", rec, pattern3 if n == 3 else None))
+    fam, seed = LONG_BASE
+    base = make_case(fam, seed, "novice", 250.0).recording
+    for minutes in long_min:
+        rec = ping_pong(base, 60.0 * minutes)
+        for n in workpieces:
+            cases.append((f"{fam}:{seed} x{minutes} min", rec, pattern3 if n == 3 else None))
+    print("\n### 4. Stop press -> move list at a Zenoh client (daemon + simulated controller, 250 Hz, one run "
+          "each)\n")
+    print("| demonstration | duration, s | samples | workpieces | moves | daemon: press -> publish, ms | "
+          "publish -> client Zenoh thread, ms | **press -> client**, ms | pipeline, ms | load |")
+    print("|---|---|---|---|---|---|---|---|---|---|")
+    data = out / "latency"
+    data.mkdir(parents=True, exist_ok=True)
+    rows = []
+    for case in cases:
+        r = latency.run(cfg, [case], data)[0]
+        rows.append(r)
+        print(f"| {r.name} | {r.duration_s:.1f} | {r.samples} | {r.workpieces} | {r.moves} | {r.daemon_ms:.0f} | "
+              f"{r.zenoh_ms:.1f} | **{r.client_ms:.0f}**{'' if r.ok else ' FAILED'} | {r.pipeline_ms:.0f} | "
+              f"{load()} |", flush=True)
+    for n in workpieces:
+        short = [r.client_ms for r in rows if r.workpieces == n and "min" not in r.name]
+        if short:
+            print(f"\n{n} workpiece(s), {len(short)} demonstrations of about 60 s: press -> client median "
+                  f"**{statistics.median(short):.0f} ms**, worst **{max(short):.0f} ms**")
+        for minutes in long_min:
+            lr = [r.client_ms for r in rows if r.workpieces == n and f"x{minutes} min" in r.name]
+            if lr:
+                print(f"{n} workpiece(s), {minutes} min: press -> client **{max(lr):.0f} ms**")
+
+
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(prog="python -m smartweldd.bench.perf", description=__doc__.splitlines()[0])
     ap.add_argument("--runs", type=int, default=5, help="runs per figure (median)")
     ap.add_argument("--dir", default="/tmp/smartweldd-perf", help="where the generated recordings go")
-    ap.add_argument("--skip", default="", help="comma-separated items to skip: cli,pipeline,linear")
+    ap.add_argument("--skip", default="", help="comma-separated items to skip: " + ",".join(ITEMS))
+    ap.add_argument("--only", default="", help="comma-separated items to run (default: all)")
+    ap.add_argument("--families", default=",".join(FAMILIES), help="latency: seam families (default: all)")
+    ap.add_argument("--long", default="5,10", help="latency: long demonstrations, minutes ('' for none)")
+    ap.add_argument("--workpieces", default="3,1", help="latency: 1 and/or 3 workpieces")
     args = ap.parse_args(argv)
     skip = set(filter(None, args.skip.split(",")))
+    if args.only:
+        skip |= set(ITEMS) - set(args.only.split(","))
     out = Path(args.dir)
     out.mkdir(parents=True, exist_ok=True)
     cfg = Config()
     print(f"load average (1/5/15 min) at start: {load()}", flush=True)
     cases = make_cases(out)
+    if "help" not in skip:
+        help_item(args.runs)
 
     if "cli" not in skip:
         print("\n### 1. `smartweldd process` (subprocess, interpreter start included), median of "
@@ -222,6 +317,9 @@ def main(argv: list[str] | None = None) -> int:
         med, lo, hi = subprocess_median(imports, args.runs)
         print(f"| imports only (`python -c \"import smartweldd.commands.process\"`) | - | - | {med:.2f} | "
               f"{lo:.2f}-{hi:.2f} | {load()} |", flush=True)
+
+    if "ratio" not in skip:
+        ratio_item(cases, args.runs)
 
     if "pipeline" not in skip:
         print(f"\n### 2. The pipeline in process (ms, median of {args.runs} after one warm-up)\n")
@@ -254,6 +352,9 @@ def main(argv: list[str] | None = None) -> int:
             print(f"| {minutes} min | {len(rec.t_s)} | {len(seam.segments)} | {t_ex * 1e3:.0f} | "
                   f"{t_ex * 1e3 / minutes:.0f} | {tot:.0f} | {tot / minutes:.0f} | "
                   f"{'yes' if results[-1].report.ok else 'no'} | {load()} |", flush=True)
+    if "latency" not in skip:
+        latency_item(cfg, out, [f for f in args.families.split(",") if f],
+                     [int(x) for x in args.long.split(",") if x], [int(x) for x in args.workpieces.split(",")])
     print(f"\nload average at end: {load()}")
     return 0
 

@@ -1,0 +1,100 @@
+"""Stop press -> move list at a Zenoh client, through the daemon and the simulated controller (issue 10).
+
+The measurement of ``smartweldd.commands.demo_cycle --bench``, for any recording: the simulated controller
+streams it at real speed (250 Hz over TCP, speed factor 1), the scripted operator presses the buttons, the
+daemon records, processes and publishes, and a Zenoh client on loopback waits for the move list. Every time is
+on the one ``time.monotonic`` clock of this process:
+
+- ``daemon``: the stop press handled -> ``publish`` called (the daemon's own metric);
+- ``zenoh``: ``publish`` called -> the sample reaches the client's Zenoh callback thread;
+- ``client``: the stop press -> the move list event returned to the client's coroutine (what an HMI shows).
+
+The client runs in the daemon's process and event loop, like ``demo_cycle --bench``: whatever keeps that loop
+busy after the publish delays the client too, which is what the split shows.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import time
+from dataclasses import dataclass
+from pathlib import Path
+
+import zenoh
+
+from smartweldd.adapters.zenoh_api import ClientEvent, ZenohClient
+from smartweldd.api.models import MoveListMsg, Status
+from smartweldd.commands.demo_cycle import sim_cell
+from smartweldd.config import Config
+from smartweldd.pipeline.recording import Recording
+from smartweldd.sim.scenario import Scenario
+
+
+class TimedClient(ZenohClient):
+    """A :class:`ZenohClient` that notes when the first move list sample reaches its Zenoh thread."""
+
+    movelist_thread_mono: float | None = None
+
+    def _on_sample(self, sample: zenoh.Sample) -> None:  # Zenoh thread
+        if self.movelist_thread_mono is None and str(sample.key_expr).endswith("/movelist"):
+            self.movelist_thread_mono = time.monotonic()
+        super()._on_sample(sample)
+
+
+@dataclass(frozen=True)
+class Latency:
+    name: str
+    duration_s: float
+    samples: int
+    workpieces: int
+    ok: bool
+    daemon_ms: float
+    zenoh_ms: float
+    client_ms: float
+    pipeline_ms: float
+    moves: int
+
+
+def _link_up(e: ClientEvent) -> bool:
+    return isinstance(e.payload, Status) and e.payload.controller_link == "up"
+
+
+def _movelist_or_fault(e: ClientEvent) -> bool:
+    return e.topic == "movelist" or (isinstance(e.payload, Status) and e.payload.state == "fault")
+
+
+async def stop_to_movelist(cfg: Config, name: str, rec: Recording, pattern_file: str | None,
+                           data_dir: Path) -> Latency:
+    """One demonstration streamed, recorded and processed; the times of its move list."""
+    c = cfg.model_copy(update={
+        "sim": cfg.sim.model_copy(update={"speed_factor": 1.0, "recording": None}),
+        "daemon": cfg.daemon.model_copy(update={"pattern_file": pattern_file, "write_plots": False,
+                                                "auto_confirm": False})})
+    sc = Scenario(rec)
+    async with sim_cell(c, scenario=sc, data_dir=str(data_dir), autostart=False) as (sim, daemon), \
+            TimedClient([daemon.cfg.zenoh.listen[0]], cell_id=daemon.cell_id) as hmi:
+        await hmi.wait_for(_link_up, timeout_s=20.0)
+        sim.start_scenario()
+        ev = await hmi.wait_for(_movelist_or_fault, timeout_s=sc.duration_s + 120)
+        t_client = time.monotonic()
+        m = daemon.metrics
+        ok = ev.topic == "movelist" and m.stop_press_mono is not None
+        nan = float("nan")
+        press = m.stop_press_mono if m.stop_press_mono is not None else t_client
+        pub = m.movelist_published_mono
+        thread = hmi.movelist_thread_mono
+        moves = len(ev.payload.movelist.moves) if isinstance(ev.payload, MoveListMsg) else 0
+        return Latency(name, rec.duration_s, m.samples_recorded, len(daemon.pattern.workpieces), ok,
+                       (m.stop_to_movelist_s or nan) * 1e3,
+                       (thread - pub) * 1e3 if thread is not None and pub is not None else nan,
+                       (t_client - press) * 1e3, (m.processing_s or nan) * 1e3, moves)
+
+
+def run(cfg: Config, cases: list[tuple[str, Recording, str | None]], data_dir: Path) -> list[Latency]:
+    """Each (name, recording, pattern file or None) in turn, each in a fresh simulated cell."""
+    async def all_cases() -> list[Latency]:
+        out = []
+        for name, rec, pattern_file in cases:
+            out.append(await stop_to_movelist(cfg, name, rec, pattern_file, data_dir))
+        return out
+    return asyncio.run(all_cases())
