@@ -327,14 +327,20 @@ def refine_jointly(points: list[Array], prims: list[Primitive], tangencies: list
     m = n_pts + len(tangencies)
     is_line = [isinstance(p, Line2) for p in prims]
 
-    def fun_jac(x: Array) -> tuple[Array, Array, Array, Array]:
-        """Residuals and the Jacobian as COO triplets (rows, cols, values): block-sparse by construction."""
+    def fun_jac(x: Array, with_jac: bool = True) -> tuple[Array, Array, Array, Array]:
+        """Residuals and the Jacobian as COO triplets (rows, cols, values): block-sparse by construction.
+
+        ``with_jac=False``: the residuals only (empty triplets). The solver evaluates the residuals of every
+        trial step but the Jacobian only where a step is accepted, and the triplets were 60 % of the cost.
+        """
         r = np.empty(m)
         rows: list[Array] = []
         cols: list[Array] = []
         vals: list[Array] = []
 
         def put(rr: NDArray[np.int_] | int, cc: int, vv: Array | float) -> None:
+            if not with_jac:
+                return
             rr_a = np.atleast_1d(np.asarray(rr))
             rows.append(rr_a)
             cols.append(np.full(rr_a.shape, cc))
@@ -393,6 +399,8 @@ def refine_jointly(points: list[Array], prims: list[Primitive], tangencies: list
                     put(row, oa + j, weight * dc[j] / D)
                     put(row, ob + j, -weight * dc[j] / D)
             row += 1
+        if not with_jac:
+            return r, np.zeros(0, dtype=np.intp), np.zeros(0, dtype=np.intp), np.zeros(0)
         return r, np.concatenate(rows), np.concatenate(cols), np.concatenate(vals)
 
     n_par = len(x0)
@@ -411,7 +419,7 @@ def refine_jointly(points: list[Array], prims: list[Primitive], tangencies: list
         return (J.T @ J).toarray(), J.T @ r
 
     def residuals(x: Array) -> Array:
-        return fun_jac(x)[0]
+        return fun_jac(x, with_jac=False)[0]
 
     if n_par <= DENSE_MAX_PARAMS:
         xs = levenberg_marquardt(residuals, _dense_normal(residuals, jac_dense), np.asarray(x0, dtype=float),
