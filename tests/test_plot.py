@@ -15,6 +15,7 @@ from smartweldd.config import Config
 from smartweldd.diagnostics import plots
 from smartweldd.diagnostics.demofile import record_demo
 from smartweldd.movelist import Move, MoveList, RobTarget
+from smartweldd.pipeline.interpolate import move_paths
 
 mpimg = pytest.importorskip("matplotlib.image")
 
@@ -53,7 +54,7 @@ def _synthetic_movelist() -> MoveList:
 
 def test_geometry_draws_movec_as_the_circle_through_its_points() -> None:
     ml = _synthetic_movelist()
-    paths = plots.geometry(ml)
+    paths = move_paths(ml)
     arc = paths[3]
     assert arc.kind == "MoveC" and len(arc.points_mm) > 50
     # every drawn point lies on the circle through start (600,0), via (650,50), end (600,100): centre (600,50)

@@ -82,8 +82,8 @@ def load_recording(path: str | Path) -> Recording:
     if suffix == ".csv":
         return load_csv(p)
     if suffix == ".mcap":
-        # imported here: mcap_log pulls in the mcap package, which CSV users need not load
-        from smartweldd.adapters.mcap_log import read_recording
+        # imported here: adapters.mcap pulls in the mcap package, which CSV users need not load
+        from smartweldd.adapters.mcap import read_recording
 
         rec: Recording = read_recording(p)
         return rec

@@ -33,7 +33,7 @@ from typing import Any
 
 from smartweldd.adapters.link import ControllerLink
 from smartweldd.adapters.logging import CellLogContext, bind_cell_context, get_logger
-from smartweldd.adapters.mcap_log import recover
+from smartweldd.adapters.mcap import recover
 from smartweldd.adapters.sdnotify import Notifier
 from smartweldd.adapters.zenoh_api import ZenohApi
 from smartweldd.api.models import ErrorCode, Status

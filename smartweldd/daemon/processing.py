@@ -19,7 +19,7 @@ from typing import Any
 from pydantic import ValidationError
 
 from smartweldd.adapters.logging import get_logger
-from smartweldd.adapters.mcap_log import DemoWriter
+from smartweldd.adapters.mcap import DemoWriter
 from smartweldd.adapters.pattern_io import load_pattern
 from smartweldd.adapters.worker import PipelineWorker
 from smartweldd.adapters.zenoh_api import ZenohApi

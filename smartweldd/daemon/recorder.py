@@ -1,6 +1,6 @@
 """The recorder: the demonstration's MCAP file, its joint samples, and the live TCP path on Zenoh.
 
-One :class:`~smartweldd.adapters.mcap_log.DemoWriter` (its own thread) per demonstration. While recording, every
+One :class:`~smartweldd.adapters.mcap.DemoWriter` (its own thread) per demonstration. While recording, every
 joint sample goes into the file and into the sample buffers that become the recording the pipeline reads; the
 live path is decimated here, and only here, to ``zenoh.path_decimation_hz`` of *sample* time. Buttons,
 transitions and controller errors are logged into the open file on the demonstration's clock (the controller's,
@@ -21,7 +21,7 @@ import numpy as np
 
 from smartweldd import __version__
 from smartweldd.adapters.logging import CellLogContext, get_logger
-from smartweldd.adapters.mcap_log import DemoWriter
+from smartweldd.adapters.mcap import DemoWriter
 from smartweldd.adapters.zenoh_api import ZenohApi
 from smartweldd.config import Config
 from smartweldd.daemon.demo import DemoState

@@ -17,7 +17,7 @@ from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
-from smartweldd.adapters.mcap_log import DemoLog, read_demo
+from smartweldd.adapters.mcap import DemoLog, read_demo
 from smartweldd.config import Config, PipelineConfig, load_config, parse_config
 from smartweldd.errors import BadInputError, SmartweldError
 from smartweldd.pipeline.pattern import Pattern
@@ -118,7 +118,7 @@ def record_demo(data_dir: str | Path, demo_id: str, rec: Recording, pattern: Pat
     """
     import time
 
-    from smartweldd.adapters.mcap_log import DemoWriter
+    from smartweldd.adapters.mcap import DemoWriter
     from smartweldd.pipeline.process import process
 
     w = DemoWriter(data_dir, demo_id, meta={"cell_id": cell_id, "source": rec.source,

@@ -21,7 +21,7 @@ from typing import Any
 import numpy as np
 import structlog
 
-from smartweldd.adapters.mcap_log import DemoLog
+from smartweldd.adapters.mcap import DemoLog
 from smartweldd.adapters.zenoh_api import ZenohApi
 from smartweldd.api.models import (
     ErrorInfo,

@@ -24,10 +24,10 @@ from numpy.typing import NDArray
 
 from smartweldd.config import Config
 from smartweldd.errors import MissingDependencyError
-from smartweldd.kinematics import DEFAULT_MODEL, RobotModel, fk
+from smartweldd.kinematics import DEFAULT_MODEL, RobotModel
 from smartweldd.movelist import MoveList
 from smartweldd.pipeline.feasibility import check_program
-from smartweldd.pipeline.interpolate import move_poses, pose_from_robtarget
+from smartweldd.pipeline.interpolate import MovePath, move_paths
 
 Array = NDArray[np.float64]
 
@@ -81,42 +81,6 @@ class PlotData:
         if self.joint_deg is not None:
             names.append("j6")
         return names
-
-
-@dataclass(frozen=True)
-class MovePath:
-    """The TCP path of one move as drawn: ``points_mm`` (K, 3) from its start to its target."""
-
-    index: int
-    kind: str
-    role: str
-    workpiece: int
-    points_mm: Array
-
-
-def geometry(movelist: MoveList, model: RobotModel = DEFAULT_MODEL, *,
-             step_mm: float = 1.0) -> list[MovePath]:
-    """The drawn path of every move, starting from home (FK of ``home_joints_deg``).
-
-    MoveL: the straight line; MoveC: the circle through start, via and end (the controller's own arc,
-    smartweldd.pipeline.interpolate); MoveJ: a straight line between its end points (its true TCP path is
-    curved in joint space; what matters in the picture is where the re-orientation happens).
-    """
-    T = fk(np.asarray(movelist.home_joints_deg, dtype=float), model)
-    out: list[MovePath] = []
-    for i, m in enumerate(movelist.moves):
-        start = T[:3, 3].copy()
-        if m.kind == "MoveJ":
-            pts = np.stack([start, np.asarray(m.target.pos_mm, dtype=float)])
-        else:
-            try:
-                poses = move_poses(T, m, step_mm=step_mm, step_deg=360.0)
-                pts = np.concatenate([start[None], poses[:, :3, 3]])
-            except ValueError:  # a degenerate MoveC (collinear points): draw what the numbers say, a line
-                pts = np.stack([start, np.asarray(m.target.pos_mm, dtype=float)])
-        out.append(MovePath(i, m.kind, m.role, m.workpiece, pts))
-        T = pose_from_robtarget(m.target)
-    return out
 
 
 def pyplot() -> Any:
@@ -281,7 +245,7 @@ def write_plots(d: PlotData, out_dir: str | Path, stem: str, *, dpi: int = 110) 
     """One PNG per picture the data fills, ``<out_dir>/<stem>.<picture>.png``; returns the paths written."""
     plt = pyplot()
     out_dir = Path(out_dir)
-    paths = geometry(d.movelist, d.model) if d.movelist is not None else None
+    paths = move_paths(d.movelist, d.model) if d.movelist is not None else None
     written = []
     for name in d.pictures():
         fig, ax = plt.subplots(figsize=(7, 5.5) if name not in ("speed", "j6") else (8, 4))
@@ -303,7 +267,7 @@ def write_sheet(d: PlotData, out_path: str | Path, *, dpi: int = 100) -> Path:
     names = d.pictures()
     if not names:
         raise ValueError("nothing to draw")
-    paths = geometry(d.movelist, d.model) if d.movelist is not None else None
+    paths = move_paths(d.movelist, d.model) if d.movelist is not None else None
     cols = 2 if len(names) > 1 else 1
     rows = (len(names) + cols - 1) // cols
     fig, axes = plt.subplots(rows, cols, figsize=(7 * cols, 5 * rows), squeeze=False)

@@ -19,21 +19,24 @@ rotation (or of any joint, for MoveJ); issue 2 asks for 1 mm and 1 deg.
 from __future__ import annotations
 
 import math
+from dataclasses import dataclass
 
 import numpy as np
 from numpy.typing import NDArray
 
 from smartweldd.errors import Infeasibility, InfeasibleError
 from smartweldd.kinematics import (
+    DEFAULT_MODEL,
     RobotModel,
     angle_between_quats_deg,
     confdata,
+    fk,
     ik,
     matrix_from_quat,
     quat_from_matrix,
     slerp,
 )
-from smartweldd.movelist import Move, RobTarget
+from smartweldd.movelist import Move, MoveList, RobTarget
 
 Array = NDArray[np.float64]
 
@@ -231,4 +234,39 @@ def solve_targets(targets: list[RobTarget], q_seeds_deg: Array, model: RobotMode
                 best, best_key = qs, key
         assert best is not None
         out.append(best)
+    return out
+
+
+@dataclass(frozen=True)
+class MovePath:
+    """The TCP path of one move as drawn: ``points_mm`` (K, 3) from its start to its target."""
+
+    index: int
+    kind: str
+    role: str
+    workpiece: int
+    points_mm: Array
+
+
+def move_paths(movelist: MoveList, model: RobotModel = DEFAULT_MODEL, *, step_mm: float = 1.0) -> list[MovePath]:
+    """The drawn path of every move, starting from home (FK of ``home_joints_deg``), for plots and 3D scenes.
+
+    MoveL: the straight line; MoveC: the circle through start, via and end (the controller's own arc,
+    :func:`move_poses`); MoveJ: a straight line between its end points (its true TCP path is curved in joint
+    space; what matters in the picture is where the re-orientation happens).
+    """
+    T = fk(np.asarray(movelist.home_joints_deg, dtype=float), model)
+    out: list[MovePath] = []
+    for i, m in enumerate(movelist.moves):
+        start = T[:3, 3].copy()
+        if m.kind == "MoveJ":
+            pts = np.stack([start, np.asarray(m.target.pos_mm, dtype=float)])
+        else:
+            try:
+                poses = move_poses(T, m, step_mm=step_mm, step_deg=360.0)
+                pts = np.concatenate([start[None], poses[:, :3, 3]])
+            except ValueError:  # a degenerate MoveC (collinear points): draw what the numbers say, a line
+                pts = np.stack([start, np.asarray(m.target.pos_mm, dtype=float)])
+        out.append(MovePath(i, m.kind, m.role, m.workpiece, pts))
+        T = pose_from_robtarget(m.target)
     return out
