@@ -349,30 +349,31 @@ def test_extract_is_fast_enough_for_a_60s_250hz_recording() -> None:
 
 def _kinked_stretch(r: float, sweep_deg: float):  # type: ignore[no-untyped-def]
     """One resampled stretch (0.5 mm) along the two chords of a circular arc; sample index = point index."""
-    from smartweldd.pipeline.extract import _Stretch
+    from smartweldd.pipeline.pieces import Stretch
 
     n = round(r * math.radians(sweep_deg) / 0.5) + 1
     a = -math.pi / 2 + np.array([0.0, 0.5, 1.0]) * math.radians(sweep_deg)
     V = np.stack([r * np.cos(a), r + r * np.sin(a)], axis=1)
     u = np.linspace(0.0, 2.0, n)
     P = np.where((u < 1)[:, None], V[0] + u[:, None] * (V[1] - V[0]), V[1] + (u[:, None] - 1) * (V[2] - V[1]))
-    return _Stretch(P=P, idx=np.arange(n, dtype=float), sample_range=(0, n)), n
+    return Stretch(P=P, idx=np.arange(n, dtype=float), sample_range=(0, n)), n
 
 
 def test_kink_in_arc_follows_the_torch_heading() -> None:
     # a 10 deg kink in 52 mm is within 0.6 mm of a circle (r = 150), what a shaky operator's wander can
     # make of it: the torch heading decides, a step in the middle is a kink, a steady turn an arc
-    from smartweldd.pipeline.extract import _fit, _kink_in_arc, _Piece
+    from smartweldd.pipeline.pieces import Piece, fit_piece, kink_in_arc
+    from smartweldd.pipeline.tuning import tuning_from_config
 
-    cfg = Config().pipeline
+    cfg = tuning_from_config(Config().pipeline)
     st, n = _kinked_stretch(150.0, 20.0)
-    pc = _Piece("arc", [(0, 0, n - 1)])
-    _fit(pc, [st])
+    pc = Piece("arc", [(0, 0, n - 1)])
+    fit_piece(pc, [st])
     assert pc.kind == "arc"
     step = np.where(np.arange(n) < n // 2, math.radians(5.0), math.radians(15.0))
     rng = np.random.default_rng(3)
     wobble = np.convolve(rng.normal(0, math.radians(2.0), n + 20), np.ones(21) / math.sqrt(21), "valid")
-    mk = _kink_in_arc(pc, [st], 0.35, cfg, step + wobble)
+    mk = kink_in_arc(pc, [st], 0.35, cfg, step + wobble)
     assert mk is not None and abs(mk - n // 2) * 0.5 < 3.0
     ramp = np.linspace(0.0, math.radians(20.0), n)
-    assert _kink_in_arc(pc, [st], 0.35, cfg, ramp + wobble) is None
+    assert kink_in_arc(pc, [st], 0.35, cfg, ramp + wobble) is None

@@ -65,6 +65,14 @@ class Segment:
 
 
 @dataclass(frozen=True)
+class ReviewItem:
+    """A reason to doubt segment ``segment`` (index into ``Seam.segments``): the operator should look at it."""
+
+    segment: int
+    reason: str
+
+
+@dataclass(frozen=True)
 class Seam:
     """The extracted skill: geometry, where the torch re-orients, speed, height, direction.
 
@@ -72,6 +80,7 @@ class Seam:
     needs a MoveJ re-orientation; for a closed seam the last entry is the closing junction (end -> start).
     Its length is len(segments) - 1 for open seams and len(segments) for closed ones.
     ``heading_rel_rad`` is the torch heading relative to the seam tangent that the operator held (constant).
+    ``review`` is the confidence verdict: empty when the extraction is confident, else what to check.
     """
 
     segments: tuple[Segment, ...]
@@ -84,6 +93,7 @@ class Seam:
     origin_mm: Vec3
     q_start_deg: tuple[float, ...]
     diagnostics: dict[str, Any] = field(default_factory=dict, compare=False, hash=False)
+    review: tuple[ReviewItem, ...] = ()
 
 
 def tool_matrix_from_heading(heading_rad: NDArray[np.float64] | float) -> NDArray[np.float64]:

@@ -29,33 +29,36 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import NDArray
 
+from smartweldd.pipeline.tuning import DEFAULT as _D
+
 Array = NDArray[np.float64]
 IntArray = NDArray[np.int64]
 
-STEP_MM = 0.5
-CAND_MM = 2.0
-MAX_SEG_MM = 320.0
-L_CORR_MM = 10.0
-#: correlation length of the operator's heading wobble along the path (0.25 Hz corner at 4-12 mm/s)
-L_CORR_H_MM = 10.0
+# the values and their reasons live in smartweldd.pipeline.tuning; these names are the segmentation's view
+STEP_MM = _D.step_mm
+CAND_MM = _D.cand_mm
+MAX_SEG_MM = _D.max_seg_mm
+L_CORR_MM = _D.l_corr_mm
+L_CORR_H_MM = _D.l_corr_h_mm
 
 
 @dataclass(frozen=True)
 class SegParams:
-    """Model-selection knobs (from PipelineConfig)."""
+    """Model-selection knobs for one DP run (the extraction builds them from its Tuning; the defaults are
+    the Tuning defaults, for tests)."""
 
-    sigma_mm: float = 0.35
-    penalty_line: float = 8.0
-    penalty_arc: float = 12.0
-    min_arc_radius_mm: float = 8.0
-    max_arc_radius_mm: float = 2000.0
-    min_arc_sweep_deg: float = 15.0
-    min_seg_mm: float = 4.0
+    sigma_mm: float = _D.fit_tol_mm
+    penalty_line: float = _D.seg_penalty_line
+    penalty_arc: float = _D.seg_penalty_arc
+    min_arc_radius_mm: float = _D.min_arc_radius_mm
+    max_arc_radius_mm: float = _D.max_arc_radius_mm
+    min_arc_sweep_deg: float = _D.min_arc_sweep_deg
+    min_seg_mm: float = _D.min_seg_mm
     #: a line-line turn this sharp inside a stretch of movement is suspicious: operators stop at corners
-    corner_min_deg: float = 30.0
-    kink_min_deg: float = 8.0
+    corner_min_deg: float = _D.corner_min_deg
+    kink_min_deg: float = _D.kink_min_deg
     #: extra cost of such a turn when it competes with a fillet arc
-    penalty_sharp_turn: float = 12.0
+    penalty_sharp_turn: float = _D.seg_penalty_arc
     #: the operator's heading wobble (rad); None: the torch heading is not used
     wobble_rad: float | None = None
 
