@@ -50,6 +50,7 @@ from scipy.spatial import cKDTree
 
 from smartweldd.kinematics import DEFAULT_MODEL, RobotModel, fk, ik, ik_path, jacobian
 from smartweldd.pipeline.recording import Recording
+from smartweldd.sim import operator_b
 from smartweldd.sim.operator import SKILLS, draw_plan, operator_motion
 from smartweldd.sim.seams import (
     FAMILIES,
@@ -83,10 +84,17 @@ class Case:
     truth: dict[str, Any]
 
 
-def _rng(family: str, seed: int, skill: str, rate_hz: float) -> np.random.Generator:
+#: the operator models: "A" (smartweldd.sim.operator, calibrated on bench-public) and "B"
+#: (smartweldd.sim.operator_b, written independently; the held-out check)
+OPERATORS = ("A", "B")
+
+
+def _rng(family: str, seed: int, skill: str, rate_hz: float, operator: str = "A") -> np.random.Generator:
     fam = FAMILIES.index(family) if family in FAMILIES else 99
     sk = SKILLS.index(skill) if skill in SKILLS else 99
-    return np.random.default_rng([int(seed) & 0xFFFFFFFF, fam, sk, int(rate_hz)])
+    key = [int(seed) & 0xFFFFFFFF, fam, sk, int(rate_hz)]
+    # model B draws from its own stream (A's key is kept as it was, so A's cases do not change)
+    return np.random.default_rng(key if operator == "A" else [*key, 0xB])
 
 
 def _reachable(P: Array) -> bool:
@@ -165,18 +173,21 @@ def _joints(t: Array, T: Array, tremor: Array, q0: Array, model: RobotModel) -> 
 
 def make_case(family: str, seed: int, skill: str = "novice", rate_hz: float = 100.0,
               pattern: list[dict[str, float]] | str | None = None,
-              model: RobotModel = DEFAULT_MODEL) -> Case:
+              model: RobotModel = DEFAULT_MODEL, operator: str = "A") -> Case:
     """A seeded synthetic demonstration of ``family`` by an operator of ``skill`` sampled at ``rate_hz``.
 
     ``pattern`` is a list of ``{"x_mm", "y_mm", "rz_deg"}`` (first = the demonstrated workpiece), a style name
     for :func:`make_pattern` ("single", "row2", "row3", "rot90", "rot-90", "rot180", "rot_any", "mixed3"), or
-    None (one workpiece). Deterministic in (family, seed, skill, rate_hz).
+    None (one workpiece). ``operator`` picks the operator model (:data:`OPERATORS`). Deterministic in
+    (family, seed, skill, rate_hz, operator).
     """
     if family not in FAMILIES:
         raise ValueError(f"unknown family {family!r}; known: {', '.join(FAMILIES)}")
     if skill not in SKILLS:
         raise ValueError(f"unknown skill {skill!r}; known: {', '.join(SKILLS)}")
-    rng = _rng(family, seed, skill, rate_hz)
+    if operator not in OPERATORS:
+        raise ValueError(f"unknown operator model {operator!r}; known: {', '.join(OPERATORS)}")
+    rng = _rng(family, seed, skill, rate_hz, operator)
     lo, hi = np.asarray(model.lower_deg), np.asarray(model.upper_deg)
     for _attempt in range(40):
         local, closed = make_shape(family, rng)
@@ -189,8 +200,10 @@ def make_case(family: str, seed: int, skill: str = "novice", rate_hz: float = 10
         turns = junction_turns_deg(prims, closed)
         n_corners = sum(1 for a in turns[: len(prims) - 1] if abs(a) >= 30.0)
         z = float(rng.uniform(0.0, 60.0))
-        plan = draw_plan(rng, skill, n_corners)
-        motion = operator_motion(prims, closed, z, plan, rate_hz, rng)
+        if operator == "A":
+            motion: Any = operator_motion(prims, closed, z, draw_plan(rng, skill, n_corners), rate_hz, rng)
+        else:
+            motion = operator_b.demonstrate(prims, closed, z, skill, rate_hz, rng)
         for _k in range(12):
             side = -1.0 if rng.random() < 0.7 else 1.0
             phi = 0.0 if rng.random() < 0.7 else float(rng.choice([-1.0, 1.0]) * rng.uniform(10.0, 30.0))
@@ -211,14 +224,15 @@ def make_case(family: str, seed: int, skill: str = "novice", rate_hz: float = 10
                 continue
             q = np.round(q, 5)
             t = np.round(motion.t_s, 6)
-            rec = Recording(t, q, f"sim:{family}:{seed}:{skill}:{int(rate_hz)}Hz")
+            tag = "" if operator == "A" else ":B"
+            rec = Recording(t, q, f"sim{tag}:{family}:{seed}:{skill}:{int(rate_hz)}Hz")
             length = sum(prim_length(p) for p in prims)
             o = prim_start(prims[0])
             truth: dict[str, Any] = {
                 "family": family, "case_seed": int(seed), "z": z, "side": side, "phi_deg": phi,
                 "v_nominal": float(length / motion.moving_time_s),
                 "direction": (("ccw" if signed_area(prims) > 0 else "cw") if closed else None),
-                "closed": closed, "skill": skill, "rate_hz": float(rate_hz),
+                "closed": closed, "skill": skill, "rate_hz": float(rate_hz), "operator": operator,
                 "duration_s": float(t[-1] - t[0]), "origin": [float(o[0]), float(o[1])],
                 "q_start": [float(x) for x in q[0]],
                 "pattern": [{"x_mm": 0.0, "y_mm": 0.0, "rz_deg": 0.0}], "prims": prims,
