@@ -5,11 +5,14 @@ quaternions scalar-first ``[w, x, y, z]`` as in ABB. The JSON shape is fixed bec
 
     {"format": "smartweld.movelist", "version": 1, "speed_mm_s": 8.2, "direction": "cw" | "ccw" | null,
      "home_joints_deg": [6 floats],
+     "review": [{"workpiece": 1, "move": 5, "reason": "..."}, ...],
      "moves": [{"kind": "MoveJ" | "MoveL" | "MoveC", "code": 3 | 1 | 2, "role": "approach" | "weld" | "depart",
                 "workpiece": 1, "target": {"pos_mm": [x, y, z], "quat_wxyz": [w, x, y, z],
                 "conf": [cf1, cf4, cf6, cfx]}, "via": {...same, MoveC only}}, ...]}
 
 Codes 1, 2, 3 are MoveL, MoveC, MoveJ (thesis 3.2). Extra keys are allowed and preserved in ``extras``.
+``review`` is the confidence verdict: empty when the engine is confident, otherwise the moves (indices into
+``moves``) an operator should check before confirming, and why. A file without it reads as an empty review.
 """
 
 from __future__ import annotations
@@ -87,17 +90,39 @@ class Move:
 
 
 @dataclass(frozen=True)
+class ReviewEntry:
+    """One reason for the operator to check the program before confirming it (the confidence verdict).
+
+    ``move`` indexes ``MoveList.moves`` (the first weld move drawing the doubtful segment) on ``workpiece``.
+    """
+
+    workpiece: int
+    move: int
+    reason: str
+
+    def to_dict(self) -> dict[str, Any]:
+        return {"workpiece": int(self.workpiece), "move": int(self.move), "reason": self.reason}
+
+    def line(self) -> str:
+        """The one-line form ``smartweldd process`` prints and ``smartweldd watch`` shows."""
+        return f"review: workpiece {self.workpiece} move {self.move}: {self.reason}"
+
+
+@dataclass(frozen=True)
 class MoveList:
     speed_mm_s: float
     direction: Literal["cw", "ccw"] | None
     home_joints_deg: tuple[float, ...]
     moves: tuple[Move, ...]
     extras: dict[str, Any] = field(default_factory=dict, compare=False, hash=False)
+    #: the confidence verdict: empty when the engine is confident (issue 8); never blocks execution by itself
+    review: tuple[ReviewEntry, ...] = ()
 
     def to_dict(self) -> dict[str, Any]:
         d: dict[str, Any] = dict(self.extras)
         d.update({"format": FORMAT, "version": VERSION, "speed_mm_s": float(self.speed_mm_s),
                   "direction": self.direction, "home_joints_deg": [float(x) for x in self.home_joints_deg],
+                  "review": [r.to_dict() for r in self.review],
                   "moves": [m.to_dict() for m in self.moves]})
         return d
 
@@ -176,6 +201,24 @@ def _parse(d: Any) -> MoveList:
         if not isinstance(wp, int) or wp < 1:
             raise BadInputError(f"{where}: workpiece must be a positive integer")
         moves.append(Move(kind, role, wp, target, via, {k: v for k, v in m.items() if k not in known}))
+    review = _parse_review(d.get("review", []), len(moves))
     extras = {k: v for k, v in d.items()
-              if k not in {"format", "version", "speed_mm_s", "direction", "home_joints_deg", "moves"}}
-    return MoveList(speed, direction, tuple(float(x) for x in home), tuple(moves), extras)
+              if k not in {"format", "version", "speed_mm_s", "direction", "home_joints_deg", "moves", "review"}}
+    return MoveList(speed, direction, tuple(float(x) for x in home), tuple(moves), extras, review)
+
+
+def _parse_review(raw: Any, n_moves: int) -> tuple[ReviewEntry, ...]:
+    if not isinstance(raw, list):
+        raise BadInputError("review must be a list", key="review")
+    out = []
+    for i, r in enumerate(raw):
+        where = f"review entry {i}"
+        if not isinstance(r, dict) or set(r) != {"workpiece", "move", "reason"}:
+            raise BadInputError(f"{where} must be an object with workpiece, move and reason", key="review")
+        wp, mv, why = r["workpiece"], r["move"], r["reason"]
+        if not (isinstance(wp, int) and wp >= 1 and isinstance(mv, int) and 0 <= mv < n_moves
+                and isinstance(why, str) and why):
+            raise BadInputError(f"{where}: workpiece >= 1, move an index into moves, reason a text",
+                                key="review")
+        out.append(ReviewEntry(wp, mv, why))
+    return tuple(out)

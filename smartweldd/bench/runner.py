@@ -45,6 +45,8 @@ class MethodResult:
     out_of_range: bool
     error: str | None = None
     speed_mm_s: float = math.nan
+    #: entries of the move list's "review" (the confidence verdict); 0 when the engine was confident
+    review: int = 0
 
 
 @dataclass
@@ -60,12 +62,14 @@ class CaseResult:
     baseline: MethodResult
     floor_ok: bool
     floor_mm: float
+    operator: str = "A"
     extras: dict[str, Any] = field(default_factory=dict)
 
 
-def _method(s: CaseScore, runtime: float, oor: bool, error: str | None, speed: float) -> MethodResult:
+def _method(s: CaseScore, runtime: float, oor: bool, error: str | None, speed: float,
+            review: int = 0) -> MethodResult:
     return MethodResult(s.correct, s.failed(), s.reasons, s.max_dev_mm, s.deviations_mm, runtime, oor, error,
-                        speed)
+                        speed, review)
 
 
 def _joint_limit(problems: Iterable[Any]) -> bool:
@@ -91,7 +95,7 @@ def run_ours(rec: Recording, truth: dict[str, Any], cfg: Config) -> MethodResult
     s = score(ml, truth, rep.ok)
     if err:
         s.reasons.insert(0, err)
-    return _method(s, dt, _joint_limit(rep.problems), err, float(ml.speed_mm_s))
+    return _method(s, dt, _joint_limit(rep.problems), err, float(ml.speed_mm_s), len(ml.review))
 
 
 def run_baseline(rec: Recording, truth: dict[str, Any], cfg: Config) -> MethodResult:
@@ -114,7 +118,7 @@ def run_one(rec: Recording, truth: dict[str, Any], cfg: Config, *, name: str, pa
     base = run_baseline(rec, truth, cfg)
     fok, fmm = noise_floor_case(rec.q_deg, rec.t_s, truth, cfg.robot.model())
     return CaseResult(name, truth["family"], truth["skill"], float(truth["rate_hz"]), seed, pattern,
-                      len(truth["pattern"]), ours, base, fok, fmm)
+                      len(truth["pattern"]), ours, base, fok, fmm, str(truth.get("operator", "A")))
 
 
 def run_spec(args: tuple[CaseSpec, Config]) -> CaseResult:
@@ -183,93 +187,154 @@ def _group(rows: list[CaseResult], key: Callable[[CaseResult], str]) -> dict[str
     return g
 
 
-def report_markdown(rows: list[CaseResult], public: list[CaseResult], *, command: str, wall_s: float) -> str:
-    n = len(rows)
-    ours = [r.ours for r in rows]
-    base = [r.baseline for r in rows]
-    L: list[str] = ["# Accuracy benchmark", ""]
-    L.append(f"Reproduce with `{command}` (`make bench` runs the default). {n} seeded synthetic "
-             f"demonstrations from `smartweldd.sim.demo` (calibrated on `../shared/bench-public`, see its "
-             f"docstring), scored by `smartweldd.bench.scoring` against every criterion of issue 2's "
-             f"\"Correct\". Wall time {wall_s:.0f} s.")
-    L.append("")
-    L += ["## Summary", "", "| | ours | thesis baseline |", "|---|---|---|"]
-    L.append(f"| correct | {_pct(sum(r.correct for r in ours), n)} | "
-             f"{_pct(sum(r.correct for r in base), n)} |")
+def review_rates(rows: list[CaseResult]) -> tuple[int, int, int, int]:
+    """(wrong with a review entry, wrong, correct with a review entry, correct) for our programs."""
+    wrong = [r for r in rows if not r.ours.correct]
+    right = [r for r in rows if r.ours.correct]
+    return (sum(r.ours.review > 0 for r in wrong), len(wrong), sum(r.ours.review > 0 for r in right),
+            len(right))
+
+
+def _summary_rows(rows: list[CaseResult]) -> list[str]:
+    """One column pair (ours, baseline) of the summary table for one operator model's cases."""
+    n, ours, base = len(rows), [r.ours for r in rows], [r.baseline for r in rows]
     ex = [r for r in rows if r.skill == "expert"]
-    L.append(f"| expert cases correct | {_pct(sum(r.ours.correct for r in ex), len(ex))} | "
-             f"{_pct(sum(r.baseline.correct for r in ex), len(ex))} |")
-    L.append(f"| programs leaving the joint range | {sum(r.out_of_range for r in ours)} | "
-             f"{sum(r.out_of_range for r in base)} |")
-    none_o = sum(r.error is not None and not r.error.startswith("infeasible") for r in ours)
-    L.append(f"| no program (error / crash) | {none_o} | {sum(r.error is not None for r in base)} |")
-    L.append(f"| path deviation p50 / p90 / p99 / max (mm) | {_dev(ours)} | {_dev(base)} |")
-    rt_o = np.array([r.runtime_s for r in ours])
-    rt_b = np.array([r.runtime_s for r in base])
-    L.append(f"| runtime per case mean / max (s) | {rt_o.mean():.2f} / {rt_o.max():.2f} | "
-             f"{rt_b.mean():.2f} / {rt_b.max():.2f} |")
+    rt_o, rt_b = np.array([r.runtime_s for r in ours]), np.array([r.runtime_s for r in base])
     fl = sum(r.floor_ok for r in rows)
-    L.append(f"| noise floor (each true primitive fitted alone within 1.0 mm) | {_pct(fl, n)} | |")
-    gap = 100.0 * (sum(r.correct for r in ours) - fl) / n if n else 0.0
-    L.append(f"| correct minus noise floor (issue 2: within 3 points, aim above) | {gap:+.0f} points | |")
-    L.append("")
+    ww, nw, wr, nr = review_rates(rows)
+    none_o = sum(r.error is not None and not r.error.startswith("infeasible") for r in ours)
+    return [
+        f"{_pct(sum(r.correct for r in ours), n)} | {_pct(sum(r.correct for r in base), n)}",
+        f"{_pct(sum(r.ours.correct for r in ex), len(ex))} | {_pct(sum(r.baseline.correct for r in ex), len(ex))}",
+        f"{sum(r.out_of_range for r in ours)} | {sum(r.out_of_range for r in base)}",
+        f"{none_o} | {sum(r.error is not None for r in base)}",
+        f"{_dev(ours)} | {_dev(base)}",
+        f"{rt_o.mean():.2f} / {rt_o.max():.2f} | {rt_b.mean():.2f} / {rt_b.max():.2f}",
+        f"{_pct(fl, n)} | ",
+        f"{100.0 * (sum(r.correct for r in ours) - fl) / n:+.0f} points | ",
+        f"{_pct(ww, nw)} | ",
+        f"{_pct(wr, nr)} | ",
+    ]
+
+
+SUMMARY_LABELS = ("correct", "expert cases correct", "programs leaving the joint range",
+                  "no program (error / crash)", "path deviation p50 / p90 / p99 / max (mm)",
+                  "runtime per case mean / max (s)",
+                  "noise floor (each true primitive fitted alone within 1.0 mm)",
+                  "correct minus noise floor", "wrong programs carrying a review entry (aim >= 80 %)",
+                  "correct programs carrying a review entry (aim <= 5 %)")
+
+
+def _summary(by_model: dict[str, list[CaseResult]]) -> list[str]:
+    models = sorted(by_model)
+    L = ["## Summary", "", "| | " + " | ".join(f"model {m} ours | model {m} baseline" for m in models) + " |",
+         "|---|" + "---|---|" * len(models)]
+    cols = [_summary_rows(by_model[m]) for m in models]
+    for i, label in enumerate(SUMMARY_LABELS):
+        L.append(f"| {label} | " + " | ".join(c[i] for c in cols) + " |")
+    return [*L, ""]
+
+
+def _breakdowns(by_model: dict[str, list[CaseResult]]) -> list[str]:
+    models = sorted(by_model)
+    L: list[str] = []
     for title, key in (("family", lambda r: r.family), ("skill", lambda r: r.skill),
                        ("rate", lambda r: f"{int(r.rate_hz)} Hz"), ("pattern", lambda r: r.pattern)):
-        L += [f"## Per {title}", "", f"| {title} | cases | ours | baseline | noise floor |",
-              "|---|---|---|---|---|"]
-        for k, g in sorted(_group(rows, key).items()):
-            L.append(f"| {k} | {len(g)} | {_pct(sum(r.ours.correct for r in g), len(g))} | "
-                     f"{_pct(sum(r.baseline.correct for r in g), len(g))} | "
-                     f"{_pct(sum(r.floor_ok for r in g), len(g))} |")
+        head = " | ".join(f"{m} cases | {m} ours | {m} baseline | {m} noise floor" for m in models)
+        L += [f"## Per {title}", "", f"| {title} | {head} |", "|---|" + "---|---|---|---|" * len(models)]
+        groups = {m: _group(by_model[m], key) for m in models}
+        for k in sorted(set().union(*[set(g) for g in groups.values()])):
+            cells = []
+            for m in models:
+                g = groups[m].get(k, [])
+                cells.append(f"{len(g)} | {_pct(sum(r.ours.correct for r in g), len(g))} | "
+                             f"{_pct(sum(r.baseline.correct for r in g), len(g))} | "
+                             f"{_pct(sum(r.floor_ok for r in g), len(g))}")
+            L.append(f"| {k} | " + " | ".join(cells) + " |")
         L.append("")
-    L += ["## Failures by criterion (cases failing it)", "", "| criterion | ours | baseline |",
-          "|---|---|---|"]
+    L += ["## Failures by criterion (cases failing it)", "",
+          "| criterion | " + " | ".join(f"{m} ours | {m} baseline" for m in models) + " |",
+          "|---|" + "---|---|" * len(models)]
     for c in CRITERIA:
-        L.append(f"| {c} | {sum(c in r.failed for r in ours)} | {sum(c in r.failed for r in base)} |")
-    L.append("")
+        L.append(f"| {c} | " + " | ".join(f"{sum(c in r.ours.failed for r in by_model[m])} | "
+                                          f"{sum(c in r.baseline.failed for r in by_model[m])}"
+                                          for m in models) + " |")
+    return [*L, ""]
+
+
+def _failed_cases(rows: list[CaseResult], model: str) -> list[str]:
     bad = sorted((r for r in rows if not r.ours.correct), key=lambda r: -r.ours.max_dev_mm
                  if math.isfinite(r.ours.max_dev_mm) else -1e9)
-    L += ["## Our failed cases", ""]
+    L = [f"## Our failed cases, model {model}", ""]
     if not bad:
-        L.append("None.")
-    else:
-        L += ["| case | seed | failed | max dev (mm) | first reasons |", "|---|---|---|---|---|"]
-        for r in bad:
-            why = "; ".join(r.ours.reasons[:3]).replace("|", "/")
-            L.append(f"| {r.name} | {r.seed} | {', '.join(r.ours.failed)} | {r.ours.max_dev_mm:.2f} | "
-                     f"{why} |")
+        return [*L, "None.", ""]
+    L += ["| case | seed | failed | review | max dev (mm) | first reasons |", "|---|---|---|---|---|---|"]
+    for r in bad:
+        why = "; ".join(r.ours.reasons[:3]).replace("|", "/")
+        L.append(f"| {r.name} | {r.seed} | {', '.join(r.ours.failed)} | {r.ours.review} | "
+                 f"{r.ours.max_dev_mm:.2f} | {why} |")
+    return [*L, ""]
+
+
+def _public(public: list[CaseResult]) -> list[str]:
+    if not public:
+        return []
+    L = ["## bench-public samples (fixtures, not the benchmark)", "",
+         "| case | ours | failed | review | max dev (mm) | baseline | baseline failed | noise floor |",
+         "|---|---|---|---|---|---|---|---|"]
+    for r in public:
+        L.append(f"| {r.name} | {'correct' if r.ours.correct else 'WRONG'} | {', '.join(r.ours.failed) or '-'} | "
+                 f"{r.ours.review} | {r.ours.max_dev_mm:.2f} | {'correct' if r.baseline.correct else 'wrong'} | "
+                 f"{', '.join(r.baseline.failed) or '-'} | {'ok' if r.floor_ok else 'no'} ({r.floor_mm:.2f}) |")
+    return [*L, ""]
+
+
+NOTES = [
+    "## Notes", "",
+    "- Cases (`smartweldd.bench.cases`): families rounded_rect, slot, wp2 (S-curve), wp3 (small features), "
+    "polygon, lshape, open, kinks, cycled with the skills expert/novice/shaky and 50/100/250 Hz so that the "
+    "first 72 cases hold every combination; patterns of 1-3 workpieces in rows or rotated by +-90, 180 deg or "
+    "an arbitrary angle. Both operator models get the same families, skills, rates and patterns, each from its "
+    "own seeds (`case_seed`).",
+    "- Operator model A (`smartweldd/sim/operator.py`) is calibrated on bench-public (`smartweldd/sim/demo.py`). "
+    "Operator model B (`smartweldd/sim/operator_b.py`) was written independently from how people lead a "
+    "torch; it is the held-out check: no pipeline threshold was tuned on it.",
+    "- The noise floor fits each TRUE primitive on its own (least-squares line, geometric circle) to the moving "
+    "samples nearest to it and asks for 1.0 mm everywhere along it; it is what a perfect segmentation with "
+    "independent fits would reach.",
+    "- The review rates count cases whose move list has at least one `review` entry (the confidence verdict, "
+    "`smartweldd.pipeline.review`).",
+    "- The thesis baseline (`smartweldd.bench.baseline`) implements Algorithms 3.1-3.3, the Kasa fit, the speed "
+    "averaged over all samples, z from the first point and the 3.2.6 orientation rules as written; the thesis "
+    "gives no parameter values, ours are in that module. Its program is checked with the same feasibility "
+    "check, without the confdata comparison (the thesis had no confdata).",
+    "- Deviation percentiles pool the table-plane distance of every 0.25 mm sample of the commanded weld path "
+    "(all workpieces) to the true seam.", ""]
+
+
+def report_markdown(rows: list[CaseResult], public: list[CaseResult], *, command: str, wall_s: float) -> str:
+    by_model = _group(rows, lambda r: r.operator)
+    L: list[str] = ["# Accuracy benchmark", ""]
+    L.append(f"Reproduce with `{command}` (`make bench` runs the default). "
+             + ", ".join(f"{len(g)} seeded synthetic demonstrations by operator model {m}"
+                         for m, g in sorted(by_model.items()))
+             + ", scored by `smartweldd.bench.scoring` against every criterion of issue 2's \"Correct\". "
+             f"Wall time {wall_s:.0f} s.")
     L.append("")
-    if public:
-        L += ["## bench-public samples (fixtures, not the benchmark)", "",
-              "| case | ours | failed | max dev (mm) | baseline | baseline failed | noise floor |",
-              "|---|---|---|---|---|---|---|"]
-        for r in public:
-            L.append(f"| {r.name} | {'correct' if r.ours.correct else 'WRONG'} | "
-                     f"{', '.join(r.ours.failed) or '-'} | {r.ours.max_dev_mm:.2f} | "
-                     f"{'correct' if r.baseline.correct else 'wrong'} | "
-                     f"{', '.join(r.baseline.failed) or '-'} | "
-                     f"{'ok' if r.floor_ok else 'no'} ({r.floor_mm:.2f}) |")
-        L.append("")
-    L += ["## Notes", "",
-          "- Cases (`smartweldd.bench.cases`): families rounded_rect, slot, wp2 (S-curve), wp3 (small "
-          "features), polygon, lshape, open, kinks, cycled with the skills expert/novice/shaky and "
-          "50/100/250 Hz so that the first 72 cases hold every combination; patterns of 1-3 workpieces in "
-          "rows or rotated by +-90, 180 deg or an arbitrary angle. The operator model and its calibration "
-          "on bench-public are in `smartweldd/sim/demo.py`.",
-          "- The noise floor fits each TRUE primitive on its own (least-squares line, geometric circle) to "
-          "the moving samples nearest to it and asks for 1.0 mm everywhere along it; it is what a perfect "
-          "segmentation with independent fits would reach.",
-          "- The thesis baseline (`smartweldd.bench.baseline`) implements Algorithms 3.1-3.3, the Kasa fit, "
-          "the speed averaged over all samples, z from the first point and the 3.2.6 orientation rules as "
-          "written; the thesis gives no parameter values, ours are in that module. Its program is checked "
-          "with the same feasibility check, without the confdata comparison (the thesis had no confdata).",
-          "- Deviation percentiles pool the table-plane distance of every 0.25 mm sample of the commanded "
-          "weld path (all workpieces) to the true seam.", ""]
+    L += _summary(by_model) + _breakdowns(by_model)
+    for m in sorted(by_model):
+        L += _failed_cases(by_model[m], m)
+    L += _public(public) + NOTES
     return "\n".join(L)
 
 
 def summary_lines(rows: list[CaseResult]) -> list[str]:
-    n = len(rows)
-    return [f"ours {_pct(sum(r.ours.correct for r in rows), n)}, baseline "
-            f"{_pct(sum(r.baseline.correct for r in rows), n)}, "
-            f"noise floor {_pct(sum(r.floor_ok for r in rows), n)}"]
+    out = []
+    for m, g in sorted(_group(rows, lambda r: r.operator).items()):
+        n = len(g)
+        ww, nw, wr, nr = review_rates(g)
+        out.append(f"model {m}: ours {_pct(sum(r.ours.correct for r in g), n)}, baseline "
+                   f"{_pct(sum(r.baseline.correct for r in g), n)}, noise floor "
+                   f"{_pct(sum(r.floor_ok for r in g), n)}; review on wrong {_pct(ww, nw)}, on correct "
+                   f"{_pct(wr, nr)}")
+    return out

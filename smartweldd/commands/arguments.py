@@ -20,6 +20,9 @@ DEFAULT_PUBLIC = Path(__file__).resolve().parents[3] / "shared" / "bench-public"
 def bench_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--cases", type=int, default=120, help="number of seeded cases (default 120)")
     p.add_argument("--seed", type=int, default=1, help="run seed: the same seed gives the same cases")
+    # the operator models of smartweldd.sim.demo.OPERATORS (spelt out: this module imports no numpy)
+    p.add_argument("--models", nargs="+", default=["A", "B"], choices=["A", "B"],
+                   help="operator models to run (default both; B is the held-out check)")
     p.add_argument("--jobs", type=int, default=2, help="worker processes (at most 2)")
     p.add_argument("--out", default="docs/accuracy.md", help="markdown report to write ('-' for none)")
     p.add_argument("--public", default=str(DEFAULT_PUBLIC),

@@ -1,8 +1,9 @@
 """``smartweldd bench``: the accuracy benchmark (issue 2 item 9); writes docs/accuracy.md.
 
-    smartweldd bench [--cases N] [--seed S] [--jobs J] [--out docs/accuracy.md] [--public DIR] [--config FILE]
-                     [--only NAME...] [--export DIR]
+    smartweldd bench [--cases N] [--seed S] [--models A B] [--jobs J] [--out docs/accuracy.md]
+                     [--public DIR] [--config FILE] [--only NAME...] [--export DIR]
 
+``--cases N`` cases per operator model (A, calibrated on bench-public; B, the held-out model).
 Prints the markdown table to stdout and writes it to ``--out``. ``--only b114 b080`` runs just the cases
 whose names start with those prefixes (same seeds, so a failure reproduces alone); ``--export DIR`` writes
 every case as a bench-public style folder (demo.csv, pattern.json, truth.json) for ``smartweldd process``
@@ -25,7 +26,7 @@ from smartweldd.bench.runner import CaseResult, report_markdown, run_cases, run_
 from smartweldd.commands.arguments import bench_arguments as add_arguments  # noqa: F401  (the parser)
 from smartweldd.config import load_config
 from smartweldd.errors import BadInputError
-from smartweldd.sim.demo import Case
+from smartweldd.sim.demo import OPERATORS, Case
 
 
 def export_case(case: Case, folder: Path) -> Path:
@@ -46,7 +47,7 @@ def run(args: argparse.Namespace) -> int:
     if args.cases < 1:
         raise BadInputError(f"--cases must be at least 1, got {args.cases}")
     cfg = load_config(args.config)
-    specs = case_specs(args.cases, args.seed)
+    specs = [s for m in args.models for s in case_specs(args.cases, args.seed, m)]
     if args.only:
         specs = [s for s in specs if any(s.name.startswith(p) for p in args.only)]
         if not specs:
@@ -70,6 +71,8 @@ def run(args: argparse.Namespace) -> int:
         public = run_public(Path(args.public), cfg)
     wall = time.perf_counter() - t0
     cmd = f"smartweldd bench --cases {args.cases} --seed {args.seed} --jobs {args.jobs}"
+    if list(args.models) != list(OPERATORS):
+        cmd += " --models " + " ".join(args.models)
     if args.only:
         cmd += " --only " + " ".join(args.only)
     md = report_markdown(rows, public, command=cmd, wall_s=wall)

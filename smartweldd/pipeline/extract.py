@@ -70,7 +70,7 @@ from smartweldd.pipeline.pieces import (
     wobble_estimate_rad,
 )
 from smartweldd.pipeline.recording import Recording
-from smartweldd.pipeline.review import review_seam
+from smartweldd.pipeline.review import ReviewInputs, review_seam
 from smartweldd.pipeline.seam import ReviewItem, Seam, Segment
 from smartweldd.pipeline.segmentation import SegParams, resample_by_arclength, segment_points
 from smartweldd.pipeline.speed import seam_height_mm, shoelace_area_mm2, travel_speed_mm_s
@@ -469,15 +469,15 @@ def torch_headings(tr: ToolTrack, st: list[Stretch], mdl: SeamModel, geo: list[S
 
 def _segments(geo: list[SegmentGeometry], hs: list[tuple[float, float]], z: float) -> list[Segment]:
     out = []
-    for g, (h0, h1) in zip(geo, hs, strict=True):
+    for k, (g, (h0, h1)) in enumerate(zip(geo, hs, strict=True)):
         s0 = (float(g.p0[0]), float(g.p0[1]), z)
         s1 = (float(g.p1[0]), float(g.p1[1]), z)
         if isinstance(g.prim, Circle2):
             c = g.prim.center
             out.append(Segment("arc", s0, s1, h0, h1, center_mm=(float(c[0]), float(c[1]), z),
-                               radius_mm=float(g.prim.radius), sweep_rad=float(g.sweep)))
+                               radius_mm=float(g.prim.radius), sweep_rad=float(g.sweep), source=(k,)))
         else:
-            out.append(Segment("line", s0, s1, h0, h0))
+            out.append(Segment("line", s0, s1, h0, h0, source=(k,)))
     return out
 
 
@@ -522,6 +522,13 @@ def build_seam(rec: Recording, tr: ToolTrack, st: list[Stretch], seg: Segmentati
                 review=tuple(review))
 
 
+def _review_inputs(tr: ToolTrack, seg: Segmentation, mdl: SeamModel, geo: list[SegmentGeometry]) -> ReviewInputs:
+    lengths = [abs(g.sweep) * g.prim.radius if isinstance(g.prim, Circle2) else float(np.hypot(*(g.p1 - g.p0)))
+               for g in geo]
+    return ReviewInputs(tr.heading_rad, seg.h_rel_rad, seg.sigma_mm, mdl.pieces, mdl.dwell_before,
+                        mdl.is_corner, [g.tan0 for g in geo], [g.sweep for g in geo], lengths)
+
+
 def extract_seam(rec: Recording, cfg: PipelineConfig | Tuning, model: RobotModel) -> Seam:
     """Turn a validated recording into the seam skill: the stages of the module docstring, in order."""
     tun = cfg if isinstance(cfg, Tuning) else tuning_from_config(cfg)
@@ -530,5 +537,5 @@ def extract_seam(rec: Recording, cfg: PipelineConfig | Tuning, model: RobotModel
     seg = segment_stretches(tr, st, tun)
     mdl = fit_seam_model(tr, st, seg, tun)
     geo = seam_geometry(st, mdl)
-    review = review_seam(tr.heading_rad, st, seg, mdl.pieces, geo, tun)
+    review = review_seam(_review_inputs(tr, seg, mdl, geo), st, tun)
     return build_seam(rec, tr, st, seg, mdl, geo, review)

@@ -160,7 +160,8 @@ def _merge_split_start(seam: Seam) -> Seam | None:
     cos = float(np.dot(da, db) / max(np.linalg.norm(da) * np.linalg.norm(db), 1e-12))
     if cos < math.cos(math.radians(2.0)) or np.linalg.norm(np.subtract(a.end_mm, b.start_mm)) > 0.5:
         return None
-    joined = Segment("line", a.start_mm, b.end_mm, b.heading_start_rad, b.heading_end_rad)
+    joined = Segment("line", a.start_mm, b.end_mm, b.heading_start_rad, b.heading_end_rad,
+                     source=a.source + b.source)
     return replace(seam, segments=(joined, *seam.segments[1:-1]), corner_after=seam.corner_after[:-1])
 
 
@@ -174,7 +175,7 @@ def reverse_seam(seam: Seam) -> Seam:
     segs = tuple(
         Segment(kind=s.kind, start_mm=s.end_mm, end_mm=s.start_mm, heading_start_rad=s.heading_end_rad,
                 heading_end_rad=s.heading_start_rad, center_mm=s.center_mm, radius_mm=s.radius_mm,
-                sweep_rad=None if s.sweep_rad is None else -s.sweep_rad)
+                sweep_rad=None if s.sweep_rad is None else -s.sweep_rad, source=s.source)
         for s in reversed(seam.segments))
     n = len(seam.segments)
     if seam.closed:

@@ -31,7 +31,7 @@ from numpy.typing import NDArray
 
 from smartweldd.config import Config
 from smartweldd.kinematics import RobotModel, confdata, ik, quat_from_matrix
-from smartweldd.movelist import Move, MoveList, RobTarget
+from smartweldd.movelist import Move, MoveList, ReviewEntry, RobTarget
 from smartweldd.pipeline.feasibility import SeedFn, Simulation, WalkCache, simulate
 from smartweldd.pipeline.interpolate import pose_from_robtarget
 from smartweldd.pipeline.pattern import Pattern, WorkpiecePose, reverse_seam, rotate_seam_start, turn_torch
@@ -316,7 +316,28 @@ def assemble(seam: Seam, parts: Sequence[PlannedWorkpiece], cfg: Config) -> Move
                      "j6_approach_deg": round(p.j6_approach_deg, 2),
                      "j6_range_deg": [round(float(sim_j6.min()), 2), round(float(sim_j6.max()), 2)]})
     return MoveList(speed_mm_s=float(seam.speed_mm_s), direction=seam.direction,
-                    home_joints_deg=home_joints(seam, cfg), moves=tuple(moves), extras={"plan": plan})
+                    home_joints_deg=home_joints(seam, cfg), moves=tuple(moves), extras={"plan": plan},
+                    review=review_entries(seam, parts))
+
+
+def review_entries(seam: Seam, parts: Sequence[PlannedWorkpiece]) -> tuple[ReviewEntry, ...]:
+    """The seam's review items on every workpiece: ``move`` is the index in the move list of the first weld
+    move drawing the doubtful segment (the plan may have moved the start or reversed the seam)."""
+    out: list[ReviewEntry] = []
+    offset = 0
+    for p in parts:
+        variant = seam_variant(seam, p.plan)
+        first: dict[int, int] = {}
+        for j, m in enumerate(p.moves):
+            i = m.extras.get("segment")
+            if m.role == "weld" and isinstance(i, int) and not m.extras.get("corner"):
+                for src in variant.segments[i].source:
+                    first.setdefault(src, offset + j)
+        weld = [offset + j for j, m in enumerate(p.moves) if m.role == "weld"]
+        for r in seam.review:
+            out.append(ReviewEntry(p.workpiece, first.get(r.segment, weld[0] if weld else offset), r.reason))
+        offset += len(p.moves)
+    return tuple(out)
 
 
 def build_program(seam: Seam, pattern: Pattern, cfg: Config, model: RobotModel | None = None,

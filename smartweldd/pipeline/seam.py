@@ -38,6 +38,8 @@ class Segment:
     center_mm: Vec3 | None = None
     radius_mm: float | None = None
     sweep_rad: float | None = None
+    #: the demonstrated seam's segment indices this one draws (a start moved into a side joins two halves)
+    source: tuple[int, ...] = ()
 
     @property
     def length_mm(self) -> float:

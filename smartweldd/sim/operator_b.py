@@ -67,6 +67,8 @@ SKILL_B: dict[str, SkillB] = {
 }
 
 CORNER_DEG = 30.0     # a corner the operator may stop at (the seam families' sharp corners)
+#: "moving" as bench-public's truth counts it (its v_nominal = length / time moving faster than this)
+V_STILL_MM_S = 1.0
 V_MIN_MM_S = 0.3      # the intent never stands still except in a dwell (keeps t(s) finite)
 
 
@@ -177,9 +179,9 @@ def _speed_profile(rng: np.random.Generator, sk: SkillB, L: float, stops: list[f
         v *= 1.0 - rng.uniform(0.75, 0.92) * np.exp(-0.5 * ((s - c) / w) ** 2)
     for c in slow:   # slowing into a corner without stopping
         v *= 1.0 - rng.uniform(0.3, 0.6) * np.exp(-0.5 * ((s - c) / 4.0) ** 2)
-    for c in stops:  # smooth approach to and departure from every stop over 3-8 mm
+    for c in stops:  # approach and departure at a constant acceleration over 3-8 mm (speed ~ sqrt(distance))
         d = np.abs(s - c) / rng.uniform(3.0, 8.0)
-        v *= np.where(d < 1.0, np.sin(0.5 * math.pi * np.clip(d, 0, 1)) ** 0.8, 1.0)
+        v *= np.sqrt(np.clip(d, 0.0, 1.0))
     return np.asarray(np.maximum(v, V_MIN_MM_S))
 
 
@@ -211,7 +213,8 @@ def _intent(rng: np.random.Generator, sk: SkillB, tab: _Table, rate: float) -> t
         shift += dw[c]
     t = np.arange(math.floor(knots_t[-1] * rate) + 1) / rate
     s = np.interp(np.interp(t, np.asarray(knots_t), np.asarray(knots_m)), t_move, s_grid)
-    return _Intent(t, np.clip(s, 0.0, L), dwells, float(t_move[-1])), stop_corners
+    moving_time = float(np.sum(np.diff(t_move)[v[:-1] > V_STILL_MM_S]))
+    return _Intent(t, np.clip(s, 0.0, L), dwells, moving_time), stop_corners
 
 
 # ------------------------------------------------------------------------------------------ 2. hand
