@@ -211,6 +211,14 @@ class MoveModel(_MoveListPart):
     via: RobTargetModel | None = None
 
 
+class ReviewEntryModel(_MoveListPart):
+    """One reason to check the program before confirming it: ``move`` indexes ``moves``."""
+
+    workpiece: int = Field(ge=1)
+    move: int = Field(ge=0)
+    reason: str = Field(min_length=1)
+
+
 class MoveListBody(_MoveListPart):
     """The move list exactly as ``smartweldd process`` writes it (``MoveList.to_dict``)."""
 
@@ -219,6 +227,9 @@ class MoveListBody(_MoveListPart):
     speed_mm_s: float = Field(gt=0, allow_inf_nan=False)
     direction: Literal["cw", "ccw"] | None
     home_joints_deg: tuple[Finite, Finite, Finite, Finite, Finite, Finite]
+    review: list[ReviewEntryModel] = Field(
+        default_factory=list, description="the confidence verdict: empty when the engine is confident, "
+        "else what the operator should check before confirming (an HMI shows it with the confirm button)")
     moves: list[MoveModel] = Field(min_length=1)
 
     @model_validator(mode="after")
@@ -241,6 +252,8 @@ class MoveListMsg(ApiModel):
         "movelist": {
             "format": MOVELIST_FORMAT, "version": MOVELIST_VERSION, "speed_mm_s": 8.2, "direction": "cw",
             "home_joints_deg": [0.0, 0.0, 30.0, 0.0, 60.0, -180.0],
+            "review": [{"workpiece": 1, "move": 2, "reason": "this line and the next arc may be one arc: "
+                        "both segmentations nearly equally likely"}],
             "moves": [
                 {"kind": "MoveJ", "code": 3, "role": "approach", "workpiece": 1,
                  "target": {"pos_mm": [520.0, 0.0, 250.0], "quat_wxyz": [0.0, 0.0, 1.0, 0.0],

@@ -2,9 +2,10 @@
 
 Turns one demonstration into a checked move list for every workpiece of the pattern. The move list goes
 to ``-o`` (written to a temporary file in the same folder and renamed over the target, so a reader never
-sees half a file) or to stdout; a one-screen summary goes to stderr. Exit codes: 0 ok, 2 bad input
-(recording, pattern, config, output folder; nothing is written), 3 infeasible program (the reasons name
-the move and the joint; nothing is written).
+sees half a file) or to stdout; a one-screen summary goes to stderr, followed by one ``review: workpiece W
+move K: reason`` line per entry of the move list's ``review`` (the engine's doubts; still exit 0). Exit codes:
+0 ok, 2 bad input (recording, pattern, config, output folder; nothing is written), 3 infeasible program (the
+reasons name the move and the joint; nothing is written).
 """
 
 from __future__ import annotations
@@ -77,4 +78,7 @@ def run(args: argparse.Namespace) -> int:
     print(summary(res, pattern, cfg, args.recording), file=sys.stderr)
     if out is not None:
         print(f"  wrote {out}", file=sys.stderr)
+    # the confidence verdict: the program is written either way, the operator is told where to look
+    for r in res.movelist.review:
+        print(r.line(), file=sys.stderr)
     return 0

@@ -120,6 +120,16 @@ def render_movelist(msg: MoveListMsg | None, max_rows: int = MAX_MOVE_ROWS) -> l
         out.append(f"{i + 1:4d}  {m.kind:<5}  {m.role:<8}  {m.workpiece:2d}  {x:7.1f}  {y:7.1f}  {z:7.1f}")
     if len(ml.moves) > max_rows:
         out.append(f"   ... and {len(ml.moves) - max_rows} more")
+    return out + review_lines(msg)
+
+
+def review_lines(msg: MoveListMsg | None) -> list[str]:
+    """The move list's confidence verdict, one line per entry (move numbers as in the table: 1-based)."""
+    if msg is None or not msg.movelist.review:
+        return []
+    out = [f"REVIEW: the engine is not sure about {len(msg.movelist.review)} place(s); check before executing:"]
+    for r in msg.movelist.review:
+        out.append(f"  workpiece {r.workpiece} move #{r.move + 1}: {r.reason}")
     return out
 
 
@@ -127,8 +137,12 @@ def confirm_question(state: WatchState) -> str:
     if state.movelist is None:
         return "execute? (no move list received yet) [y/n]"
     ml = state.movelist.movelist
-    return (f"execute {len(ml.moves)} moves of demo {state.movelist.demo_id or '-'} on "
-            f"{len({m.workpiece for m in ml.moves})} workpiece(s)? [y/n]")
+    # the review is shown again right above the question, so it is on screen when the operator answers
+    head = "\n".join(review_lines(state.movelist))
+    return ((head + "\n" if head else "") +
+            f"execute {len(ml.moves)} moves of demo {state.movelist.demo_id or '-'} on "
+            f"{len({m.workpiece for m in ml.moves})} workpiece(s)"
+            f"{f' despite {len(ml.review)} review item(s)' if ml.review else ''}? [y/n]")
 
 
 def event_line(event: ClientEvent) -> str | None:
@@ -143,7 +157,9 @@ def event_line(event: ClientEvent) -> str | None:
         return (f"[progress] move {p.move}/{p.moves} workpiece {p.workpiece}/{p.workpieces} {p.kind} "
                 f"{progress_bar(p.fraction, 20)}")
     if isinstance(p, MoveListMsg):
-        return f"[movelist] demo {p.demo_id or '-'}: {len(p.movelist.moves)} moves"
+        rv = f", REVIEW {len(p.movelist.review)}: " + "; ".join(r.reason for r in p.movelist.review) \
+            if p.movelist.review else ""
+        return f"[movelist] demo {p.demo_id or '-'}: {len(p.movelist.moves)} moves{rv}"
     return None
 
 

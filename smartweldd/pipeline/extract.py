@@ -525,7 +525,8 @@ def build_seam(rec: Recording, tr: ToolTrack, st: list[Stretch], seg: Segmentati
 def _review_inputs(tr: ToolTrack, seg: Segmentation, mdl: SeamModel, geo: list[SegmentGeometry]) -> ReviewInputs:
     lengths = [abs(g.sweep) * g.prim.radius if isinstance(g.prim, Circle2) else float(np.hypot(*(g.p1 - g.p0)))
                for g in geo]
-    return ReviewInputs(tr.heading_rad, seg.h_rel_rad, seg.sigma_mm, mdl.pieces, mdl.dwell_before,
+    # the first pass's noise: the second pass over-segments on purpose, so its residuals understate the wander
+    return ReviewInputs(tr.heading_rad, seg.h_rel_rad, seg.sigma_measured_mm, mdl.pieces, mdl.dwell_before,
                         mdl.is_corner, [g.tan0 for g in geo], [g.sweep for g in geo], lengths)
 
 

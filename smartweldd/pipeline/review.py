@@ -5,8 +5,9 @@ welded silently (issue 8). Each check uses the recording's own noise (``sigma``,
 wander, and the torch heading) rather than fixed amplitudes, so it scales from an expert to a shaky operator:
 
 - *ambiguous segmentation*: the model-selection cost (the segmentation's own criterion: squared distance in
-  noise units plus the model penalty) of the chosen pieces and of the best alternative differ by less than
-  ``review_margin``: two neighbours that might be one primitive, or a piece that might be a line or an arc;
+  noise units plus the model penalty, independent fits) of the chosen pieces and of an alternative differ by
+  less than ``review_margin`` either way: two neighbours that might be one primitive, or a piece that might be
+  a line or an arc (the extraction may have decided on other evidence, the torch heading; then it is close);
 - *residual*: somewhere along a primitive (a 5 mm window) the points sit farther from it, on average, than
   ``review_residual_x_sigma`` times the noise and ``review_residual_min_mm`` - the primitive does not explain
   them (a missed feature, or a bias the fit could not remove);
@@ -34,13 +35,14 @@ __all__ = ["ReviewInputs", "ReviewItem", "review_seam"]
 WINDOW_MM = 5.0
 
 
+
 @dataclass(frozen=True)
 class ReviewInputs:
     """What the verdict looks at (plain values from the earlier stages)."""
 
     heading_rad: Array              # torch heading per sample
     h_rel_rad: float                # its constant offset from the travel direction
-    sigma_mm: float                 # the operator's measured wander
+    sigma_mm: float                 # the operator's wander, as the first (under-segmenting) pass measured it
     pieces: list[Piece]
     dwell_before: list[bool]
     is_corner: list[bool]           # per junction k (between piece k-1 and k)
@@ -67,8 +69,8 @@ def _ambiguity(k: int, inp: ReviewInputs, st: list[Stretch], tun: Tuning, scale:
     own = _cost(_alone(pc, pc.kind, st), st, scale, tun)
     other_kind = "line" if pc.kind == "arc" else "arc"
     other = _alone(pc, other_kind, st)
-    if other.kind == other_kind and _cost(other, st, scale, tun) - own < tun.review_margin:
-        return f"a {pc.kind} or an {other_kind}: both explain the points nearly equally well"
+    if other.kind == other_kind and abs(_cost(other, st, scale, tun) - own) < tun.review_margin:
+        return f"{pc.kind} or {other_kind}: both explain the points nearly equally well"
     if k + 1 >= len(inp.pieces) or inp.dwell_before[k + 1] or inp.is_corner[k + 1]:
         return None
     nb = inp.pieces[k + 1]
@@ -76,7 +78,7 @@ def _ambiguity(k: int, inp: ReviewInputs, st: list[Stretch], tun: Tuning, scale:
     for kind in dict.fromkeys((pc.kind, nb.kind)):
         m = Piece(kind, join_chunks(pc.chunks + nb.chunks))
         fit_piece(m, st)
-        if m.kind == kind and _cost(m, st, scale, tun) - split < tun.review_margin:
+        if m.kind == kind and abs(_cost(m, st, scale, tun) - split) < tun.review_margin:
             return f"this {pc.kind} and the next {nb.kind} may be one {kind}: both segmentations nearly equally likely"
     return None
 

@@ -114,10 +114,13 @@ class Tuning:
     # ---- confidence verdict (the move list's "review")
     review_residual_x_sigma: float = _t(4.0, "x sigma", "a primitive whose RMS residual exceeds this many "
                                         "times the recording's own noise does not explain its points")
-    review_residual_min_mm: float = _t(0.6, "mm", "... and exceeds this (a weld tolerance, 1 mm scoring)")
+    review_residual_min_mm: float = _t(0.75, "mm", "... and exceeds this: 3/4 of the 1 mm weld tolerance (at "
+                                       "0.6 mm, correct model A cases of seed 1 were flagged too often)")
     review_heading_deg: float = _t(12.0, "deg", "the torch's heading off the seam's by more than this on a "
                                    "segment, after the demonstrated offset is removed")
-    review_margin: float = _t(3.0, "noise units", "a merge / split decision closer than this is ambiguous")
+    review_margin: float = _t(5.0, "noise units", "a merge / split / kind decision closer than this is "
+                              "ambiguous (log-likelihood ratio 2.5); chosen on model A seed 1: 2 of its 4 wrong "
+                              "cases inside it, 1 of 24 correct ones")
 
     @property
     def wobble_floor_rad(self) -> float:

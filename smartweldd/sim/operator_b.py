@@ -104,11 +104,13 @@ class MotionB:
 
 # ------------------------------------------------------------------------------------------ noise sources
 def _ou(rng: np.random.Generator, n: int, dt: float, tau: float, dims: int) -> Array:
-    """Unit-variance Ornstein-Uhlenbeck process (n, dims) of correlation time tau, started in equilibrium."""
-    a = math.exp(-dt / tau)
-    w = rng.standard_normal((n, dims)) * math.sqrt(1 - a * a)
-    w[0] = rng.standard_normal(dims)
-    return np.asarray(lfilter([1.0], [1.0, -a], w, axis=0))
+    """Smooth unit-variance random drift (n, dims) of correlation time ~tau: white noise through two
+    first-order lags (a hand's slow drift has a bounded velocity; a plain Ornstein-Uhlenbeck path has not)."""
+    a = math.exp(-dt / (0.5 * tau))
+    m = n + int(4 * tau / dt) + 8  # burn-in, so the drift starts in equilibrium
+    x = lfilter([1 - a], [1.0, -a], rng.standard_normal((m, dims)), axis=0)
+    x = lfilter([1 - a], [1.0, -a], x, axis=0)[m - n:]
+    return np.asarray((x - x.mean(0)) / np.maximum(x.std(0), 1e-12))
 
 
 def _tremor(rng: np.random.Generator, t: Array, rate: float, amp0: float, fatigue: float) -> Array:

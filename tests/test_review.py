@@ -1,0 +1,90 @@
+"""The confidence verdict: the move list's "review" array, where it points, how it is read back, shown by
+``smartweldd watch`` before confirming, and what the extraction's checks flag (issue 8)."""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+
+import pytest
+from program_seams import slot, square
+
+from smartweldd.adapters.zenoh_api import ClientEvent
+from smartweldd.api.models import MoveListMsg
+from smartweldd.commands.watch import WatchState, confirm_question, event_line, render_movelist
+from smartweldd.config import Config
+from smartweldd.errors import BadInputError
+from smartweldd.movelist import MoveList, ReviewEntry
+from smartweldd.pipeline.pattern import Pattern, WorkpiecePose
+from smartweldd.pipeline.program import WorkpiecePlan, build_program
+from smartweldd.pipeline.seam import ReviewItem, Seam
+
+CFG = Config()
+MODEL = CFG.robot.model()
+
+
+def _with_sources(seam: Seam, review: tuple[ReviewItem, ...]) -> Seam:
+    segs = tuple(dataclasses.replace(s, source=(k,)) for k, s in enumerate(seam.segments))
+    return dataclasses.replace(seam, segments=segs, review=review)
+
+
+def _segment_drawn(ml: MoveList, entry: ReviewEntry, seam: Seam, plan: WorkpiecePlan) -> int:
+    from smartweldd.pipeline.program import seam_variant
+
+    m = ml.moves[entry.move]
+    assert m.role == "weld" and m.workpiece == entry.workpiece and not m.extras.get("corner")
+    return seam_variant(seam, plan).segments[m.extras["segment"]].source[0]
+
+
+def test_a_confident_move_list_has_an_empty_review_in_its_json() -> None:
+    ml = build_program(square(), Pattern.single(), CFG, MODEL)
+    d = json.loads(ml.to_json())
+    assert d["review"] == []
+    assert MoveList.from_dict(d).review == ()
+
+
+def test_review_names_the_move_that_draws_the_segment_on_every_workpiece() -> None:
+    seam = _with_sources(slot(), (ReviewItem(1, "a line or an arc: both explain the points nearly equally"),))
+    pattern = Pattern((WorkpiecePose(0.0, 0.0, 0.0), WorkpiecePose(0.0, 0.0, 180.0)))
+    plans = [WorkpiecePlan(), WorkpiecePlan(reversed=True, start_segment=2)]
+    ml = build_program(seam, pattern, CFG, MODEL, plans=plans)
+    assert [r.workpiece for r in ml.review] == [1, 2]
+    for r, plan in zip(ml.review, plans, strict=True):
+        assert _segment_drawn(ml, r, seam, plan) == 1
+        assert r.reason.startswith("a line or an arc")
+
+
+def test_review_survives_the_file_and_the_zenoh_message() -> None:
+    seam = _with_sources(square(), (ReviewItem(2, "residual above tolerance"),))
+    ml = build_program(seam, Pattern.single(), CFG, MODEL)
+    back = MoveList.from_dict(json.loads(ml.to_json()))
+    assert back.review == ml.review and len(back.review) == 1
+    msg = MoveListMsg.from_movelist(ml, "d1")
+    assert msg.to_movelist().review == ml.review
+    assert json.loads(msg.to_json_bytes())["movelist"]["review"][0]["reason"] == "residual above tolerance"
+
+
+@pytest.mark.parametrize("bad", [{"workpiece": 0, "move": 1, "reason": "x"},
+                                 {"workpiece": 1, "move": 999, "reason": "x"},
+                                 {"workpiece": 1, "move": 1, "reason": ""},
+                                 {"workpiece": 1, "move": 1}, "text"])
+def test_a_bad_review_entry_is_bad_input_naming_the_review(bad: object) -> None:
+    d = json.loads(build_program(square(), Pattern.single(), CFG, MODEL).to_json())
+    d["review"] = [bad]
+    with pytest.raises(BadInputError, match="review"):
+        MoveList.from_dict(d)
+
+
+def test_watch_shows_the_review_before_the_confirmation() -> None:
+    seam = _with_sources(square(), (ReviewItem(0, "the torch heading disagrees with the seam by +20 deg"),))
+    msg = MoveListMsg.from_movelist(build_program(seam, Pattern.single(), CFG, MODEL), "d7")
+    r = msg.movelist.review[0]
+    shown = "\n".join(render_movelist(msg))
+    assert "REVIEW" in shown and f"move #{r.move + 1}" in shown and "heading disagrees" in shown
+    q = confirm_question(WatchState(cell_id="cell1", movelist=msg))
+    assert q.index("heading disagrees") < q.index("execute") and "despite 1 review item" in q
+    line = event_line(ClientEvent("movelist", "cell1", payload=msg))
+    assert line is not None and "REVIEW 1" in line
+    quiet = MoveListMsg.from_movelist(build_program(square(), Pattern.single(), CFG, MODEL), "d8")
+    shown = "\n".join(render_movelist(quiet)) + confirm_question(WatchState(cell_id="cell1", movelist=quiet))
+    assert "REVIEW" not in shown
