@@ -201,43 +201,29 @@ def _move_path(start_T: Array, m: Move) -> Array:
         return np.stack([a, b])
 
 
-def score_workpiece(moves: list[Move], truth: dict[str, Any], k: int) -> WorkpieceScore:
-    """Score the moves of workpiece k (1-based) against the truth placed by pattern entry k - 1."""
-    pose = truth["pattern"][k - 1]
-    prims = transform_truth_prims(truth["prims"], np.asarray(truth["origin"]), pose)
-    closed = bool(truth["closed"])
-    z = float(truth["z"])
-    ok = {c: False for c in CRITERIA if c not in ("speed", "feasible")}
-    ws = WorkpieceScore(k, ok)
-    appr = [m for m in moves if m.role == "approach" and m.kind == "MoveL"]
-    weld = [m for m in moves if m.role == "weld"]
-    if not appr or not weld:
-        ws.reasons.append(f"wp{k}: no approach MoveL or no weld moves")
-        return ws
+@dataclass
+class _Drawn:
+    """What one workpiece's weld moves draw: the start (approach target), per weld move its sampled path,
+    the true primitive it mostly lies on and its length."""
+
+    start: Any
+    weld: list[Move]
+    paths: list[Array]
+    prim_of: list[int]
+    length: list[float]
+
+    @property
+    def all_points(self) -> Array:
+        return np.concatenate([np.asarray(self.start.pos_mm)[None], *self.paths])
+
+
+def _drawn(appr: list[Move], weld: list[Move], prims: list[Prim]) -> _Drawn:
     start = appr[-1].target
     T = pose_from_robtarget(start)
     paths: list[Array] = []
     for m in weld:
-        p = _move_path(T, m)
-        paths.append(p)
+        paths.append(_move_path(T, m))
         T = pose_from_robtarget(m.target)
-    allp = np.concatenate([np.asarray(start.pos_mm)[None], *paths])
-    # path and coverage (table plane)
-    D, _U = dist_matrix(allp[:, :2], prims)
-    dev = D.min(0)
-    ws.max_dev_mm = float(dev.max())
-    ws.deviations_mm = dev[:: max(1, len(dev) // 800)]
-    ok["path"] = ws.max_dev_mm <= PATH_TOL_MM
-    tru = sample_truth(prims)
-    gaps = cKDTree(allp[:, :2]).query(tru)[0]
-    ws.max_gap_mm = float(gaps.max())
-    ok["coverage"] = ws.max_gap_mm <= PATH_TOL_MM
-    # height
-    zs = [m.target.pos_mm[2] for m in weld] + [m.via.pos_mm[2] for m in weld if m.via is not None]
-    zs.append(start.pos_mm[2])
-    ws.max_dz_mm = float(np.max(np.abs(np.asarray(zs) - z)))
-    ok["height"] = ws.max_dz_mm <= HEIGHT_TOL_MM
-    # which true primitive each move lies on (majority of its samples)
     # which true primitive each move lies on (majority of its samples), and how long it is
     prim_of: list[int] = []
     length: list[float] = []
@@ -247,51 +233,78 @@ def score_workpiece(moves: list[Move], truth: dict[str, Any], k: int) -> Workpie
         prim_of.append(int(np.bincount(Dm.argmin(0), minlength=len(prims)).argmax()))
         length.append(float(np.sum(np.linalg.norm(np.diff(np.vstack([prev[None], p]), axis=0), axis=1))))
         prev = np.asarray(m.target.pos_mm, dtype=float)
+    return _Drawn(start, weld, paths, prim_of, length)
+
+
+def _check_geometry(ws: WorkpieceScore, dr: _Drawn, prims: list[Prim], z: float) -> None:
+    """path and coverage (table plane), height."""
+    allp = dr.all_points
+    D, _U = dist_matrix(allp[:, :2], prims)
+    dev = D.min(0)
+    ws.max_dev_mm = float(dev.max())
+    ws.deviations_mm = dev[:: max(1, len(dev) // 800)]
+    ws.ok["path"] = ws.max_dev_mm <= PATH_TOL_MM
+    gaps = cKDTree(allp[:, :2]).query(sample_truth(prims))[0]
+    ws.max_gap_mm = float(gaps.max())
+    ws.ok["coverage"] = ws.max_gap_mm <= PATH_TOL_MM
+    zs = [m.target.pos_mm[2] for m in dr.weld] + [m.via.pos_mm[2] for m in dr.weld if m.via is not None]
+    zs.append(dr.start.pos_mm[2])
+    ws.max_dz_mm = float(np.max(np.abs(np.asarray(zs) - z)))
+    ws.ok["height"] = ws.max_dz_mm <= HEIGHT_TOL_MM
+
+
+def _line_allowance(members: list[int], prims: list[Prim], closed: bool, points: tuple[Array, Array]) -> int:
+    """MoveL allowed on a straight chain: 2 on a closed seam when the weld start or the demonstration's start
+    lies inside it (that side may stay in two pieces), else 1."""
+    if not closed:
+        return 1
+    ends = _outer_ends([prims[i] for i in members])
+    for q in points:
+        dq, _ = dist_matrix(q[None], [prims[i] for i in members])
+        inside = all(float(np.linalg.norm(q - e)) > CORNER_TOL_MM for e in ends)
+        if dq.min() <= PATH_TOL_MM and inside:
+            return 2
+    return 1
+
+
+def _check_counts(ws: WorkpieceScore, dr: _Drawn, prims: list[Prim], closed: bool, origin_k: Array) -> None:
+    """lines: one MoveL per straight chain; arcs: 1..ceil(sweep / 90) + 1 MoveC, no MoveL on them."""
     ch = chains(prims, closed)
     n_ch = max(ch) + 1
-    n_l = [0] * n_ch
-    n_c = [0] * n_ch
-    for m, pi, L in zip(weld, prim_of, length, strict=True):
+    n_l, n_c = [0] * n_ch, [0] * n_ch
+    for m, pi, L in zip(dr.weld, dr.prim_of, dr.length, strict=True):
         if L < MIN_MOVE_MM:
             continue
         if m.kind == "MoveL":
             n_l[ch[pi]] += 1
         elif m.kind == "MoveC":
             n_c[ch[pi]] += 1
-    sp = np.asarray(start.pos_mm[:2])
-    # the demonstration's own start on this workpiece: a closed seam demonstrated from inside a side may keep
-    # that side in two pieces even where the weld starts elsewhere
-    origin_k = prim_start(transform_truth_prims(truth["prims"], np.asarray(truth["origin"]), pose)[0])
+    sp = np.asarray(dr.start.pos_mm[:2])
     lines_ok, arcs_ok = True, True
     for cid in range(n_ch):
         members = [i for i in range(len(prims)) if ch[i] == cid]
-        kind = prims[members[0]]["type"]
-        if kind == "line":
-            allowed = 1
-            if closed:
-                ends = _outer_ends([prims[i] for i in members])
-                for q in (sp, origin_k):
-                    dq, _ = dist_matrix(q[None], [prims[i] for i in members])
-                    inside = all(float(np.linalg.norm(q - e)) > CORNER_TOL_MM for e in ends)
-                    if dq.min() <= PATH_TOL_MM and inside:
-                        allowed = 2
+        if prims[members[0]]["type"] == "line":
+            allowed = _line_allowance(members, prims, closed, (sp, origin_k))
             if not (1 <= n_l[cid] <= allowed) or n_c[cid]:
                 lines_ok = False
-                ws.reasons.append(f"wp{k}: line {members} has {n_l[cid]} MoveL (allowed {allowed}), "
+                ws.reasons.append(f"wp{ws.workpiece}: line {members} has {n_l[cid]} MoveL (allowed {allowed}), "
                                   f"{n_c[cid]} MoveC")
         else:
             sweep = sum(abs(prims[i]["sweep"]) for i in members)
             allowed = math.ceil(math.degrees(sweep) / 90.0 - 1e-6) + 1
             if not (1 <= n_c[cid] <= allowed) or n_l[cid]:
                 arcs_ok = False
-                ws.reasons.append(f"wp{k}: arc {members} ({math.degrees(sweep):.0f} deg) has "
+                ws.reasons.append(f"wp{ws.workpiece}: arc {members} ({math.degrees(sweep):.0f} deg) has "
                                   f"{n_c[cid]} MoveC (allowed {allowed}), {n_l[cid]} MoveL")
-    ok["lines"], ok["arcs"] = lines_ok, arcs_ok
-    # corners
+    ws.ok["lines"], ws.ok["arcs"] = lines_ok, arcs_ok
+
+
+def _check_corners(ws: WorkpieceScore, dr: _Drawn, prims: list[Prim], closed: bool) -> None:
+    k = ws.workpiece
     turns = junction_turns_deg(prims, closed)
     jpts = np.array([prim_end(prims[i]) for i in range(len(turns))]) if turns else np.zeros((0, 2))
-    ep = np.asarray(weld[-1].target.pos_mm[:2])
-    mj = np.array([m.target.pos_mm[:2] for m in weld if m.kind == "MoveJ"]).reshape(-1, 2)
+    sp, ep = np.asarray(dr.start.pos_mm[:2]), np.asarray(dr.weld[-1].target.pos_mm[:2])
+    mj = np.array([m.target.pos_mm[:2] for m in dr.weld if m.kind == "MoveJ"]).reshape(-1, 2)
     corners_ok = True
     for jp, a in zip(jpts, turns, strict=True):
         if abs(a) < SHARP_DEG:
@@ -306,13 +319,16 @@ def score_workpiece(moves: list[Move], truth: dict[str, Any], k: int) -> Workpie
         if allowed_pts.size == 0 or np.min(np.linalg.norm(allowed_pts - q, axis=1)) > CORNER_TOL_MM:
             corners_ok = False
             ws.reasons.append(f"wp{k}: MoveJ at ({q[0]:.1f}, {q[1]:.1f}) is not at a corner or kink")
-    ok["corners"] = corners_ok
-    # torch vertical
+    ws.ok["corners"] = corners_ok
+
+
+def _check_orientation(ws: WorkpieceScore, dr: _Drawn, prims: list[Prim], truth: dict[str, Any]) -> None:
+    """vertical torch; heading = travel + side * 90 + phi at the nearest point of the move's primitive."""
+    start, weld, prim_of, length = dr.start, dr.weld, dr.prim_of, dr.length
     quats = [start.quat_wxyz] + [m.target.quat_wxyz for m in weld] + [m.via.quat_wxyz for m in weld if m.via]
     tilt = [math.degrees(math.acos(max(-1.0, min(1.0, -float(_tool_z(q)[2]))))) for q in quats]
     ws.max_tilt_deg = float(max(tilt))
-    ok["vertical"] = ws.max_tilt_deg <= TILT_TOL_DEG
-    # heading: demonstrated = travel + side * 90 + phi, at the nearest point of the move's primitive
+    ws.ok["vertical"] = ws.max_tilt_deg <= TILT_TOL_DEG
     side, phi = float(truth["side"]), float(truth["phi_deg"])
 
     def true_heading(pt: Any, pi: int) -> float:
@@ -338,12 +354,13 @@ def score_workpiece(moves: list[Move], truth: dict[str, Any], k: int) -> Workpie
     first = prim_of[real[0]] if real else prim_of[0]
     diffs.append(_heading_deg(start.quat_wxyz) - true_heading(start.pos_mm, first))
     d = wrap180(np.asarray(diffs))
-    if k == 1:
-        ws.heading_err_deg = float(np.max(np.abs(d)))
-        ok["heading"] = ws.heading_err_deg <= HEADING_TOL_DEG
-    else:
-        ws.heading_err_deg = circular_span_deg(d) / 2.0
-        ok["heading"] = ws.heading_err_deg <= HEADING_TOL_DEG
+    # on a copy, one constant turn of the demonstrated heading is allowed
+    ws.heading_err_deg = float(np.max(np.abs(d))) if ws.workpiece == 1 else circular_span_deg(d) / 2.0
+    ws.ok["heading"] = ws.heading_err_deg <= HEADING_TOL_DEG
+
+
+def _summary_reasons(ws: WorkpieceScore) -> None:
+    k, ok = ws.workpiece, ws.ok
     if not ok["heading"]:
         ws.reasons.append(f"wp{k}: heading off by {ws.heading_err_deg:.1f} deg")
     if not ok["path"]:
@@ -354,6 +371,27 @@ def score_workpiece(moves: list[Move], truth: dict[str, Any], k: int) -> Workpie
         ws.reasons.append(f"wp{k}: height off by {ws.max_dz_mm:.2f} mm")
     if not ok["vertical"]:
         ws.reasons.append(f"wp{k}: torch tilted {ws.max_tilt_deg:.1f} deg")
+
+
+def score_workpiece(moves: list[Move], truth: dict[str, Any], k: int) -> WorkpieceScore:
+    """Score the moves of workpiece k (1-based) against the truth placed by pattern entry k - 1."""
+    pose = truth["pattern"][k - 1]
+    prims = transform_truth_prims(truth["prims"], np.asarray(truth["origin"]), pose)
+    closed = bool(truth["closed"])
+    ws = WorkpieceScore(k, {c: False for c in CRITERIA if c not in ("speed", "feasible")})
+    appr = [m for m in moves if m.role == "approach" and m.kind == "MoveL"]
+    weld = [m for m in moves if m.role == "weld"]
+    if not appr or not weld:
+        ws.reasons.append(f"wp{k}: no approach MoveL or no weld moves")
+        return ws
+    dr = _drawn(appr, weld, prims)
+    _check_geometry(ws, dr, prims, float(truth["z"]))
+    # the demonstration's own start on this workpiece: a closed seam demonstrated from inside a side may keep
+    # that side in two pieces even where the weld starts elsewhere
+    _check_counts(ws, dr, prims, closed, prim_start(prims[0]))
+    _check_corners(ws, dr, prims, closed)
+    _check_orientation(ws, dr, prims, truth)
+    _summary_reasons(ws)
     return ws
 
 
