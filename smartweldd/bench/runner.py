@@ -299,6 +299,13 @@ NOTES = [
     "- Operator model A (`smartweldd/sim/operator.py`) is calibrated on bench-public (`smartweldd/sim/demo.py`). "
     "Operator model B (`smartweldd/sim/operator_b.py`) was written independently from how people lead a "
     "torch; it is the held-out check: no pipeline threshold was tuned on it.",
+    "- Held-out discipline (issue 8): every threshold of the extraction and of the review verdict "
+    "(`smartweldd/pipeline/tuning.py`) was chosen on model A with run seed 1 (cases b000-b119) and on "
+    "bench-public; model B's cases (run seed 1, seeds `case_seed(1, i, 'B')`) were only run to report. Model "
+    "B itself was corrected twice after its first runs, each time in the model and not in the pipeline: its "
+    "stops decelerated with a non-physical creep that no bench-public recording shows (now constant "
+    "deceleration, and `v_nominal` counts time moving faster than 1 mm/s as bench-public's truth does), and "
+    "its drift had an unbounded velocity (now two-lag filtered noise).",
     "- The noise floor fits each TRUE primitive on its own (least-squares line, geometric circle) to the moving "
     "samples nearest to it and asks for 1.0 mm everywhere along it; it is what a perfect segmentation with "
     "independent fits would reach.",
