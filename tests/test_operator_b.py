@@ -25,7 +25,7 @@ def test_model_b_is_seeded_and_differs_from_model_a() -> None:
     b = make_case("polygon", 5, "novice", 50.0, operator="B")
     c = make_case("polygon", 5, "novice", 50.0, operator="A")
     assert np.array_equal(a.recording.q_deg, b.recording.q_deg)
-    assert a.truth["operator"] == "B" and c.truth["operator"] == "A"
+    assert a.truth["operator"] == "B" and "operator" not in c.truth
     assert a.recording.q_deg.shape != c.recording.q_deg.shape or \
         not np.allclose(a.recording.q_deg, c.recording.q_deg)
 

@@ -252,8 +252,7 @@ class MoveListMsg(ApiModel):
         "movelist": {
             "format": MOVELIST_FORMAT, "version": MOVELIST_VERSION, "speed_mm_s": 8.2, "direction": "cw",
             "home_joints_deg": [0.0, 0.0, 30.0, 0.0, 60.0, -180.0],
-            "review": [{"workpiece": 1, "move": 2, "reason": "this line and the next arc may be one arc: "
-                        "both segmentations nearly equally likely"}],
+            "review": [],
             "moves": [
                 {"kind": "MoveJ", "code": 3, "role": "approach", "workpiece": 1,
                  "target": {"pos_mm": [520.0, 0.0, 250.0], "quat_wxyz": [0.0, 0.0, 1.0, 0.0],

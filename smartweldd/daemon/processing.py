@@ -147,7 +147,11 @@ class ProcessingRunner:
         self.metrics.movelist_published_mono = time.monotonic()
         self.metrics.processing_s = out.duration_s
         log.info("movelist_published", moves=len(ml.moves), ms=round(out.duration_s * 1e3, 1),
-                 timings=out.result.timings)
+                 timings=out.result.timings, review=len(ml.review))
+        # the confidence verdict travels inside the published move list (MoveListMsg.movelist.review); the
+        # log names each doubt too, so the MCAP log and the journal show what the operator was asked to check
+        for r in ml.review:
+            log.warning("movelist_review", workpiece=r.workpiece, move=r.move, reason=r.reason)
         self.dispatch(m.ProcessingDone())
 
     @staticmethod

@@ -286,6 +286,163 @@ class Tangency:
     b: int
 
 
+class _Triplets:
+    """A sparse Jacobian being built as COO triplets (rows, cols, values); a no-op when ``enabled`` is False."""
+
+    def __init__(self, enabled: bool) -> None:
+        self.enabled = enabled
+        self.rows: list[Array] = []
+        self.cols: list[Array] = []
+        self.vals: list[Array] = []
+
+    def put(self, rr: NDArray[np.int_] | int, cc: int, vv: Array | float) -> None:
+        if not self.enabled:
+            return
+        rr_a = np.atleast_1d(np.asarray(rr))
+        self.rows.append(rr_a)
+        self.cols.append(np.full(rr_a.shape, cc))
+        self.vals.append(np.broadcast_to(np.asarray(vv, dtype=float), rr_a.shape).copy())
+
+
+@dataclass(frozen=True)
+class _JointProblem:
+    """The joint least-squares problem of :func:`refine_jointly`, parameters packed per primitive at ``offs``
+    (line: theta, d with normal n = (-sin, cos), n.p = d; circle: cx, cy, r)."""
+
+    points: list[Array]
+    point_weights: list[Array]
+    tangencies: list[Tangency]
+    signs: list[float]     # per tangency: side of the centre / in- or external, fixed at the start
+    is_line: list[bool]
+    offs: Array
+    weight: float
+
+    @property
+    def m(self) -> int:
+        return sum(len(P) for P in self.points) + len(self.tangencies)
+
+    def _point_rows(self, x: Array, r: Array, jt: _Triplets) -> int:
+        row = 0
+        for i, P in enumerate(self.points):
+            o, k, w = self.offs[i], len(P), self.point_weights[i]
+            idx = np.arange(row, row + k)
+            if self.is_line[i]:
+                th, d = x[o], x[o + 1]
+                u = np.array([np.cos(th), np.sin(th)])
+                nrm = np.array([-u[1], u[0]])
+                r[row:row + k] = w * (P @ nrm - d)
+                jt.put(idx, o, -w * (P @ u))
+                jt.put(idx, o + 1, -w)
+            else:
+                dx, dy = P[:, 0] - x[o], P[:, 1] - x[o + 1]
+                dist = np.maximum(np.hypot(dx, dy), 1e-12)
+                r[row:row + k] = w * (dist - x[o + 2])
+                jt.put(idx, o, -w * dx / dist)
+                jt.put(idx, o + 1, -w * dy / dist)
+                jt.put(idx, o + 2, -w)
+            row += k
+        return row
+
+    def _line_circle_row(self, x: Array, row: int, ol: int, oc: int, s: float, r: Array, jt: _Triplets) -> None:
+        wt = self.weight
+        th, d = x[ol], x[ol + 1]
+        u = np.array([np.cos(th), np.sin(th)])
+        nrm = np.array([-u[1], u[0]])
+        c = x[oc:oc + 2]
+        r[row] = wt * (s * (nrm @ c - d) - x[oc + 2])
+        jt.put(row, ol, wt * s * -(u @ c))
+        jt.put(row, ol + 1, wt * -s)
+        jt.put(row, oc, wt * s * nrm[0])
+        jt.put(row, oc + 1, wt * s * nrm[1])
+        jt.put(row, oc + 2, -wt)
+
+    def _circle_circle_row(self, x: Array, row: int, oa: int, ob: int, s: float, r: Array,
+                           jt: _Triplets) -> None:
+        wt = self.weight
+        dc = x[oa:oa + 2] - x[ob:ob + 2]
+        D = max(float(np.hypot(dc[0], dc[1])), 1e-12)
+        if s == 0.0:  # external: bending opposite ways (S-curve)
+            r[row] = wt * (D - x[oa + 2] - x[ob + 2])
+            jt.put(row, oa + 2, -wt)
+            jt.put(row, ob + 2, -wt)
+        else:
+            r[row] = wt * (D - s * (x[oa + 2] - x[ob + 2]))
+            jt.put(row, oa + 2, -wt * s)
+            jt.put(row, ob + 2, wt * s)
+        for j in range(2):
+            jt.put(row, oa + j, wt * dc[j] / D)
+            jt.put(row, ob + j, -wt * dc[j] / D)
+
+    def fun_jac(self, x: Array, with_jac: bool = True) -> tuple[Array, Array, Array, Array]:
+        """Residuals and the Jacobian as COO triplets (rows, cols, values): block-sparse by construction.
+
+        ``with_jac=False``: the residuals only (empty triplets). The solver evaluates the residuals of every
+        trial step but the Jacobian only where a step is accepted, and the triplets were 60 % of the cost.
+        """
+        r = np.empty(self.m)
+        jt = _Triplets(with_jac)
+        row = self._point_rows(x, r, jt)
+        for tg, s in zip(self.tangencies, self.signs, strict=True):
+            a, b = tg.a, tg.b
+            oa, ob = int(self.offs[a]), int(self.offs[b])
+            if self.is_line[a] and self.is_line[b]:
+                r[row] = 0.0
+            elif self.is_line[a] != self.is_line[b]:
+                ol, oc = (oa, ob) if self.is_line[a] else (ob, oa)
+                self._line_circle_row(x, row, ol, oc, s, r, jt)
+            else:
+                self._circle_circle_row(x, row, oa, ob, s, r, jt)
+            row += 1
+        if not with_jac:
+            return r, np.zeros(0, dtype=np.intp), np.zeros(0, dtype=np.intp), np.zeros(0)
+        return r, np.concatenate(jt.rows), np.concatenate(jt.cols), np.concatenate(jt.vals)
+
+
+def _pack(prims: list[Primitive]) -> tuple[list[float], Array]:
+    offs = np.zeros(len(prims) + 1, dtype=int)
+    x0: list[float] = []
+    for i, p in enumerate(prims):
+        if isinstance(p, Line2):
+            th = float(np.arctan2(p.direction[1], p.direction[0]))
+            nrm = np.array([-np.sin(th), np.cos(th)])
+            x0 += [th, float(nrm @ p.point)]
+        else:
+            x0 += [float(p.center[0]), float(p.center[1]), float(p.radius)]
+        offs[i + 1] = len(x0)
+    return x0, offs
+
+
+def _tangency_signs(prims: list[Primitive], tangencies: list[Tangency]) -> list[float]:
+    """Which side of the line the centre lies, which tangency (internal / external): fixed at the start."""
+    signs = []
+    for tg in tangencies:
+        pa, pb = prims[tg.a], prims[tg.b]
+        if isinstance(pa, Line2) and isinstance(pb, Line2):
+            signs.append(0.0)
+        elif isinstance(pa, Circle2) and isinstance(pb, Circle2):
+            signs.append(0.0 if pa.ccw != pb.ccw else float(np.sign(pa.radius - pb.radius) or 1.0))
+        else:
+            ln, ci = (pa, pb) if isinstance(pa, Line2) else (pb, pa)
+            assert isinstance(ln, Line2) and isinstance(ci, Circle2)
+            nrm = np.array([-ln.direction[1], ln.direction[0]])
+            signs.append(float(np.sign(nrm @ (ci.center - ln.point)) or 1.0))
+    return signs
+
+
+def _unpack(xs: Array, prims: list[Primitive], offs: Array) -> list[Primitive]:
+    out: list[Primitive] = []
+    for i, p in enumerate(prims):
+        o = offs[i]
+        if isinstance(p, Line2):
+            th, d = xs[o], xs[o + 1]
+            u = np.array([np.cos(th), np.sin(th)])
+            out.append(Line2(point=d * np.array([-u[1], u[0]]), direction=u))
+        else:
+            assert isinstance(p, Circle2)
+            out.append(Circle2(center=xs[o:o + 2].copy(), radius=float(abs(xs[o + 2])), ccw=p.ccw))
+    return out
+
+
 def refine_jointly(points: list[Array], prims: list[Primitive], tangencies: list[Tangency],
                    *, weight: float = 50.0, point_weights: list[Array] | None = None) -> list[Primitive]:
     """Fit all primitives at once: point-to-primitive distances plus tangency at the smooth junctions.
@@ -299,114 +456,13 @@ def refine_jointly(points: list[Array], prims: list[Primitive], tangencies: list
     """
     if point_weights is None:
         point_weights = [np.ones(len(P)) for P in points]
-    nb = len(prims)
-    offs = np.zeros(nb + 1, dtype=int)
-    x0: list[float] = []
-    for i, p in enumerate(prims):
-        if isinstance(p, Line2):
-            th = float(np.arctan2(p.direction[1], p.direction[0]))
-            nrm = np.array([-np.sin(th), np.cos(th)])
-            x0 += [th, float(nrm @ p.point)]
-        else:
-            x0 += [float(p.center[0]), float(p.center[1]), float(p.radius)]
-        offs[i + 1] = len(x0)
-    # side signs fixed at the start: which side of the line the centre lies, which tangency (in/external)
-    signs = []
-    for tg in tangencies:
-        pa, pb = prims[tg.a], prims[tg.b]
-        if isinstance(pa, Line2) and isinstance(pb, Line2):
-            signs.append(0.0)
-        elif isinstance(pa, Circle2) and isinstance(pb, Circle2):
-            signs.append(0.0 if pa.ccw != pb.ccw else float(np.sign(pa.radius - pb.radius) or 1.0))
-        else:
-            ln, ci = (pa, pb) if isinstance(pa, Line2) else (pb, pa)
-            assert isinstance(ln, Line2) and isinstance(ci, Circle2)
-            nrm = np.array([-ln.direction[1], ln.direction[0]])
-            signs.append(float(np.sign(nrm @ (ci.center - ln.point)) or 1.0))
-    n_pts = sum(len(P) for P in points)
-    m = n_pts + len(tangencies)
-    is_line = [isinstance(p, Line2) for p in prims]
-
-    def fun_jac(x: Array, with_jac: bool = True) -> tuple[Array, Array, Array, Array]:
-        """Residuals and the Jacobian as COO triplets (rows, cols, values): block-sparse by construction.
-
-        ``with_jac=False``: the residuals only (empty triplets). The solver evaluates the residuals of every
-        trial step but the Jacobian only where a step is accepted, and the triplets were 60 % of the cost.
-        """
-        r = np.empty(m)
-        rows: list[Array] = []
-        cols: list[Array] = []
-        vals: list[Array] = []
-
-        def put(rr: NDArray[np.int_] | int, cc: int, vv: Array | float) -> None:
-            if not with_jac:
-                return
-            rr_a = np.atleast_1d(np.asarray(rr))
-            rows.append(rr_a)
-            cols.append(np.full(rr_a.shape, cc))
-            vals.append(np.broadcast_to(np.asarray(vv, dtype=float), rr_a.shape).copy())
-
-        row = 0
-        for i, P in enumerate(points):
-            o = offs[i]
-            k = len(P)
-            idx = np.arange(row, row + k)
-            w = point_weights[i]
-            if is_line[i]:
-                th, d = x[o], x[o + 1]
-                u = np.array([np.cos(th), np.sin(th)])
-                nrm = np.array([-u[1], u[0]])
-                r[row:row + k] = w * (P @ nrm - d)
-                put(idx, o, -w * (P @ u))
-                put(idx, o + 1, -w)
-            else:
-                dx, dy = P[:, 0] - x[o], P[:, 1] - x[o + 1]
-                dist = np.maximum(np.hypot(dx, dy), 1e-12)
-                r[row:row + k] = w * (dist - x[o + 2])
-                put(idx, o, -w * dx / dist)
-                put(idx, o + 1, -w * dy / dist)
-                put(idx, o + 2, -w)
-            row += k
-        for tg, s in zip(tangencies, signs, strict=True):
-            a, b = tg.a, tg.b
-            oa, ob = offs[a], offs[b]
-            if is_line[a] and is_line[b]:
-                r[row] = 0.0
-            elif is_line[a] != is_line[b]:
-                ol, oc = (oa, ob) if is_line[a] else (ob, oa)
-                th, d = x[ol], x[ol + 1]
-                u = np.array([np.cos(th), np.sin(th)])
-                nrm = np.array([-u[1], u[0]])
-                c = x[oc:oc + 2]
-                r[row] = weight * (s * (nrm @ c - d) - x[oc + 2])
-                put(row, ol, weight * s * -(u @ c))
-                put(row, ol + 1, weight * -s)
-                put(row, oc, weight * s * nrm[0])
-                put(row, oc + 1, weight * s * nrm[1])
-                put(row, oc + 2, -weight)
-            else:
-                dc = x[oa:oa + 2] - x[ob:ob + 2]
-                D = max(float(np.hypot(dc[0], dc[1])), 1e-12)
-                if s == 0.0:  # external: bending opposite ways (S-curve)
-                    r[row] = weight * (D - x[oa + 2] - x[ob + 2])
-                    put(row, oa + 2, -weight)
-                    put(row, ob + 2, -weight)
-                else:
-                    r[row] = weight * (D - s * (x[oa + 2] - x[ob + 2]))
-                    put(row, oa + 2, -weight * s)
-                    put(row, ob + 2, weight * s)
-                for j in range(2):
-                    put(row, oa + j, weight * dc[j] / D)
-                    put(row, ob + j, -weight * dc[j] / D)
-            row += 1
-        if not with_jac:
-            return r, np.zeros(0, dtype=np.intp), np.zeros(0, dtype=np.intp), np.zeros(0)
-        return r, np.concatenate(rows), np.concatenate(cols), np.concatenate(vals)
-
-    n_par = len(x0)
+    x0, offs = _pack(prims)
+    prob = _JointProblem(points, point_weights, tangencies, _tangency_signs(prims, tangencies),
+                         [isinstance(p, Line2) for p in prims], offs, weight)
+    m, n_par = prob.m, len(x0)
 
     def jac_dense(x: Array) -> Array:
-        _, rr, cc, vv = fun_jac(x)
+        _, rr, cc, vv = prob.fun_jac(x)
         J = np.zeros((m, n_par))
         np.add.at(J, (rr.astype(np.intp), cc.astype(np.intp)), vv)
         return J
@@ -414,12 +470,12 @@ def refine_jointly(points: list[Array], prims: list[Primitive], tangencies: list
     def sparse_normal(x: Array, r: Array) -> tuple[Array, Array]:
         from scipy.sparse import csr_matrix  # only for minutes of seam: its import costs 0.35 s
 
-        _, rr, cc, vv = fun_jac(x)
+        _, rr, cc, vv = prob.fun_jac(x)
         J: csr_matrix = csr_matrix((vv, (rr, cc)), shape=(m, n_par))
         return (J.T @ J).toarray(), J.T @ r
 
     def residuals(x: Array) -> Array:
-        return fun_jac(x, with_jac=False)[0]
+        return prob.fun_jac(x, with_jac=False)[0]
 
     if n_par <= DENSE_MAX_PARAMS:
         xs = levenberg_marquardt(residuals, _dense_normal(residuals, jac_dense), np.asarray(x0, dtype=float),
@@ -428,14 +484,4 @@ def refine_jointly(points: list[Array], prims: list[Primitive], tangencies: list
         # many primitives (minutes of seam): the normal equations from the block-sparse Jacobian, so each
         # step costs O(points) plus a small (n x n) solve
         xs = levenberg_marquardt(residuals, sparse_normal, np.asarray(x0, dtype=float), iters=60)
-    out: list[Primitive] = []
-    for i, p in enumerate(prims):
-        o = offs[i]
-        if is_line[i]:
-            th, d = xs[o], xs[o + 1]
-            u = np.array([np.cos(th), np.sin(th)])
-            out.append(Line2(point=d * np.array([-u[1], u[0]]), direction=u))
-        else:
-            assert isinstance(p, Circle2)
-            out.append(Circle2(center=xs[o:o + 2].copy(), radius=float(abs(xs[o + 2])), ccw=p.ccw))
-    return out
+    return _unpack(xs, prims, offs)

@@ -232,11 +232,13 @@ def make_case(family: str, seed: int, skill: str = "novice", rate_hz: float = 10
                 "family": family, "case_seed": int(seed), "z": z, "side": side, "phi_deg": phi,
                 "v_nominal": float(length / motion.moving_time_s),
                 "direction": (("ccw" if signed_area(prims) > 0 else "cw") if closed else None),
-                "closed": closed, "skill": skill, "rate_hz": float(rate_hz), "operator": operator,
+                "closed": closed, "skill": skill, "rate_hz": float(rate_hz),
                 "duration_s": float(t[-1] - t[0]), "origin": [float(o[0]), float(o[1])],
                 "q_start": [float(x) for x in q[0]],
                 "pattern": [{"x_mm": 0.0, "y_mm": 0.0, "rz_deg": 0.0}], "prims": prims,
             }
+            if operator != "A":
+                truth["operator"] = operator  # model A's truth keeps exactly the bench-public keys
             if pattern is not None:
                 truth["pattern"] = (make_pattern(truth, pattern, rng) if isinstance(pattern, str)
                                     else [dict(w) for w in pattern])
