@@ -9,13 +9,17 @@ on the one ``time.monotonic`` clock of this process:
 - ``zenoh``: ``publish`` called -> the sample reaches the client's Zenoh callback thread;
 - ``client``: the stop press -> the move list event returned to the client's coroutine (what an HMI shows).
 
-The client runs in the daemon's process and event loop, like ``demo_cycle --bench``: whatever keeps that loop
-busy after the publish delays the client too, which is what the split shows.
+Two clients watch every run: one in the daemon's process and event loop, like ``demo_cycle --bench`` (whatever
+keeps that process busy after the publish - the GIL, the loop - delays it too), and one in a separate process,
+as a real HMI is (``python -m smartweldd.bench.latency``, which prints the ``time.monotonic`` of its Zenoh
+thread and of its coroutine; CLOCK_MONOTONIC is one clock for every process of the machine).
 """
 
 from __future__ import annotations
 
 import asyncio
+import json
+import sys
 import time
 from dataclasses import dataclass
 from pathlib import Path
@@ -53,6 +57,11 @@ class Latency:
     client_ms: float
     pipeline_ms: float
     moves: int
+    #: press -> the move list in the separate client process: its Zenoh thread, its coroutine
+    external_thread_ms: float = float("nan")
+    external_client_ms: float = float("nan")
+    #: why there is no move list (the fault's reason), or ""
+    failure: str = ""
 
 
 def _link_up(e: ClientEvent) -> bool:
@@ -74,9 +83,16 @@ async def stop_to_movelist(cfg: Config, name: str, rec: Recording, pattern_file:
     async with sim_cell(c, scenario=sc, data_dir=str(data_dir), autostart=False) as (sim, daemon), \
             TimedClient([daemon.cfg.zenoh.listen[0]], cell_id=daemon.cell_id) as hmi:
         await hmi.wait_for(_link_up, timeout_s=20.0)
+        ext = await asyncio.create_subprocess_exec(
+            sys.executable, "-m", "smartweldd.bench.latency", daemon.cfg.zenoh.listen[0], daemon.cell_id,
+            str(sc.duration_s + 120), stdout=asyncio.subprocess.PIPE)
+        assert ext.stdout is not None
+        ready = await asyncio.wait_for(ext.stdout.readline(), 30.0)  # subscribed: the scenario may start
         sim.start_scenario()
         ev = await hmi.wait_for(_movelist_or_fault, timeout_s=sc.duration_s + 120)
         t_client = time.monotonic()
+        out, _ = await asyncio.wait_for(ext.communicate(), 30.0)
+        got = json.loads(out.decode().strip().splitlines()[-1]) if ready and out.strip() else {}
         m = daemon.metrics
         ok = ev.topic == "movelist" and m.stop_press_mono is not None
         nan = float("nan")
@@ -84,10 +100,23 @@ async def stop_to_movelist(cfg: Config, name: str, rec: Recording, pattern_file:
         pub = m.movelist_published_mono
         thread = hmi.movelist_thread_mono
         moves = len(ev.payload.movelist.moves) if isinstance(ev.payload, MoveListMsg) else 0
+        failure = ""
+        if isinstance(ev.payload, Status) and ev.payload.last_error is not None:
+            failure = ev.payload.last_error.reason
         return Latency(name, rec.duration_s, m.samples_recorded, len(daemon.pattern.workpieces), ok,
                        (m.stop_to_movelist_s or nan) * 1e3,
                        (thread - pub) * 1e3 if thread is not None and pub is not None else nan,
-                       (t_client - press) * 1e3, (m.processing_s or nan) * 1e3, moves)
+                       (t_client - press) * 1e3, (m.processing_s or nan) * 1e3, moves,
+                       (got.get("thread", nan) - press) * 1e3, (got.get("client", nan) - press) * 1e3, failure)
+
+
+async def _external_client(endpoint: str, cell_id: str, timeout_s: float) -> dict[str, float]:
+    """The separate HMI process: subscribe, say so on stdout, wait for the move list, print its times."""
+    async with TimedClient([endpoint], cell_id=cell_id) as hmi:
+        print("subscribed", flush=True)
+        await hmi.wait_for(_movelist_or_fault, timeout_s=timeout_s)
+        t = time.monotonic()
+        return {"thread": hmi.movelist_thread_mono or float("nan"), "client": t}
 
 
 def run(cfg: Config, cases: list[tuple[str, Recording, str | None]], data_dir: Path) -> list[Latency]:
@@ -98,3 +127,8 @@ def run(cfg: Config, cases: list[tuple[str, Recording, str | None]], data_dir: P
             out.append(await stop_to_movelist(cfg, name, rec, pattern_file, data_dir))
         return out
     return asyncio.run(all_cases())
+
+
+if __name__ == "__main__":
+    # the separate client process of stop_to_movelist: ENDPOINT CELL_ID TIMEOUT_S
+    print(json.dumps(asyncio.run(_external_client(sys.argv[1], sys.argv[2], float(sys.argv[3])))), flush=True)

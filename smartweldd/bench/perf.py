@@ -22,6 +22,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import logging
 import os
 import statistics
 import subprocess
@@ -241,7 +242,10 @@ def demo_near(family: str, duration_s: float, seeds: range = range(1, 9)) -> tup
 
 def latency_item(cfg: Config, out: Path, families: list[str], long_min: list[int], workpieces: list[int]) -> None:
     """Item 4: stop press -> move list at a Zenoh client, daemon and simulated controller at real speed."""
+    from smartweldd.adapters.logging import configure_logging
     from smartweldd.bench import latency  # zenoh, the daemon and the simulator: only for this item
+
+    configure_logging("console", level=logging.WARNING)
 
     pattern3 = str(REPO / "config" / "pattern-sim.json")
     cases: list[tuple[str, Recording, str | None]] = []
@@ -257,27 +261,30 @@ def latency_item(cfg: Config, out: Path, families: list[str], long_min: list[int
             cases.append((f"{fam}:{seed} x{minutes} min", rec, pattern3 if n == 3 else None))
     print("\n### 4. Stop press -> move list at a Zenoh client (daemon + simulated controller, 250 Hz, one run "
           "each)\n")
-    print("| demonstration | duration, s | samples | workpieces | moves | daemon: press -> publish, ms | "
-          "publish -> client Zenoh thread, ms | **press -> client**, ms | pipeline, ms | load |")
-    print("|---|---|---|---|---|---|---|---|---|---|")
+    print("| demonstration | duration, s | samples | workpieces | moves | pipeline, ms | daemon: press -> "
+          "publish, ms | in-process client: publish -> its Zenoh thread, ms | **press -> in-process client**, ms "
+          "| **press -> separate client process**, ms | load |")
+    print("|---|---|---|---|---|---|---|---|---|---|---|")
     data = out / "latency"
     data.mkdir(parents=True, exist_ok=True)
     rows = []
     for case in cases:
         r = latency.run(cfg, [case], data)[0]
         rows.append(r)
-        print(f"| {r.name} | {r.duration_s:.1f} | {r.samples} | {r.workpieces} | {r.moves} | {r.daemon_ms:.0f} | "
-              f"{r.zenoh_ms:.1f} | **{r.client_ms:.0f}**{'' if r.ok else ' FAILED'} | {r.pipeline_ms:.0f} | "
-              f"{load()} |", flush=True)
+        print(f"| {r.name} | {r.duration_s:.1f} | {r.samples} | {r.workpieces} | {r.moves} | {r.pipeline_ms:.0f} | "
+              f"{r.daemon_ms:.0f} | {r.zenoh_ms:.1f} | "
+              f"**{r.client_ms:.0f}**{'' if r.ok else f' FAILED: {r.failure}'} | "
+              f"**{r.external_client_ms:.0f}** | {load()} |", flush=True)
     for n in workpieces:
-        short = [r.client_ms for r in rows if r.workpieces == n and "min" not in r.name]
-        if short:
-            print(f"\n{n} workpiece(s), {len(short)} demonstrations of about 60 s: press -> client median "
-                  f"**{statistics.median(short):.0f} ms**, worst **{max(short):.0f} ms**")
-        for minutes in long_min:
-            lr = [r.client_ms for r in rows if r.workpieces == n and f"x{minutes} min" in r.name]
-            if lr:
-                print(f"{n} workpiece(s), {minutes} min: press -> client **{max(lr):.0f} ms**")
+        for what, key in (("in-process client", "client_ms"), ("separate client process", "external_client_ms")):
+            short = [getattr(r, key) for r in rows if r.ok and r.workpieces == n and "min" not in r.name]
+            if short:
+                print(f"\n{n} workpiece(s), {len(short)} demonstrations of about 60 s, press -> {what}: median "
+                      f"**{statistics.median(short):.0f} ms**, worst **{max(short):.0f} ms**")
+            for minutes in long_min:
+                lr = [getattr(r, key) for r in rows if r.ok and r.workpieces == n and f"x{minutes} min" in r.name]
+                if lr:
+                    print(f"{n} workpiece(s), {minutes} min, press -> {what}: **{max(lr):.0f} ms**")
 
 
 def main(argv: list[str] | None = None) -> int:
