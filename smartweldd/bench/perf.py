@@ -24,6 +24,7 @@ import argparse
 import json
 import logging
 import os
+import resource
 import statistics
 import subprocess
 import sys
@@ -133,14 +134,24 @@ def median_s(fn: Callable[[], Any], runs: int, warmup: int = 1) -> tuple[float, 
 
 def subprocess_median(cmd: list[str], runs: int) -> tuple[float, float, float]:
     """(median, min, max) wall time in s of ``cmd`` run ``runs`` times from the repo (exit code must be 0)."""
-    times = []
-    for _ in range(runs):
-        t0 = time.perf_counter()
-        p = subprocess.run(cmd, cwd=REPO, capture_output=True, text=True, check=False)
-        times.append(time.perf_counter() - t0)
-        if p.returncode != 0:
-            raise RuntimeError(f"{' '.join(cmd)} exited {p.returncode}: {p.stderr.strip()[-400:]}")
+    times = [run_timed(cmd)[0] for _ in range(runs)]
     return statistics.median(times), min(times), max(times)
+
+
+def run_timed(cmd: list[str]) -> tuple[float, float]:
+    """(wall, CPU) seconds of one run of ``cmd`` from the repo; CPU is the child's user + system time.
+
+    The CPU time is reported beside the wall time because the VM's 2 cores are shared: at a load average
+    of 10 a 0.1 s command takes 0.5-1 s of wall time, while its CPU time barely changes.
+    """
+    before = resource.getrusage(resource.RUSAGE_CHILDREN)
+    t0 = time.perf_counter()
+    p = subprocess.run(cmd, cwd=REPO, capture_output=True, text=True, check=False)
+    wall = time.perf_counter() - t0
+    after = resource.getrusage(resource.RUSAGE_CHILDREN)
+    if p.returncode != 0:
+        raise RuntimeError(f"{' '.join(cmd)} exited {p.returncode}: {p.stderr.strip()[-400:]}")
+    return wall, (after.ru_utime - before.ru_utime) + (after.ru_stime - before.ru_stime)
 
 
 def moves_only(rec: Recording, pattern: Pattern, cfg: Config) -> MoveList:
@@ -201,19 +212,21 @@ def help_item(runs: int) -> None:
     script = Path(sys.executable).with_name("smartweldd")
     cmd = [str(script), "--help"] if script.exists() else [sys.executable, "-m", "smartweldd", "--help"]
     n = max(runs, 20)
-    med, lo, hi = subprocess_median(cmd, n)
+    walls, cpus = zip(*(run_timed(cmd) for _ in range(n)), strict=True)
     print(f"\n### 0. `smartweldd --help`, median of {n}\n")
-    print("| command | wall median, ms | min-max, ms | load |")
-    print("|---|---|---|---|")
-    print(f"| `{' '.join(Path(c).name if i == 0 else c for i, c in enumerate(cmd))}` | **{med * 1e3:.0f}** | "
-          f"{lo * 1e3:.0f}-{hi * 1e3:.0f} | {load()} |", flush=True)
+    print("| command | wall median, ms | min-max, ms | CPU median, ms | load |")
+    print("|---|---|---|---|---|")
+    print(f"| `{' '.join(Path(c).name if i == 0 else c for i, c in enumerate(cmd))}` | "
+          f"**{statistics.median(walls) * 1e3:.0f}** | {min(walls) * 1e3:.0f}-{max(walls) * 1e3:.0f} | "
+          f"{statistics.median(cpus) * 1e3:.0f} | {load()} |", flush=True)
 
 
 def ratio_item(cases: list[CaseFiles], runs: int) -> None:
     """Item 1b: ``smartweldd process`` against the thesis baseline command, interleaved, in the same run."""
     print(f"\n### 1b. `smartweldd process` / thesis baseline (subprocesses, interleaved, median of {runs})\n")
-    print("| recording (250 Hz) | workpieces | smartweldd process, s | thesis baseline, s | ratio | load |")
-    print("|---|---|---|---|---|---|")
+    print("| recording (250 Hz) | workpieces | smartweldd process, wall s | thesis baseline, wall s | "
+          "**ratio (wall)** | process, CPU s | baseline, CPU s | ratio (CPU) | load |")
+    print("|---|---|---|---|---|---|---|---|---|")
     for c in cases:
         ours = [sys.executable, "-m", "smartweldd", "process", str(c.csv), "--pattern", str(c.pattern),
                 "-o", str(c.csv.parent / "movelist.json")]
@@ -221,11 +234,12 @@ def ratio_item(cases: list[CaseFiles], runs: int) -> None:
                 str(c.csv.parent / "movelist-thesis.json")]
         t_ours, t_base = [], []
         for _ in range(runs):  # interleaved, so a change of load hits both alike
-            t_ours.append(subprocess_median(ours, 1)[0])
-            t_base.append(subprocess_median(base, 1)[0])
-        mo, mb = statistics.median(t_ours), statistics.median(t_base)
+            t_ours.append(run_timed(ours))
+            t_base.append(run_timed(base))
+        mo, mb = (statistics.median(t[0] for t in ts) for ts in (t_ours, t_base))
+        co, cb = (statistics.median(t[1] for t in ts) for ts in (t_ours, t_base))
         print(f"| {c.name}, {c.duration_s:.1f} s | {c.workpieces} | {mo:.2f} | {mb:.2f} | **{mo / mb:.2f}** | "
-              f"{load()} |", flush=True)
+              f"{co:.2f} | {cb:.2f} | {co / cb:.2f} | {load()} |", flush=True)
 
 
 def demo_near(family: str, duration_s: float, seeds: range = range(1, 9)) -> tuple[int, Recording]:
