@@ -16,8 +16,10 @@ import importlib
 import sys
 from types import ModuleType
 
+# adapters.files imports only the standard library and errors: light enough for --help
+from smartweldd.adapters.files import detach_stdout, flush_stdout
 from smartweldd.commands.arguments import ADD_ARGUMENTS
-from smartweldd.errors import SmartweldError
+from smartweldd.errors import OutputError, SmartweldError
 
 COMMANDS = {
     "run": "run the cell daemon",
@@ -66,8 +68,12 @@ def main(argv: list[str] | None = None) -> int:
         print(f"smartweldd: command {args.command!r} is not available in this build", file=sys.stderr)
         return 1
     try:
-        return int(module.run(args))
+        rc = int(module.run(args))
+        flush_stdout()  # a full disk or a closed pipe shows here, not in a traceback at exit
+        return rc
     except SmartweldError as exc:
+        if isinstance(exc, OutputError):
+            detach_stdout()
         print(f"smartweldd {args.command}: error: {exc}", file=sys.stderr)
         return exc.exit_code
     except KeyboardInterrupt:

@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import os
 import tomllib
+from collections.abc import Sequence
 from pathlib import Path
 from typing import Any, Literal
 
@@ -22,6 +23,55 @@ from smartweldd.kinematics import RobotModel
 
 class _Section(BaseModel):
     model_config = ConfigDict(extra="forbid", frozen=True)
+
+
+class CrossedKeys(ValueError):
+    """Two or more keys of one section that are each valid but contradict each other.
+
+    Raised inside a section's ``model_validator``; :func:`parse_config` turns it into a ConfigError naming
+    every key involved (pydantic alone would only name the section).
+    """
+
+    def __init__(self, keys: Sequence[str], message: str) -> None:
+        self.keys = tuple(keys)
+        super().__init__(message)
+
+
+def _check_range(section: _Section, name: str) -> None:
+    lo, hi = getattr(section, name)
+    if not lo < hi:
+        raise CrossedKeys([name], f"{name} = ({lo:g}, {hi:g}) is inverted or empty: the first value must be "
+                                  "below the second")
+
+
+#: transports a Zenoh endpoint may name (zenoh 1.x locators ``<proto>/<address>[?metadata][#config]``)
+_ZENOH_IP_PROTOS = frozenset({"tcp", "udp", "tls", "quic", "ws"})
+_ZENOH_OTHER_PROTOS = frozenset({"unixsock-stream", "unixpipe", "serial", "vsock"})
+
+
+def zenoh_endpoint_problem(endpoint: str) -> str | None:
+    """Why ``endpoint`` is not a Zenoh endpoint we can listen on or connect to, or None when it parses.
+
+    Checked here, at load time, because zenoh itself reports a bad endpoint only when the session opens, as a
+    bare exception that does not say which config key held it.
+    """
+    locator = endpoint.split("#", 1)[0].split("?", 1)[0]
+    proto, sep, address = locator.partition("/")
+    if not sep or not address:
+        return "expected <protocol>/<address>, e.g. tcp/127.0.0.1:7447"
+    if proto in _ZENOH_OTHER_PROTOS:
+        return None
+    if proto not in _ZENOH_IP_PROTOS:
+        known = ", ".join(sorted(_ZENOH_IP_PROTOS | _ZENOH_OTHER_PROTOS))
+        return f"unknown protocol {proto!r} (known: {known})"
+    host, colon, port = address.rpartition(":")
+    if not colon or not host:
+        return "expected <host>:<port> after the protocol"
+    if host.startswith("[") != host.endswith("]"):
+        return f"unbalanced brackets in the IPv6 address {host!r}"
+    if not port.isdigit() or not 0 <= int(port) <= 65535:
+        return f"port {port!r} is not a number in 0..65535"
+    return None
 
 
 Six = tuple[float, float, float, float, float, float]
@@ -46,7 +96,17 @@ class RobotConfig(_Section):
     def _check_limits(self) -> RobotConfig:
         for i, (lo, hi) in enumerate(zip(self.joint_min_deg, self.joint_max_deg, strict=True)):
             if lo >= hi:
-                raise ValueError(f"joint_min_deg[{i}] (J{i + 1}) = {lo} is not below joint_max_deg = {hi}")
+                raise CrossedKeys(["joint_min_deg", "joint_max_deg"],
+                                  f"J{i + 1}: joint_min_deg = {lo:g} is not below joint_max_deg = {hi:g}")
+        for i, v in enumerate(self.joint_speed_max_deg_s):
+            if not v > 0:
+                raise CrossedKeys(["joint_speed_max_deg_s"], f"J{i + 1}: speed limit {v:g} deg/s must be above 0")
+        # J6 of home is replaced by +-180 clamped to the J6 limits (program.py), so only J1..J5 are checked
+        for i in range(5):
+            lo, hi, h = self.joint_min_deg[i], self.joint_max_deg[i], self.home_deg[i]
+            if not lo <= h <= hi:
+                raise CrossedKeys(["home_deg", "joint_min_deg", "joint_max_deg"],
+                                  f"J{i + 1}: home_deg = {h:g} is outside the joint limits [{lo:g}, {hi:g}]")
         return self
 
     def model(self) -> RobotModel:
@@ -66,6 +126,16 @@ class WorkspaceConfig(_Section):
     weld_speed_max_mm_s: float = Field(50.0, gt=0)
     #: speed of approach/depart/MoveJ motions (mm/s), clamped by the controller too
     travel_speed_mm_s: float = Field(100.0, gt=0)
+
+    @model_validator(mode="after")
+    def _check_ranges(self) -> WorkspaceConfig:
+        for name in ("x_mm", "y_mm", "z_mm"):
+            _check_range(self, name)
+        if self.weld_speed_min_mm_s > self.weld_speed_max_mm_s:
+            raise CrossedKeys(["weld_speed_min_mm_s", "weld_speed_max_mm_s"],
+                              f"weld_speed_min_mm_s = {self.weld_speed_min_mm_s:g} is above "
+                              f"weld_speed_max_mm_s = {self.weld_speed_max_mm_s:g}")
+        return self
 
 
 class PipelineConfig(_Section):
@@ -122,6 +192,23 @@ class LinkConfig(_Section):
     #: events buffered for a slow consumer; beyond it the oldest joint samples are dropped (and counted)
     event_queue_size: int = Field(8192, ge=16)
 
+    @model_validator(mode="after")
+    def _check_crossed(self) -> LinkConfig:
+        if self.command_port == self.stream_port:
+            raise CrossedKeys(["command_port", "stream_port"],
+                              f"command_port and stream_port are both {self.command_port}: the two channels "
+                              "need two ports")
+        # the peer must see at least two heartbeats inside its timeout, or one late packet drops the link
+        if not self.heartbeat_s * 2 <= self.peer_timeout_s:
+            raise CrossedKeys(["heartbeat_s", "peer_timeout_s"],
+                              f"heartbeat_s = {self.heartbeat_s:g} must be at most half of peer_timeout_s = "
+                              f"{self.peer_timeout_s:g}, or the peer times out between heartbeats")
+        if self.backoff_initial_s > self.backoff_max_s:
+            raise CrossedKeys(["backoff_initial_s", "backoff_max_s"],
+                              f"backoff_initial_s = {self.backoff_initial_s:g} is above backoff_max_s = "
+                              f"{self.backoff_max_s:g}")
+        return self
+
 
 class SimConfig(_Section):
     """The built-in simulated controller (owned by smartweldd/sim)."""
@@ -146,6 +233,15 @@ class ZenohConfig(_Section):
     #: bound on the daemon's handling of one HMI command; past it the HMI gets a "timeout" error reply
     command_timeout_s: float = Field(5.0, gt=0)
 
+    @model_validator(mode="after")
+    def _check_endpoints(self) -> ZenohConfig:
+        for name in ("listen", "connect"):
+            for i, ep in enumerate(getattr(self, name)):
+                problem = zenoh_endpoint_problem(ep)
+                if problem:
+                    raise CrossedKeys([f"{name}[{i}]"], f"{ep!r} is not a Zenoh endpoint: {problem}")
+        return self
+
 
 class DaemonConfig(_Section):
     """The cell daemon (owned by smartweldd/cell and smartweldd/daemon)."""
@@ -164,7 +260,7 @@ class DaemonConfig(_Section):
     #: run the pipeline in a pre-warmed child process (off the daemon's GIL); false = in a thread
     process_in_subprocess: bool = True
     #: flush the demonstration's MCAP chunk this often (s): what a crash can lose at most
-    mcap_flush_s: float = Field(1.0, gt=0)
+    mcap_flush_s: float = Field(1.0, gt=0, le=60.0)
     #: log level of the daemon (debug, info, warning, error)
     log_level: Literal["debug", "info", "warning", "error"] = "info"
 
@@ -182,7 +278,9 @@ class Config(_Section):
 ENV_PREFIX = "SMARTWELDD__"
 
 
-def _apply_env(data: dict[str, Any], environ: dict[str, str]) -> dict[str, Any]:
+def _apply_env(data: dict[str, Any], environ: dict[str, str]) -> dict[str, str]:
+    """Merge the ``SMARTWELDD__...`` overrides into ``data``; return {dotted key: variable name} of each."""
+    origin: dict[str, str] = {}
     for name, raw in environ.items():
         if not name.upper().startswith(ENV_PREFIX):
             continue
@@ -199,21 +297,40 @@ def _apply_env(data: dict[str, Any], environ: dict[str, str]) -> dict[str, Any]:
             if not isinstance(node, dict):
                 raise ConfigError(f"environment variable {name}: {p!r} is not a section")
         node[parts[-1]] = value
-    return data
+        origin[".".join(parts)] = name
+    return origin
+
+
+def _deep_copy_tables(data: dict[str, Any]) -> dict[str, Any]:
+    # the overrides write into nested tables; never into the caller's
+    return {k: _deep_copy_tables(v) if isinstance(v, dict) else v for k, v in data.items()}
 
 
 def parse_config(data: dict[str, Any], *, source: str = "<config>",
                  environ: dict[str, str] | None = None) -> Config:
-    """Validate a config mapping (plus environment overrides). Raises ConfigError naming the key."""
-    data = _apply_env(dict(data), dict(os.environ) if environ is None else environ)
+    """Validate a config mapping (plus environment overrides). Raises ConfigError naming the key.
+
+    A value that came from an environment variable is blamed on that variable, not on the file.
+    """
+    data = _deep_copy_tables(data)
+    origin = _apply_env(data, dict(os.environ) if environ is None else environ)
     try:
         return Config.model_validate(data)
     except ValidationError as exc:
         err = exc.errors()[0]
-        key = ".".join(str(x) for x in err["loc"])
-        if err["type"] == "extra_forbidden":
-            raise ConfigError("unknown config key", path=source, key=key) from exc
-        raise ConfigError(f"invalid value: {err['msg']}", path=source, key=key) from exc
+        loc = [str(x) for x in err["loc"]]
+        crossed = (err.get("ctx") or {}).get("error")
+        if isinstance(crossed, CrossedKeys):
+            keys = [".".join([*loc, k]) for k in crossed.keys]
+            message = f"contradicting values: {crossed}"
+        else:
+            keys = [".".join(loc)]
+            message = ("unknown config key" if err["type"] == "extra_forbidden"
+                       else f"invalid value: {err['msg']}")
+        # the first key that an environment variable set (a list index such as listen[0] maps to its list)
+        blamed = next((origin[k.split("[")[0]] for k in keys if k.split("[")[0] in origin), None)
+        where = f"environment variable {blamed}" if blamed else source
+        raise ConfigError(message, path=where, key=", ".join(keys)) from exc
 
 
 def load_config(path: str | Path | None, *, environ: dict[str, str] | None = None) -> Config:

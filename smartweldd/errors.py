@@ -55,6 +55,12 @@ class PatternError(BadInputError):
     """A workpiece pattern file is unusable."""
 
 
+class OutputError(SmartweldError):
+    """Standard output cannot be written (a closed pipe, a full disk). Exit 1 with one line, no traceback."""
+
+    exit_code = 1
+
+
 class ProcessingError(SmartweldError):
     """The pipeline could not turn a valid recording into a move list (e.g. no movement at all)."""
 

@@ -4,8 +4,8 @@ Turns one demonstration into a checked move list for every workpiece of the patt
 to ``-o`` (written to a temporary file in the same folder and renamed over the target, so a reader never
 sees half a file) or to stdout; a one-screen summary goes to stderr, followed by one ``review: workpiece W
 move K: reason`` line per entry of the move list's ``review`` (the engine's doubts; still exit 0). Exit codes:
-0 ok, 2 bad input (recording, pattern, config, output folder; nothing is written), 3 infeasible program (the
-reasons name the move and the joint; nothing is written).
+0 ok, 2 bad input (recording, including joints outside the configured limits, pattern, config, output folder;
+nothing is written), 3 infeasible program (the reasons name the move and the joint; nothing is written).
 """
 
 from __future__ import annotations
@@ -15,7 +15,7 @@ import sys
 from collections import Counter
 from pathlib import Path
 
-from smartweldd.adapters.files import write_text_atomic
+from smartweldd.adapters.files import write_stdout, write_text_atomic
 from smartweldd.adapters.pattern_io import load_pattern
 from smartweldd.adapters.recording_io import load_recording
 from smartweldd.commands.arguments import process_arguments as add_arguments  # noqa: F401  (the parser)
@@ -23,6 +23,7 @@ from smartweldd.config import Config, load_config
 from smartweldd.errors import BadInputError
 from smartweldd.pipeline.pattern import Pattern
 from smartweldd.pipeline.process import ProcessInfeasibleError, ProcessResult, process
+from smartweldd.pipeline.recording import check_joint_limits
 
 
 def summary(res: ProcessResult, pattern: Pattern, cfg: Config, source: str) -> str:
@@ -61,6 +62,8 @@ def run(args: argparse.Namespace) -> int:
     if out is not None and not out.parent.is_dir():
         raise BadInputError("output folder does not exist", path=str(out))
     rec = load_recording(args.recording)
+    # before any heavy work: a recording in the wrong unit must be refused naming the joint, not after minutes
+    check_joint_limits(rec, cfg.robot.joint_min_deg, cfg.robot.joint_max_deg)
     pattern = load_pattern(args.pattern)
     try:
         res = process(rec, pattern, cfg)
@@ -69,7 +72,7 @@ def run(args: argparse.Namespace) -> int:
         raise
     text = res.movelist.to_json() + "\n"
     if out is None:
-        sys.stdout.write(text)
+        write_stdout(text)
     else:
         try:
             write_text_atomic(out, text)

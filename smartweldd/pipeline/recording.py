@@ -16,6 +16,7 @@ has no false negatives that matter and no false positives on a real weld demonst
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from dataclasses import dataclass
 
 import numpy as np
@@ -42,6 +43,8 @@ class Recording:
     t_s: Array
     q_deg: Array
     source: str = "<memory>"
+    #: sample i is file line ``i + line_offset`` (a CSV), or None (messages then say "sample i")
+    line_offset: int | None = None
 
     @property
     def duration_s(self) -> float:
@@ -57,11 +60,12 @@ def _where(i: int, line_offset: int | None) -> str:
 
 
 def validate_recording(t_s: Array, q_deg: Array, source: str = "<memory>",
-                       line_offset: int | None = None) -> Recording:
+                       line_offset: int | None = None, *, copy: bool = True) -> Recording:
     """Check a recording and return it as a :class:`Recording` (float64 copies).
 
     ``line_offset`` maps sample index i to a file line ``i + line_offset`` in messages (2 for a CSV with one
-    header line); without it messages say "sample i".
+    header line); without it messages say "sample i". ``copy=False`` keeps the caller's arrays (a loader that
+    built them for this recording alone; a 1 h CSV holds 50 MB of them).
     Raises RecordingError for: wrong shape, NaN/inf (naming line and column), time not strictly increasing
     (naming the line), a duration under 2 s, and joints that look like radians.
     """
@@ -75,11 +79,13 @@ def validate_recording(t_s: Array, q_deg: Array, source: str = "<memory>",
         raise RecordingError(f"{t.shape[0]} time stamps but {q.shape[0]} joint samples", path=source)
     if t.shape[0] < 2:
         raise RecordingError(f"recording has {t.shape[0]} sample(s); need at least 2", path=source)
-    data = np.column_stack([t, q])
-    bad = ~np.isfinite(data)
-    if bad.any():
-        i, j = np.argwhere(bad)[0]
-        kind = "NaN" if np.isnan(data[i, j]) else "infinite value"
+    # t and q checked apart: stacking them would copy the whole recording once more
+    bad_t, bad_q = ~np.isfinite(t), ~np.isfinite(q)
+    if bad_t.any() or bad_q.any():
+        i = int(np.flatnonzero(bad_t | bad_q.any(axis=1))[0])
+        j = 0 if bad_t[i] else 1 + int(np.flatnonzero(bad_q[i])[0])
+        value = t[i] if j == 0 else q[i, j - 1]
+        kind = "NaN" if np.isnan(value) else "infinite value"
         raise RecordingError(f"{kind} in column {COLUMNS[j]!r} at {_where(int(i), line_offset)}", path=source,
                              line=None if line_offset is None else int(i) + line_offset)
     dt = np.diff(t)
@@ -97,4 +103,35 @@ def validate_recording(t_s: Array, q_deg: Array, source: str = "<memory>",
         raise RecordingError(
             f"joints look like radians (every |q| < {RADIANS_BOUND:.3f} over the whole recording); "
             "joint positions must be in degrees", path=source)
-    return Recording(t_s=t.copy(), q_deg=q.copy(), source=source)
+    if copy:
+        t, q = t.copy(), q.copy()
+    return Recording(t_s=t, q_deg=q, source=source, line_offset=line_offset)
+
+
+#: how far a recorded joint may pass a configured limit (encoder noise at a hard stop) before it is refused
+LIMIT_TOLERANCE_DEG = 0.5
+
+
+def check_joint_limits(rec: Recording, lower_deg: Sequence[float], upper_deg: Sequence[float]) -> None:
+    """Refuse a recording whose joints leave ``[lower_deg, upper_deg]`` (6 values each, deg).
+
+    Run before any heavy work: a recording in the wrong unit (degrees scaled once more by 57.3) or a corrupt
+    joint otherwise goes through the whole pipeline and comes out as thousands of workspace problems that
+    never name the cause. Raises RecordingError naming the joint, the sample (and line), the value and
+    the limits; the first offending sample in time is reported.
+    """
+    lo = np.asarray(lower_deg, dtype=float) - LIMIT_TOLERANCE_DEG
+    hi = np.asarray(upper_deg, dtype=float) + LIMIT_TOLERANCE_DEG
+    out = (rec.q_deg < lo) | (rec.q_deg > hi)
+    rows = np.flatnonzero(out.any(axis=1))
+    if rows.size == 0:
+        return
+    i = int(rows[0])
+    j = int(np.flatnonzero(out[i])[0])
+    v = float(rec.q_deg[i, j])
+    n_bad = int(out[:, j].sum())
+    raise RecordingError(
+        f"J{j + 1} = {v:.1f} deg at {_where(i, rec.line_offset)} (t = {rec.t_s[i]:g} s) is outside the joint "
+        f"limits [{lower_deg[j]:g}, {upper_deg[j]:g}] deg ({n_bad} of {len(rec.t_s)} samples of J{j + 1} are); "
+        "is the recording in degrees?", path=rec.source,
+        line=None if rec.line_offset is None else i + rec.line_offset)
