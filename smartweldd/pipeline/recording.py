@@ -110,6 +110,8 @@ def validate_recording(t_s: Array, q_deg: Array, source: str = "<memory>",
 
 #: how far a recorded joint may pass a configured limit (encoder noise at a hard stop) before it is refused
 LIMIT_TOLERANCE_DEG = 0.5
+#: the slack J6 gets on each side (see check_joint_limits)
+J6_TURN_DEG = 360.0
 
 
 def check_joint_limits(rec: Recording, lower_deg: Sequence[float], upper_deg: Sequence[float]) -> None:
@@ -117,11 +119,16 @@ def check_joint_limits(rec: Recording, lower_deg: Sequence[float], upper_deg: Se
 
     Run before any heavy work: a recording in the wrong unit (degrees scaled once more by 57.3) or a corrupt
     joint otherwise goes through the whole pipeline and comes out as thousands of workspace problems that
-    never name the cause. Raises RecordingError naming the joint, the sample (and line), the value and
-    the limits; the first offending sample in time is reported.
+    never name the cause. J1..J5 must lie inside their limits, J6 within one turn of them. Raises
+    RecordingError naming the joint, the sample (and line), the value and the limits; the first offending
+    sample in time is reported.
     """
     lo = np.asarray(lower_deg, dtype=float) - LIMIT_TOLERANCE_DEG
     hi = np.asarray(upper_deg, dtype=float) + LIMIT_TOLERANCE_DEG
+    # J6 only within one turn of its range: the planner chooses each workpiece's J6 branch itself (thesis 3.1),
+    # so only the torch angle modulo 360 of the demonstration matters
+    lo[5] -= J6_TURN_DEG
+    hi[5] += J6_TURN_DEG
     out = (rec.q_deg < lo) | (rec.q_deg > hi)
     rows = np.flatnonzero(out.any(axis=1))
     if rows.size == 0:
@@ -130,8 +137,9 @@ def check_joint_limits(rec: Recording, lower_deg: Sequence[float], upper_deg: Se
     j = int(np.flatnonzero(out[i])[0])
     v = float(rec.q_deg[i, j])
     n_bad = int(out[:, j].sum())
+    lim_lo, lim_hi = lo[j] + LIMIT_TOLERANCE_DEG, hi[j] - LIMIT_TOLERANCE_DEG
     raise RecordingError(
         f"J{j + 1} = {v:.1f} deg at {_where(i, rec.line_offset)} (t = {rec.t_s[i]:g} s) is outside the joint "
-        f"limits [{lower_deg[j]:g}, {upper_deg[j]:g}] deg ({n_bad} of {len(rec.t_s)} samples of J{j + 1} are); "
+        f"limits [{lim_lo:g}, {lim_hi:g}] deg ({n_bad} of {len(rec.t_s)} samples of J{j + 1} are); "
         "is the recording in degrees?", path=rec.source,
         line=None if rec.line_offset is None else i + rec.line_offset)
