@@ -259,6 +259,8 @@ class DaemonConfig(_Section):
     write_plots: bool = True
     #: run the pipeline in a pre-warmed child process (off the daemon's GIL); false = in a thread
     process_in_subprocess: bool = True
+    #: bound on one processing job (s): past it the worker process is killed and the cell faults naming this key
+    processing_timeout_s: float = Field(120.0, gt=0)
     #: flush the demonstration's MCAP chunk this often (s): what a crash can lose at most
     mcap_flush_s: float = Field(1.0, gt=0, le=60.0)
     #: log level of the daemon (debug, info, warning, error)

@@ -5,59 +5,260 @@ about twice its plain-interpreter time: 300-330 ms instead of 160-250 ms for thr
 stop-press -> move-list budget. A child process on the other core removes that contention.
 
 The child is started with ``spawn`` (forking a process that runs Zenoh and writer threads is unsafe) and warmed
-at start-up by importing the pipeline, so the first demonstration does not pay the 0.6 s import. If the child
-cannot start or dies, the job runs in a thread instead: slower, never lost.
+at start-up by importing the pipeline, so the first demonstration does not pay the 0.6 s import.
+
+Why not ``concurrent.futures.ProcessPoolExecutor`` (used until issue 15): a running job there cannot be
+stopped, so an abort or a timeout was a no-op while a bad recording kept the child busy for minutes, and the
+interpreter's exit hook joined that job (the daemon outlived its own "stopped" by > 20 s). And its worker did
+not notice a SIGKILLed parent until the job ended: 27 orphans of 100 MB each after a restart loop. Here:
+
+- **The child dies with its parent, whatever the signal**: it asks the kernel for SIGKILL when the parent
+  dies (``prctl(PR_SET_PDEATHSIG)``, Linux) and a thread in it watches the parent's sentinel pipe, which
+  also covers the parent *thread* that spawned it ending first (PDEATHSIG follows the thread).
+- **A job can be stopped**: cancelling :meth:`PipelineWorker.run` (abort, SIGTERM's shutdown) or its
+  ``timeout_s`` passing sends SIGTERM, then SIGKILL after ``kill_grace_s``, and a fresh child is started.
+- Large arguments and results cross the pipe in a thread, so the event loop never waits for a pickle.
+
+If the child cannot start or dies, the job runs in a thread instead: slower, never lost. A thread cannot be
+killed, so a timed-out thread job is abandoned (a daemon thread: it never holds up the exit).
 """
 
 from __future__ import annotations
 
 import asyncio
+import contextlib
+import ctypes
 import multiprocessing
+import os
+import signal
+import threading
+import time
 from collections.abc import Callable
-from concurrent.futures import ProcessPoolExecutor
-from concurrent.futures.process import BrokenProcessPool
+from multiprocessing.connection import Connection, wait
 from typing import Any, TypeVar
 
 T = TypeVar("T")
 
+#: linux/prctl.h
+_PR_SET_PDEATHSIG = 1
 
-def _warm() -> bool:
+
+class WorkerTimeoutError(TimeoutError):
+    """A job ran past its ``timeout_s``; the child was killed."""
+
+
+class WorkerCrashedError(RuntimeError):
+    """The child died during a job (killed from outside, out of memory)."""
+
+
+def die_with_parent(parent_sentinel: int | None) -> None:
+    """In a child: end this process as soon as its parent is gone, whatever killed the parent.
+
+    Two mechanisms because each has a gap: PDEATHSIG is Linux only and fires when the parent *thread* that
+    spawned us exits; the sentinel pipe needs a thread of ours to be scheduled.
+    """
+    with contextlib.suppress(OSError, AttributeError):
+        libc = ctypes.CDLL(None, use_errno=True)
+        libc.prctl(_PR_SET_PDEATHSIG, signal.SIGKILL, 0, 0, 0)
+    if parent_sentinel is not None:
+        def watch() -> None:
+            wait([parent_sentinel])
+            os._exit(70)  # the parent is gone: nobody wants our result
+
+        threading.Thread(target=watch, name="parent-watch", daemon=True).start()
+    if os.getppid() == 1:  # the parent died before prctl took effect
+        os._exit(70)
+
+
+def _child_main(conn: Connection) -> None:
+    parent = multiprocessing.parent_process()
+    die_with_parent(parent.sentinel if parent is not None else None)
+    signal.signal(signal.SIGINT, signal.SIG_IGN)  # a Ctrl-C in the terminal is the parent's to handle
     import smartweldd.pipeline.process  # noqa: F401  (the expensive imports happen here, once)
 
-    return True
+    conn.send(("ready", os.getpid()))
+    while True:
+        try:
+            fn, args = conn.recv()
+        except (EOFError, OSError):
+            return
+        try:
+            reply: tuple[str, Any] = ("ok", fn(*args))
+        except BaseException as exc:  # the parent re-raises it
+            reply = ("err", exc)
+        try:
+            conn.send(reply)
+        except Exception as exc:  # an unpicklable result or exception: still say what happened
+            conn.send(("err", RuntimeError(f"{type(reply[1]).__name__}: {reply[1]}; not picklable: {exc}")))
+
+
+class _Child:
+    """One spawned child process and our end of its pipe."""
+
+    def __init__(self) -> None:
+        ctx = multiprocessing.get_context("spawn")
+        self.conn, child_conn = ctx.Pipe(duplex=True)
+        self.proc = ctx.Process(target=_child_main, args=(child_conn,), name="smartweldd-pipeline", daemon=True)
+        self.proc.start()
+        child_conn.close()
+        self.ready = False
+
+    @property
+    def pid(self) -> int | None:
+        return self.proc.pid
+
+    def alive(self) -> bool:
+        return self.proc.is_alive()
+
+    def kill(self, grace_s: float) -> None:
+        """SIGTERM, then SIGKILL after ``grace_s``; reaps the process. Blocking (run it in a thread)."""
+        if self.proc.is_alive():
+            self.proc.terminate()
+            self.proc.join(grace_s)
+        if self.proc.is_alive():
+            self.proc.kill()
+            self.proc.join(1.0)
+        self.conn.close()
 
 
 class PipelineWorker:
-    """``await worker.run(fn, *args)``: in the child process when enabled and healthy, else in a thread."""
+    """``await worker.run(fn, *args, timeout_s=...)``: in the child when enabled and healthy, else in a thread.
 
-    def __init__(self, enabled: bool = True) -> None:
+    One job at a time (the daemon processes one recording at a time). Cancelling ``run`` or its timeout kills
+    the job; ``close()`` kills the child.
+    """
+
+    def __init__(self, enabled: bool = True, *, kill_grace_s: float = 1.0) -> None:
         self._enabled = enabled
-        self._pool: ProcessPoolExecutor | None = None
+        self._kill_grace_s = kill_grace_s
+        self._child: _Child | None = None
+        self._lock: asyncio.Lock | None = None
+        self._failed_starts = 0
 
     def start(self) -> None:
-        if not self._enabled:
+        """Spawn and warm the child (returns at once; the warm-up runs in the child)."""
+        if not self._enabled or self._child is not None:
             return
         try:
-            self._pool = ProcessPoolExecutor(max_workers=1, mp_context=multiprocessing.get_context("spawn"))
-            self._pool.submit(_warm)
+            self._child = _Child()
         except (OSError, RuntimeError):
-            self._pool = None
-
-    async def run(self, fn: Callable[..., T], *args: Any) -> T:
-        pool = self._pool
-        if pool is not None:
-            try:
-                return await asyncio.get_running_loop().run_in_executor(pool, fn, *args)
-            except BrokenProcessPool:
-                self._pool = None  # the child died (killed, out of memory): fall back for good
-                pool.shutdown(wait=False, cancel_futures=True)
-        return await asyncio.to_thread(fn, *args)
+            self._child = None
+            self._failed_starts += 1
 
     @property
     def in_process(self) -> bool:
-        return self._pool is not None
+        return self._child is not None
+
+    @property
+    def child_pid(self) -> int | None:
+        return self._child.pid if self._child is not None else None
+
+    async def run(self, fn: Callable[..., T], *args: Any, timeout_s: float | None = None) -> T:
+        if self._lock is None:
+            self._lock = asyncio.Lock()
+        async with self._lock:
+            child = self._child
+            if child is not None and not child.alive():
+                await self._replace(child)
+                child = self._child
+            if child is None:
+                return await _in_thread(fn, args, timeout_s)
+            return await self._in_child(child, fn, args, timeout_s)
+
+    async def _in_child(self, child: _Child, fn: Callable[..., T], args: tuple[Any, ...],
+                        timeout_s: float | None) -> T:
+        try:
+            async with asyncio.timeout(timeout_s):
+                if not child.ready:
+                    await _readable(child)  # the warm-up's "ready"
+                    await asyncio.to_thread(child.conn.recv)
+                    child.ready = True
+                await asyncio.to_thread(child.conn.send, (fn, args))
+                await _readable(child)
+                kind, value = await asyncio.to_thread(child.conn.recv)
+        except TimeoutError:
+            await self._replace(child)
+            raise WorkerTimeoutError(f"processing took longer than {timeout_s:g} s; the worker was killed") \
+                from None
+        except asyncio.CancelledError:
+            # abort or shutdown: the job must stop now, not when it is done; shielded so the kill completes
+            await asyncio.shield(self._replace(child))
+            raise
+        except (EOFError, OSError, _ChildDied):
+            await self._replace(child)
+            raise WorkerCrashedError("the pipeline worker process died during the job") from None
+        if kind == "err":
+            raise value
+        return value  # type: ignore[no-any-return]
+
+    async def _replace(self, child: _Child) -> None:
+        """Kill ``child`` and start a fresh one (pre-warmed for the next job)."""
+        if self._child is child:
+            self._child = None
+        await asyncio.to_thread(child.kill, self._kill_grace_s)
+        if self._failed_starts < 3:
+            self.start()
 
     def close(self) -> None:
-        if self._pool is not None:
-            self._pool.shutdown(wait=False, cancel_futures=True)
-            self._pool = None
+        child, self._child = self._child, None
+        if child is not None:
+            child.kill(self._kill_grace_s)
+
+
+class _ChildDied(Exception):
+    pass
+
+
+async def _readable(child: _Child) -> None:
+    """Wait until the child has sent something, or raise _ChildDied when its process ends first."""
+    loop = asyncio.get_running_loop()
+    done: asyncio.Future[bool] = loop.create_future()
+
+    def on_data() -> None:
+        if not done.done():
+            done.set_result(True)
+
+    def on_exit() -> None:
+        if not done.done():
+            done.set_result(False)
+
+    fd, sentinel = child.conn.fileno(), child.proc.sentinel
+    loop.add_reader(fd, on_data)
+    loop.add_reader(sentinel, on_exit)
+    try:
+        got_data = await done
+    finally:
+        loop.remove_reader(fd)
+        loop.remove_reader(sentinel)
+    if not got_data and not child.conn.poll():
+        raise _ChildDied
+
+
+async def _in_thread(fn: Callable[..., T], args: tuple[Any, ...], timeout_s: float | None) -> T:
+    """The fallback: a daemon thread (not the loop's executor, whose shutdown would wait for it)."""
+    loop = asyncio.get_running_loop()
+    fut: asyncio.Future[T] = loop.create_future()
+
+    def settle(ok: bool, value: Any) -> None:
+        if not fut.done():
+            if ok:
+                fut.set_result(value)
+            else:
+                fut.set_exception(value)
+
+    def body() -> None:
+        try:
+            value = fn(*args)
+        except BaseException as exc:
+            loop.call_soon_threadsafe(settle, False, exc)
+        else:
+            loop.call_soon_threadsafe(settle, True, value)
+
+    threading.Thread(target=body, name="pipeline-thread", daemon=True).start()
+    t0 = time.monotonic()
+    try:
+        async with asyncio.timeout(timeout_s):
+            return await fut
+    except TimeoutError:
+        raise WorkerTimeoutError(f"processing took longer than {time.monotonic() - t0:.0f} s; the job was "
+                                 "abandoned (it runs in a thread, which cannot be killed)") from None

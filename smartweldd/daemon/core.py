@@ -205,6 +205,10 @@ class Daemon:
             log.info("event_rejected", cell_event=event.name, reason=exc.reason)
             raise
         after = self.machine.state
+        if isinstance(event, m.AbortCmd) and before is m.State.PROCESSING:
+            # the machine has nothing to stop (no motion), but the pipeline must not run on: it ends in
+            # ProcessingFailed, hence fault with this reason on the HMI
+            self.runner.cancel("processing aborted by the operator")
         if after is not before:
             reason = self.board.on_transition(before, event, error_code)
             if self.recorder.writer is not None:

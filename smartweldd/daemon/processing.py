@@ -21,7 +21,7 @@ from pydantic import ValidationError
 from smartweldd.adapters.logging import get_logger
 from smartweldd.adapters.mcap import DemoWriter
 from smartweldd.adapters.pattern_io import load_pattern
-from smartweldd.adapters.worker import PipelineWorker
+from smartweldd.adapters.worker import PipelineWorker, WorkerCrashedError, WorkerTimeoutError
 from smartweldd.adapters.zenoh_api import ZenohApi
 from smartweldd.api.models import ErrorCode
 from smartweldd.cell import machine as m
@@ -33,7 +33,7 @@ from smartweldd.daemon.tasks import BackgroundTasks
 from smartweldd.errors import BadInputError, SmartweldError
 from smartweldd.pipeline.pattern import Pattern
 from smartweldd.pipeline.process import ProcessInfeasibleError, ProcessResult, process
-from smartweldd.pipeline.recording import validate_recording
+from smartweldd.pipeline.recording import check_joint_limits, validate_recording
 
 log = get_logger("smartweldd.daemon")
 
@@ -63,6 +63,9 @@ class ProcessingRunner:
         self.api: ZenohApi | None = None
         self.worker = PipelineWorker(cfg.daemon.process_in_subprocess)
         self._job = 0
+        self._task: asyncio.Task[Any] | None = None
+        #: why the running job was cancelled on purpose (an abort), so it ends as a failure, not silently
+        self._cancel_reason: str | None = None
 
     def pipeline_cfg(self, params: dict[str, Any]) -> Config:
         """The config with ``params`` over ``[pipeline]``; BadInputError names an unknown or invalid key."""
@@ -80,10 +83,22 @@ class ProcessingRunner:
 
     def start(self, params: dict[str, Any]) -> None:
         self._job += 1
-        self.tasks.spawn(self._run(self._job, params), f"process-{self._job}")
+        self._cancel_reason = None
+        self._task = self.tasks.spawn(self._run(self._job, params), f"process-{self._job}")
+
+    def cancel(self, reason: str) -> bool:
+        """Stop the running job now (the worker process is killed); it ends in ProcessingFailed(reason).
+
+        False when no job is running."""
+        task = self._task
+        if task is None or task.done():
+            return False
+        self._cancel_reason = reason
+        task.cancel()
+        return True
 
     async def _run(self, job: int, params: dict[str, Any]) -> None:
-        writer, demo_id = self._writer_for(params)
+        writer, demo_id = await self._writer_for(params)
         cfg = self.pipeline_cfg(params)
         pattern = self.pattern
         out = await self._compute(writer, cfg, pattern)
@@ -99,7 +114,7 @@ class ProcessingRunner:
         if self.cfg.daemon.write_plots and out.result is not None:
             await self._write_plots(path)
 
-    def _writer_for(self, params: dict[str, Any]) -> tuple[DemoWriter, str | None]:
+    async def _writer_for(self, params: dict[str, Any]) -> tuple[DemoWriter, str | None]:
         writer = self.recorder.writer
         if writer is not None and not params:
             return writer, self.demo.demo_id
@@ -109,8 +124,8 @@ class ProcessingRunner:
         writer = self.recorder.new_writer(demo_id, reprocess_of=self.demo.base_id)
         t, q = self.demo.t_s, self.demo.q_deg
         if t is not None and q is not None:
-            for ti, qi in zip(t, q, strict=True):
-                writer.add_joints(float(ti), qi)
+            # off the loop: 150 000 samples (10 min at 250 Hz) took about 0.5 s to queue, a stalled link
+            await asyncio.to_thread(_copy_samples, writer, t, q)
         return writer, demo_id
 
     async def _compute(self, writer: DemoWriter, cfg: Config, pattern: Pattern) -> Outcome:
@@ -122,7 +137,22 @@ class ProcessingRunner:
             if t is None or q is None:
                 raise SmartweldError("there is no recording to process")
             rec = validate_recording(t, q, source=str(writer.part_path))
-            result = await self.worker.run(process, rec, pattern, cfg)
+            # before any heavy work: joints outside the limits (a unit mix-up) fault at once, naming the joint
+            check_joint_limits(rec, cfg.robot.joint_min_deg, cfg.robot.joint_max_deg)
+            result = await self.worker.run(process, rec, pattern, cfg,
+                                           timeout_s=self.cfg.daemon.processing_timeout_s)
+        except asyncio.CancelledError:
+            reason = self._cancel_reason
+            task = asyncio.current_task()
+            if reason is None or task is None:
+                raise  # the daemon is stopping: let the cancellation through
+            task.uncancel()
+            self._cancel_reason = None
+            error = reason
+        except WorkerTimeoutError as exc:
+            error = f"{exc} (daemon.processing_timeout_s = {self.cfg.daemon.processing_timeout_s:g})"
+        except WorkerCrashedError as exc:
+            error = str(exc)
         except ProcessInfeasibleError as exc:
             error, infeasible = str(exc), exc.result
         except SmartweldError as exc:
@@ -181,3 +211,8 @@ class ProcessingRunner:
             log.info("plots_written", count=len(pngs) if pngs else 0)
         except Exception as exc:  # pictures must never break the cycle
             log.warning("plots_failed", error=f"{type(exc).__name__}: {exc}")
+
+
+def _copy_samples(writer: DemoWriter, t: Any, q: Any) -> None:
+    for ti, qi in zip(t.tolist(), q.tolist(), strict=True):
+        writer.add_joints(ti, qi)

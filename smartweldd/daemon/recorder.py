@@ -26,6 +26,7 @@ from smartweldd.adapters.zenoh_api import ZenohApi
 from smartweldd.config import Config
 from smartweldd.daemon.demo import DemoState
 from smartweldd.daemon.metrics import Metrics
+from smartweldd.daemon.samples import SampleBuffer
 from smartweldd.daemon.tasks import BackgroundTasks, Signal
 from smartweldd.kinematics import RobotModel, fk_pose
 from smartweldd.protocol.messages import Joints
@@ -83,8 +84,8 @@ class Recorder:
         self._t_ms0: int | None = None
         #: controller clock (ms) of the last joint sample: the time base of events in the MCAP file
         self._last_ctrl_ms: int | None = None
-        self._samples_t: list[float] = []
-        self._samples_q: list[tuple[float, ...]] = []
+        #: the samples of the current recording (compact numpy, not per-sample Python objects)
+        self._samples = SampleBuffer()
         self._decimator = PathDecimator(cfg.zenoh.path_decimation_hz)
 
     # ------------------------------------------------------------------------------------ the recording
@@ -101,7 +102,8 @@ class Recorder:
         self.demo.reprocesses = 0
         self.writer = self.new_writer(self.demo.demo_id)
         self.writer.add_transition("lead_through", "recording", "down_button")
-        self._samples_t, self._samples_q, self._t_ms0 = [], [], None
+        self._samples.clear()
+        self._t_ms0 = None
         self.demo.forget_recording()
         self.demo.movelist = None
         self._decimator.reset()
@@ -114,8 +116,9 @@ class Recorder:
         if not self.recording:
             return
         self.recording = False
-        t = np.asarray(self._samples_t, dtype=float)
-        self.demo.t_s, self.demo.q_deg = t, np.asarray(self._samples_q, dtype=float).reshape(-1, 6)
+        t, q = self._samples.arrays()
+        self._samples.clear()
+        self.demo.t_s, self.demo.q_deg = t, q
         log.info("recording_stopped", samples=len(t), duration_s=round(float(t[-1]), 2) if len(t) else 0.0)
 
     def cancel(self) -> None:
@@ -130,11 +133,11 @@ class Recorder:
         if self._t_ms0 is None:
             self._t_ms0 = j.t_ms
         t_s = _wrap_s(j.t_ms, self._t_ms0)
-        if self._samples_t and t_s <= self._samples_t[-1]:
+        last = self._samples.last_t
+        if last is not None and t_s <= last:
             return  # a duplicate or reordered sample: the recording must be strictly increasing
         q = tuple(float(x) for x in j.joints_deg)
-        self._samples_t.append(t_s)
-        self._samples_q.append(q)
+        self._samples.append(t_s, q)
         self.metrics.samples_recorded += 1
         if self.writer is not None:
             self.writer.add_joints(t_s, q, ctrl_ms=j.t_ms)

@@ -1,0 +1,115 @@
+"""The daemon's ways out (issue 15), over real TCP to the simulated controller and real Zenoh: a processing
+job past ``daemon.processing_timeout_s`` or aborted by the operator ends in fault with the reason; a SIGKILLed
+daemon leaves no pipeline child behind."""
+
+from __future__ import annotations
+
+import asyncio
+import os
+import sys
+from pathlib import Path
+
+from smartweldd.adapters.zenoh_api import ClientEvent, ZenohClient
+from smartweldd.api.models import Status
+from smartweldd.commands.demo_cycle import free_port, sim_cell
+from smartweldd.config import Config, load_config
+
+REPO = Path(__file__).resolve().parents[1]
+SIM_TOML = REPO / "config" / "sim.toml"
+
+
+def sim_config(tmp_path: Path, **daemon: object) -> Config:
+    cfg = load_config(SIM_TOML, environ={})
+    return cfg.model_copy(update={
+        "sim": cfg.sim.model_copy(update={"family": "open", "seed": 1, "speed_factor": 15.0}),
+        "daemon": cfg.daemon.model_copy(update={"data_dir": str(tmp_path), "pattern_file": None,
+                                                "write_plots": False, "auto_confirm": False, **daemon}),
+    })
+
+
+def _is(state: str, link: str | None = None):  # type: ignore[no-untyped-def]
+    def pred(ev: ClientEvent) -> bool:
+        st = ev.payload
+        return isinstance(st, Status) and st.state == state and (link is None or st.controller_link == link)
+    return pred
+
+
+def _children(pid: int) -> set[int]:
+    out: set[int] = set()
+    for task in Path(f"/proc/{pid}/task").iterdir():
+        out |= {int(x) for x in (task / "children").read_text().split()}
+    return out
+
+
+def _gone(pid: int) -> bool:
+    try:
+        return Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()[0] == "Z"
+    except FileNotFoundError:
+        return True
+
+
+async def test_processing_past_its_timeout_faults_naming_the_key(tmp_path: Path) -> None:
+    # 1 ms: every real job is longer, so the worker is always killed; the bound is the config's
+    cfg = sim_config(tmp_path, processing_timeout_s=0.001)
+    async with sim_cell(cfg, data_dir=str(tmp_path), autostart=False) as (sim, daemon), \
+            ZenohClient([daemon.cfg.zenoh.listen[0]], cell_id=daemon.cell_id, timeout_s=10.0) as hmi:
+        await hmi.wait_for(_is("idle", "up"))
+        pid = daemon.runner.worker.child_pid
+        sim.start_scenario()
+        ev = await hmi.wait_for(_is("fault"), timeout_s=20.0)
+        assert isinstance(ev.payload, Status) and ev.payload.last_error is not None
+        reason = ev.payload.last_error.reason
+        assert "daemon.processing_timeout_s" in reason and "killed" in reason, reason
+        assert not ev.payload.has_movelist
+        r = await hmi.command("discard")  # the way out: back to idle for a new demonstration
+        assert r["ok"], r
+        await hmi.wait_for(_is("idle"))
+        assert daemon.runner.worker.child_pid not in (None, pid)  # a fresh, warm child for the next one
+
+
+async def test_abort_stops_processing_and_faults_with_the_reason(tmp_path: Path) -> None:
+    cfg = sim_config(tmp_path)
+    async with sim_cell(cfg, data_dir=str(tmp_path), autostart=False) as (sim, daemon), \
+            ZenohClient([daemon.cfg.zenoh.listen[0]], cell_id=daemon.cell_id, timeout_s=10.0) as hmi:
+        await hmi.wait_for(_is("idle", "up"))
+        # 60 copies of the workpiece: processing takes seconds, time for the operator's abort
+        many = {"workpieces": [{"x_mm": 0, "y_mm": 0, "rz_deg": 0}] * 60}
+        r = await hmi.command("set_pattern", many)
+        assert r["ok"], r
+        sim.start_scenario()
+        await hmi.wait_for(_is("processing"), timeout_s=20.0)
+        pid = daemon.runner.worker.child_pid
+        r = await hmi.command("abort")
+        assert r["ok"], r
+        ev = await hmi.wait_for(_is("fault"), timeout_s=10.0)
+        assert isinstance(ev.payload, Status) and ev.payload.last_error is not None
+        assert "aborted by the operator" in ev.payload.last_error.reason
+        assert pid is not None and _gone(pid)  # the job did not run on
+        r = await hmi.command("discard")
+        assert r["ok"], r
+        await hmi.wait_for(_is("idle"))
+
+
+async def test_a_sigkilled_daemon_leaves_no_pipeline_child(tmp_path: Path) -> None:
+    # no controller at all: the worker starts before the link, which keeps retrying
+    env = {**os.environ, "SMARTWELDD__LINK__COMMAND_PORT": str(free_port()),
+           "SMARTWELDD__LINK__STREAM_PORT": str(free_port()),
+           "SMARTWELDD__DAEMON__DATA_DIR": f'"{tmp_path}"',
+           "SMARTWELDD__ZENOH__LISTEN": f'["tcp/127.0.0.1:{free_port()}"]'}
+    proc = await asyncio.create_subprocess_exec(
+        sys.executable, "-m", "smartweldd", "run", "--config", str(SIM_TOML), cwd=REPO, env=env,
+        stdout=asyncio.subprocess.DEVNULL, stderr=asyncio.subprocess.DEVNULL)
+    try:
+        async with asyncio.timeout(30):
+            while not (kids := _children(proc.pid)):  # noqa: ASYNC110 - /proc offers nothing to await
+                await asyncio.sleep(0.05)
+        proc.kill()
+        await proc.wait()
+        async with asyncio.timeout(10):
+            while not all(_gone(k) for k in kids):  # noqa: ASYNC110
+                await asyncio.sleep(0.05)
+    finally:
+        if proc.returncode is None:
+            proc.kill()
+            await proc.wait()
+    assert all(_gone(k) for k in kids)
