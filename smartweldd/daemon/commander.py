@@ -58,7 +58,10 @@ class RobotCommander:
                     await self._do(link, a)
                 except LinkError as exc:
                     log.warning("robot_command_failed", action=type(a).__name__, error=str(exc))
-                    if isinstance(a, (m.Upload, m.Execute, m.Home)) and link.is_connected:
+                    # any failed step of a batch, not only the motion itself: a refused lead-through-off
+                    # before a Home left the cell in homing with no motion and no fault (issue 15); the
+                    # machine takes MotionError only where motion is awaited (executing, homing)
+                    if link.is_connected:
                         self.dispatch(m.MotionError(f"{type(a).__name__.lower()} failed: {exc}"))
                     break
 

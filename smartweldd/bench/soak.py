@@ -1,0 +1,201 @@
+"""``python -m smartweldd.bench.soak --minutes N``: repeated full weld cycles against the simulated cell.
+
+The simulated controller (250 Hz joint stream) runs in this process; the daemon is a real ``smartweldd run``
+child process, so what is measured is the daemon alone: its RSS (plus its pipeline worker's), its open file
+descriptors and the size of its ``data_dir``, sampled every ``--every`` seconds and after each cycle. Each
+cycle is what an operator does: lead-through on, record the scripted demonstration, stop, the move list is
+processed, executed (``auto_confirm``, the sim config), and the robot homes back to idle.
+
+The verdict (issue 15): RSS within 10 % of its value after the first cycle, and flat file descriptors.
+Output: one line per sample on stdout (CSV), a summary at the end; ``--csv FILE`` also writes the samples.
+"""
+
+from __future__ import annotations
+
+import argparse
+import asyncio
+import os
+import sys
+import tempfile
+import time
+from dataclasses import dataclass
+from pathlib import Path
+
+from smartweldd.adapters.zenoh_api import ClientEvent, ZenohClient
+from smartweldd.api.models import Status
+from smartweldd.commands.demo_cycle import free_port, scenario_for
+from smartweldd.config import Config, load_config
+from smartweldd.sim.controller import SimController
+
+REPO = Path(__file__).resolve().parents[2]
+SIM_TOML = REPO / "config" / "sim.toml"
+
+
+@dataclass
+class Sample:
+    t_s: float
+    cycles: int
+    rss_mb: float
+    worker_rss_mb: float
+    fds: int
+    disk_mb: float
+
+
+def _rss_mb(pid: int) -> float:
+    try:
+        for line in Path(f"/proc/{pid}/status").read_text().splitlines():
+            if line.startswith("VmRSS:"):
+                return int(line.split()[1]) / 1024
+    except OSError:
+        pass
+    return 0.0
+
+
+def _children(pid: int) -> list[int]:
+    out: list[int] = []
+    try:
+        for task in Path(f"/proc/{pid}/task").iterdir():
+            out += [int(x) for x in (task / "children").read_text().split()]
+    except OSError:
+        pass
+    return out
+
+
+def _disk_mb(folder: Path) -> float:
+    return sum(p.stat().st_size for p in folder.rglob("*") if p.is_file()) / 1e6
+
+
+def measure(pid: int, data_dir: Path, t0: float, cycles: int) -> Sample:
+    try:
+        fds = len(os.listdir(f"/proc/{pid}/fd"))
+    except OSError:
+        fds = -1
+    return Sample(time.monotonic() - t0, cycles, _rss_mb(pid), sum(_rss_mb(c) for c in _children(pid)), fds,
+                  _disk_mb(data_dir))
+
+
+def _state(ev: ClientEvent) -> str | None:
+    return ev.payload.state if isinstance(ev.payload, Status) else None
+
+
+async def soak(minutes: float, every_s: float, data_dir: Path, speed: float, out: list[Sample],
+               verbose: bool) -> None:
+    base = load_config(SIM_TOML, environ={})
+    cfg: Config = base.model_copy(update={
+        "sim": base.sim.model_copy(update={"speed_factor": speed}),
+        # liveness as on a cell PC (the sim file's 1 s is for quick tests; this machine's load is not a fault)
+        "link": base.link.model_copy(update={"stream_rate_hz": 250.0, "heartbeat_s": 0.5, "peer_timeout_s": 3.0}),
+    })
+    async with SimController(cfg, scenario_for(cfg), ports=(0, 0), autostart_scenario=False) as sim:
+        cmd, st = sim.ports
+        zport = free_port()
+        env = {**os.environ, "SMARTWELDD__LINK__COMMAND_PORT": str(cmd), "SMARTWELDD__LINK__STREAM_PORT": str(st),
+               "SMARTWELDD__LINK__STREAM_RATE_HZ": "250.0", "SMARTWELDD__LINK__HEARTBEAT_S": "0.5",
+               "SMARTWELDD__LINK__PEER_TIMEOUT_S": "3.0",
+               "SMARTWELDD__DAEMON__EXECUTE_TIMEOUT_S": "1800", "SMARTWELDD__SIM__SPEED_FACTOR": str(speed),
+               "SMARTWELDD__DAEMON__DATA_DIR": f'"{data_dir}"', "SMARTWELDD__DAEMON__LOG_FORMAT": '"json"',
+               "SMARTWELDD__ZENOH__LISTEN": f'["tcp/127.0.0.1:{zport}"]'}
+        proc = await asyncio.create_subprocess_exec(
+            sys.executable, "-m", "smartweldd", "run", "--config", str(SIM_TOML), cwd=REPO, env=env,
+            stdout=asyncio.subprocess.DEVNULL, stderr=None if verbose else asyncio.subprocess.DEVNULL)
+        t0 = time.monotonic()
+        cycles = 0
+        try:
+            async with await _hmi(zport, cfg.daemon.cell_id) as hmi:
+                await hmi.wait_for(lambda e: _state(e) == "idle", timeout_s=60.0)
+                sampler = asyncio.create_task(_sample_every(proc.pid, data_dir, t0, every_s, out, lambda: cycles))
+                try:
+                    while time.monotonic() - t0 < minutes * 60:
+                        sim.start_scenario()
+                        await hmi.wait_for(lambda e: _state(e) == "executing", timeout_s=600.0)
+                        ev = await hmi.wait_for(lambda e: _state(e) in ("idle", "fault"), timeout_s=600.0)
+                        if _state(ev) == "fault":
+                            raise RuntimeError(f"cycle {cycles + 1} ended in fault: {ev.payload}")
+                        cycles += 1
+                        s = measure(proc.pid, data_dir, t0, cycles)
+                        out.append(s)
+                        _print(s)
+                finally:
+                    sampler.cancel()
+        finally:
+            proc.terminate()
+            try:
+                async with asyncio.timeout(10):
+                    await proc.wait()
+            except TimeoutError:
+                proc.kill()
+                await proc.wait()
+
+
+async def _hmi(port: int, cell_id: str) -> ZenohClient:
+    """An HMI client, once the daemon's Zenoh router listens (it starts a second or two after the process)."""
+    deadline = time.monotonic() + 60.0
+    while True:
+        client = ZenohClient([f"tcp/127.0.0.1:{port}"], cell_id=cell_id, timeout_s=30.0)
+        try:
+            await client.__aenter__()
+            await client.__aexit__(None, None, None)
+            return ZenohClient([f"tcp/127.0.0.1:{port}"], cell_id=cell_id, timeout_s=30.0)
+        except Exception:
+            if time.monotonic() > deadline:
+                raise
+            await asyncio.sleep(0.5)
+
+
+async def _sample_every(pid: int, data_dir: Path, t0: float, every_s: float, out: list[Sample], cycles) -> None:  # type: ignore[no-untyped-def]
+    while True:
+        await asyncio.sleep(every_s)
+        s = measure(pid, data_dir, t0, cycles())
+        out.append(s)
+        _print(s)
+
+
+def _print(s: Sample) -> None:
+    print(f"{s.t_s:.0f},{s.cycles},{s.rss_mb:.1f},{s.worker_rss_mb:.1f},{s.fds},{s.disk_mb:.1f}", flush=True)
+
+
+def verdict(samples: list[Sample]) -> str:
+    after_first = next((s for s in samples if s.cycles >= 1), None)
+    if after_first is None:
+        return "no cycle completed"
+    later = [s for s in samples if s.t_s >= after_first.t_s]
+    rss_max = max(s.rss_mb for s in later)
+    rss_min = min(s.rss_mb for s in later)
+    fds = {s.fds for s in later}
+    dev = max(abs(rss_max - after_first.rss_mb), abs(rss_min - after_first.rss_mb)) / after_first.rss_mb
+    return (f"cycles {samples[-1].cycles} in {samples[-1].t_s / 60:.1f} min; daemon RSS after the first cycle "
+            f"{after_first.rss_mb:.1f} MB, later {rss_min:.1f}..{rss_max:.1f} MB ({dev * 100:.1f} % max "
+            f"deviation, limit 10 %: {'ok' if dev <= 0.10 else 'OVER'}); worker RSS "
+            f"{min(s.worker_rss_mb for s in later):.1f}..{max(s.worker_rss_mb for s in later):.1f} MB; "
+            f"fds {min(fds)}..{max(fds)} ({'flat' if max(fds) - min(fds) <= 2 else 'NOT flat'}); "
+            f"data_dir {samples[-1].disk_mb:.1f} MB")
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(prog="python -m smartweldd.bench.soak", description=__doc__.split("\n\n")[0])
+    ap.add_argument("--minutes", type=float, default=5.0, help="how long to run cycles (default 5)")
+    ap.add_argument("--every", type=float, default=30.0, metavar="S", help="sample every S seconds (default 30)")
+    ap.add_argument("--speed", type=float, default=2.0,
+                    help="simulated seconds per real second (default 2); the stream stays 250 frames/s")
+    ap.add_argument("--data-dir", metavar="DIR", help="the daemon's data_dir (default: a temporary folder)")
+    ap.add_argument("--csv", metavar="FILE", help="also write the samples here")
+    ap.add_argument("--verbose", action="store_true", help="show the daemon's log")
+    args = ap.parse_args(argv)
+    samples: list[Sample] = []
+    with tempfile.TemporaryDirectory(prefix="smartweldd-soak-") as tmp:
+        data_dir = Path(args.data_dir or tmp)
+        data_dir.mkdir(parents=True, exist_ok=True)
+        print("t_s,cycles,daemon_rss_mb,worker_rss_mb,fds,data_dir_mb", flush=True)
+        try:
+            asyncio.run(soak(args.minutes, args.every, data_dir, args.speed, samples, args.verbose))
+        finally:
+            if args.csv:
+                Path(args.csv).write_text("t_s,cycles,daemon_rss_mb,worker_rss_mb,fds,data_dir_mb\n" + "".join(
+                    f"{s.t_s:.0f},{s.cycles},{s.rss_mb:.1f},{s.worker_rss_mb:.1f},{s.fds},{s.disk_mb:.1f}\n"
+                    for s in samples))
+    print(verdict(samples))
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
