@@ -59,6 +59,7 @@ from smartweldd.pipeline.pieces import (
     end_point,
     fit_piece,
     heading_turn_rad,
+    join_chunks,
     merged_if_one_primitive,
     move_breaks,
     noise_estimate_mm,
@@ -412,15 +413,58 @@ def _model_round(tr: ToolTrack, st: list[Stretch], seg: Segmentation, tun: Tunin
     return mdl, demoted or mergeable
 
 
+def _piece_length_mm(mdl: SeamModel, st: list[Stretch], k: int) -> float:
+    """Length of piece k between its junctions, along its primitive."""
+    pc = mdl.pieces[k]
+    assert pc.prim is not None
+    p0, p1 = np.asarray(pc.prim.project(mdl.joints[k])), np.asarray(pc.prim.project(mdl.joints[k + 1]))
+    if isinstance(pc.prim, Circle2):
+        return abs(arc_sweep_rad(pc.prim, p0, p1, piece_points(pc, st, trim=False))) * pc.prim.radius
+    return float(np.hypot(*(p1 - p0)))
+
+
+def absorb_degenerate(mdl: SeamModel, st: list[Stretch], tun: Tuning) -> bool:
+    """Fold a piece that the refined junctions leave shorter than ``sliver_mm`` into its neighbour; True if
+    one was. No seam feature is that short: it is the operator overshooting a corner and coming back (the
+    excursion's points fit a line of their own), which would otherwise become a sub-millimetre move with a
+    heading of its own at the corner."""
+    n = len(mdl.pieces)
+    if n <= 2:
+        return False
+    for k in range(n):
+        if _piece_length_mm(mdl, st, k) >= tun.sliver_mm:
+            continue
+        pcs, dwell = mdl.pieces, mdl.dwell_before
+        size = [sum(i1 - i0 for _, i0, i1 in pcs[j].chunks) if 0 <= j < n else -1 for j in (k - 1, k + 1)]
+        if size[0] >= size[1]:
+            pcs[k - 1].chunks = join_chunks(pcs[k - 1].chunks + pcs[k].chunks)
+            fit_piece(pcs[k - 1], st)
+            if k + 1 < n:
+                dwell[k + 1] = dwell[k + 1] or dwell[k]
+        else:
+            pcs[k + 1].chunks = join_chunks(pcs[k].chunks + pcs[k + 1].chunks)
+            fit_piece(pcs[k + 1], st)
+            dwell[k + 1] = dwell[k]
+        del pcs[k], dwell[k]
+        return True
+    return False
+
+
 def fit_seam_model(tr: ToolTrack, st: list[Stretch], seg: Segmentation, tun: Tuning,
                    max_rounds: int = 3) -> SeamModel:
     """Merge / classify / refine until the model is stable: the refinement can show that two pieces are one
-    primitive after all, or that an "arc" bends less than an arc must (then it is a line and we go again)."""
-    for _ in range(max_rounds):
+    primitive after all, or that an "arc" bends less than an arc must (then it is a line and we go again).
+    A round that leaves a degenerate piece (:func:`absorb_degenerate`) is redone without it (at most twice,
+    not counted in ``max_rounds``)."""
+    rounds, redone = 0, 0
+    while True:
         mdl, changed = _model_round(tr, st, seg, tun)
-        if not changed:
-            break
-    return mdl
+        if redone < 2 and absorb_degenerate(mdl, st, tun):
+            redone += 1
+            continue
+        rounds += 1
+        if not changed or rounds >= max_rounds:
+            return mdl
 
 
 # ------------------------------------------------------------------------------------------ 5. geometry

@@ -23,8 +23,8 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import NDArray
 
-from smartweldd.pipeline.fitting import Circle2
-from smartweldd.pipeline.pieces import Piece, Stretch, fit_piece, join_chunks, piece_points, piece_sample_indices
+from smartweldd.pipeline.fitting import Circle2, fit_circle_taubin, fit_line_tls
+from smartweldd.pipeline.pieces import Piece, Stretch, join_chunks, piece_points, piece_sample_indices
 from smartweldd.pipeline.seam import ReviewItem
 from smartweldd.pipeline.tuning import Tuning
 
@@ -51,35 +51,51 @@ class ReviewInputs:
     lengths_mm: list[float]         # per segment, between its junctions
 
 
-def _cost(pc: Piece, st: list[Stretch], scale: float, tun: Tuning) -> float:
-    assert pc.prim is not None
+def _kind_cost(pc: Piece, kind: str, st: list[Stretch], scale: float, tun: Tuning) -> float | None:
+    """Model-selection cost of ``pc``'s points fitted alone as ``kind`` (None: not a valid arc).
+
+    Circles by Taubin's fit alone (near-unbiased; the LM polish the extraction applies changes these costs by
+    far less than ``review_margin`` and was most of this stage's time)."""
     P = piece_points(pc, st, trim=True)
-    pen = tun.seg_penalty_arc if pc.kind == "arc" else tun.seg_penalty_line
-    return float(np.sum(pc.prim.distance(P) ** 2)) * scale + pen
+    if kind == "line":
+        return float(np.sum(fit_line_tls(P).distance(P) ** 2)) * scale + tun.seg_penalty_line
+    c, r = fit_circle_taubin(P)
+    length = float(np.sum(np.hypot(*np.diff(P, axis=0).T)))
+    if not (np.isfinite(r) and r > 0) or r > tun.max_arc_radius_mm or \
+            np.degrees(length / r) < tun.min_arc_sweep_deg:
+        return None  # the extraction would call it a line (pieces.fit_piece)
+    d = np.hypot(P[:, 0] - c[0], P[:, 1] - c[1]) - r
+    return float(np.sum(d * d)) * scale + tun.seg_penalty_arc
 
 
-def _alone(pc: Piece, kind: str, st: list[Stretch]) -> Piece:
-    q = Piece(kind, list(pc.chunks))
-    fit_piece(q, st)
-    return q
-
-
-def _ambiguity(k: int, inp: ReviewInputs, st: list[Stretch], tun: Tuning, scale: float) -> str | None:
+def _ambiguity(k: int, inp: ReviewInputs, st: list[Stretch], tun: Tuning, scale: float,
+               alone: dict[tuple[int, str], float | None]) -> str | None:
+    """``alone``: memo of each piece's cost fitted on its own (piece k is also the neighbour of k - 1)."""
     pc = inp.pieces[k]
-    own = _cost(_alone(pc, pc.kind, st), st, scale, tun)
+
+    def cost(j: int, kind: str) -> float | None:
+        if (j, kind) not in alone:
+            alone[(j, kind)] = _kind_cost(inp.pieces[j], kind, st, scale, tun)
+        return alone[(j, kind)]
+
+    own = cost(k, pc.kind)
     other_kind = "line" if pc.kind == "arc" else "arc"
-    other = _alone(pc, other_kind, st)
-    if other.kind == other_kind and abs(_cost(other, st, scale, tun) - own) < tun.review_margin:
+    other = cost(k, other_kind)
+    if own is None:
+        return None
+    if other is not None and abs(other - own) < tun.review_margin:
         return f"{pc.kind} or {other_kind}: both explain the points nearly equally well"
     if k + 1 >= len(inp.pieces) or inp.dwell_before[k + 1] or inp.is_corner[k + 1]:
         return None
     nb = inp.pieces[k + 1]
-    split = own + _cost(_alone(nb, nb.kind, st), st, scale, tun)
+    nb_cost = cost(k + 1, nb.kind)
+    if nb_cost is None:
+        return None
     for kind in dict.fromkeys((pc.kind, nb.kind)):
-        m = Piece(kind, join_chunks(pc.chunks + nb.chunks))
-        fit_piece(m, st)
-        if m.kind == kind and abs(_cost(m, st, scale, tun) - split) < tun.review_margin:
-            return f"this {pc.kind} and the next {nb.kind} may be one {kind}: both segmentations nearly equally likely"
+        merged = _kind_cost(Piece(kind, join_chunks(pc.chunks + nb.chunks)), kind, st, scale, tun)
+        if merged is not None and abs(merged - (own + nb_cost)) < tun.review_margin:
+            return f"this {pc.kind} and the next {nb.kind} may be one {kind}: both segmentations nearly " \
+                   f"equally likely"
     return None
 
 
@@ -122,11 +138,12 @@ def review_seam(inp: ReviewInputs, st: list[Stretch], tun: Tuning) -> list[Revie
     """Every doubt about the extracted seam, at most one (the first found) per segment."""
     scale = tun.step_mm / (inp.sigma_mm ** 2 * tun.l_corr_mm)
     out: list[ReviewItem] = []
+    alone: dict[tuple[int, str], float | None] = {}
     for k, pc in enumerate(inp.pieces):
         if inp.lengths_mm[k] < tun.sliver_mm:
             why: str | None = f"a {pc.kind} only {inp.lengths_mm[k]:.1f} mm long between its junctions"
         else:
-            why = _ambiguity(k, inp, st, tun, scale) or _residual(pc, st, inp.sigma_mm, tun) or \
+            why = _ambiguity(k, inp, st, tun, scale, alone) or _residual(pc, st, inp.sigma_mm, tun) or \
                 _heading(k, inp, st, tun)
         if why:
             out.append(ReviewItem(k, why))
