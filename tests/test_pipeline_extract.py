@@ -377,3 +377,28 @@ def test_kink_in_arc_follows_the_torch_heading() -> None:
     assert mk is not None and abs(mk - n // 2) * 0.5 < 3.0
     ramp = np.linspace(0.0, math.radians(20.0), n)
     assert kink_in_arc(pc, [st], 0.35, cfg, ramp + wobble) is None
+
+
+def test_a_piece_shorter_than_a_sliver_between_its_junctions_is_folded_into_its_neighbour() -> None:
+    # an operator overshooting a corner and coming back: the excursion's points fit a line of their own, which
+    # the refined junctions leave 0.4 mm long; it must not become a move of its own at the corner
+    from smartweldd.pipeline.extract import SeamModel, absorb_degenerate
+    from smartweldd.pipeline.pieces import Piece, Stretch, fit_piece
+    from smartweldd.pipeline.tuning import DEFAULT
+
+    a = np.column_stack([np.arange(0.0, 40.0, 0.5), np.zeros(80)])
+    over = np.column_stack([40.0 + np.arange(0.0, 2.0, 0.5), np.zeros(4)])
+    b = np.column_stack([np.full(80, 40.0), np.arange(0.0, 40.0, 0.5)])
+    P = np.vstack([a, over, b])
+    st = [Stretch(P=P, idx=np.arange(len(P), dtype=float), sample_range=(0, len(P)))]
+    pieces = [Piece("line", [(0, 0, 79)]), Piece("line", [(0, 79, 83)]), Piece("line", [(0, 83, len(P) - 1)])]
+    for pc in pieces:
+        fit_piece(pc, st)
+    joints = [P[0], np.array([40.0, 0.0]), np.array([40.4, 0.0]), P[-1]]
+    mdl = SeamModel(pieces, [True, False, False], False, False, joints, [False] * 4, [0.0] * 4, set())
+    assert absorb_degenerate(mdl, st, DEFAULT)
+    assert len(mdl.pieces) == 2 and len(mdl.dwell_before) == 2
+    assert sum(i1 - i0 for _, i0, i1 in mdl.pieces[0].chunks + mdl.pieces[1].chunks) == len(P) - 1
+    mdl2 = SeamModel(mdl.pieces, mdl.dwell_before, False, False, [P[0], np.array([40.0, 0.0]), P[-1]],
+                     [False] * 3, [0.0] * 3, set())
+    assert not absorb_degenerate(mdl2, st, DEFAULT)  # two real sides: nothing to fold
