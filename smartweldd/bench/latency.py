@@ -26,7 +26,7 @@ from pathlib import Path
 
 import zenoh
 
-from smartweldd.adapters.zenoh_api import ClientEvent, ZenohClient
+from smartweldd.adapters.zenoh_api import ApiError, ClientEvent, ZenohClient
 from smartweldd.api.models import MoveListMsg, Status
 from smartweldd.commands.demo_cycle import sim_cell
 from smartweldd.config import Config
@@ -87,12 +87,21 @@ async def stop_to_movelist(cfg: Config, name: str, rec: Recording, pattern_file:
             sys.executable, "-m", "smartweldd.bench.latency", daemon.cfg.zenoh.listen[0], daemon.cell_id,
             str(sc.duration_s + 120), stdout=asyncio.subprocess.PIPE)
         assert ext.stdout is not None
-        ready = await asyncio.wait_for(ext.stdout.readline(), 30.0)  # subscribed: the scenario may start
+        try:  # subscribed (or given up): the scenario may start
+            ready = await asyncio.wait_for(ext.stdout.readline(), 90.0)
+        except TimeoutError:
+            ready = b""
         sim.start_scenario()
         ev = await hmi.wait_for(_movelist_or_fault, timeout_s=sc.duration_s + 120)
         t_client = time.monotonic()
-        out, _ = await asyncio.wait_for(ext.communicate(), 30.0)
-        got = json.loads(out.decode().strip().splitlines()[-1]) if ready and out.strip() else {}
+        try:
+            out, _ = await asyncio.wait_for(ext.communicate(), 60.0)
+        except TimeoutError:
+            ext.kill()
+            out = b""
+        lines = out.decode().strip().splitlines()
+        got = json.loads(lines[-1]) if ready.startswith(b"subscribed") and lines and lines[-1].startswith("{") \
+            else {}
         m = daemon.metrics
         ok = ev.topic == "movelist" and m.stop_press_mono is not None
         nan = float("nan")
@@ -112,11 +121,18 @@ async def stop_to_movelist(cfg: Config, name: str, rec: Recording, pattern_file:
 
 async def _external_client(endpoint: str, cell_id: str, timeout_s: float) -> dict[str, float]:
     """The separate HMI process: subscribe, say so on stdout, wait for the move list, print its times."""
-    async with TimedClient([endpoint], cell_id=cell_id) as hmi:
-        print("subscribed", flush=True)
-        await hmi.wait_for(_movelist_or_fault, timeout_s=timeout_s)
-        t = time.monotonic()
-        return {"thread": hmi.movelist_thread_mono or float("nan"), "client": t}
+    for attempt in range(5):  # on a loaded machine the first connect can time out
+        try:
+            async with TimedClient([endpoint], cell_id=cell_id) as hmi:
+                print("subscribed", flush=True)
+                await hmi.wait_for(_movelist_or_fault, timeout_s=timeout_s)
+                t = time.monotonic()
+                return {"thread": hmi.movelist_thread_mono or float("nan"), "client": t}
+        except ApiError:
+            if attempt == 4:
+                raise
+            await asyncio.sleep(1.0)
+    raise AssertionError("unreachable")
 
 
 def run(cfg: Config, cases: list[tuple[str, Recording, str | None]], data_dir: Path) -> list[Latency]:
