@@ -20,7 +20,6 @@ KNOWN: dict[str, int] = {
     "bench/runner.py:report_markdown": 83,
     "bench/scoring.py:score_workpiece": 154,
     "pipeline/extract.py:extract_seam": 264,
-    "pipeline/feasibility.py:simulate": 96,
     "pipeline/fitting.py:refine_jointly": 153,
 }
 

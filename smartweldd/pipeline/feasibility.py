@@ -143,28 +143,9 @@ def simulate(moves: Sequence[Move], home_deg: Sequence[float], model: RobotModel
     while i < n:
         m = moves[i]
         if m.kind == "MoveJ":
-            seed_fn = None if movej_seed is None else movej_seed.get(i)
             T = pose_from_robtarget(m.target)
-            if seed_fn is not None:
-                r = ik(T, seed_fn(q_prev), model, iters=60)
-                q_to = r.q_deg
-                if not r.ok[0]:
-                    problems.append(Infeasibility("unreachable", i, workpiece=m.workpiece,
-                                                  detail=f"MoveJ target {_fmt(m.target.pos_mm)} mm"))
-            else:
-                try:
-                    pre = presolved.get(i)
-                    if pre is not None and np.array_equal(pre[0], q_prev):
-                        if isinstance(pre[1], InfeasibleError):
-                            raise pre[1]
-                        q_to = pre[1]  # solved in the batch from exactly these joints
-                    else:
-                        q_to = solve_target(m.target, q_prev, model, move_index=i)
-                except InfeasibleError as exc:
-                    for p in exc.problems:
-                        p.workpiece = m.workpiece
-                    problems.extend(exc.problems)
-                    q_to = q_prev
+            q_to = _movej_target(i, m, T, q_prev, model, None if movej_seed is None else movej_seed.get(i),
+                                 presolved.get(i), problems)
             qj = movej_joints(q_prev, q_to, step_deg)
             qs.append(qj)
             idx.append(np.full(len(qj), i))
@@ -176,25 +157,9 @@ def simulate(moves: Sequence[Move], home_deg: Sequence[float], model: RobotModel
             continue
         # a run of consecutive Cartesian moves: one batched IK walk
         j = i
-        poses: list[Array] = []
-        counts: list[int] = []
-        vias: list[tuple[int, int]] = []
-        T_start = T_prev
         while j < n and moves[j].kind != "MoveJ":
-            try:
-                P = move_poses(T_start, moves[j], step_mm, step_deg)
-            except ValueError as exc:  # a MoveC whose start, via and end define no circle
-                problems.append(Infeasibility("unreachable", j, workpiece=moves[j].workpiece,
-                                              detail=str(exc)))
-                P = pose_from_robtarget(moves[j].target)[None]
-            via = moves[j].via
-            if via is not None:
-                d = np.linalg.norm(P[:, :3, 3] - np.asarray(via.pos_mm), axis=1)
-                vias.append((j, sum(counts) + int(np.argmin(d))))
-            poses.append(P)
-            counts.append(len(P))
-            T_start = pose_from_robtarget(moves[j].target)
             j += 1
+        poses, counts, vias, T_start = _run_poses(moves, i, j, T_prev, step_mm, step_deg, problems)
         r = None if cache is None else cache.get(q_prev, T_prev, moves[i:j], model, step_mm, step_deg)
         if r is None:
             r = ik_path(np.concatenate(poses), q_prev, model, block=_IK_BLOCK)
@@ -212,6 +177,52 @@ def simulate(moves: Sequence[Move], home_deg: Sequence[float], model: RobotModel
         i = j
     return Simulation(np.concatenate(qs), np.concatenate(idx), np.concatenate(oks), np.concatenate(man),
                       target_q, via_q, problems)
+
+
+def _movej_target(i: int, m: Move, T: Array, q_prev: Array, model: RobotModel, seed_fn: SeedFn | None,
+                  pre: tuple[Array, Array | InfeasibleError] | None, problems: list[Infeasibility]) -> Array:
+    """The joints MoveJ ``i`` goes to; a target it cannot reach adds its problem (and the joints stay put)."""
+    if seed_fn is not None:
+        r = ik(T, seed_fn(q_prev), model, iters=60)
+        if not r.ok[0]:
+            problems.append(Infeasibility("unreachable", i, workpiece=m.workpiece,
+                                          detail=f"MoveJ target {_fmt(m.target.pos_mm)} mm"))
+        return r.q_deg
+    try:
+        if pre is not None and np.array_equal(pre[0], q_prev):
+            if isinstance(pre[1], InfeasibleError):
+                raise pre[1]
+            return pre[1]  # solved in the batch from exactly these joints
+        return solve_target(m.target, q_prev, model, move_index=i)
+    except InfeasibleError as exc:
+        for p in exc.problems:
+            p.workpiece = m.workpiece
+        problems.extend(exc.problems)
+        return q_prev
+
+
+def _run_poses(moves: Sequence[Move], i: int, j: int, T_prev: Array, step_mm: float, step_deg: float,
+               problems: list[Infeasibility]) -> tuple[list[Array], list[int], list[tuple[int, int]], Array]:
+    """The interpolated poses of the Cartesian moves ``i..j-1`` from ``T_prev``: (poses per move, their counts,
+    (move, sample) of each MoveC via point, the pose at the end)."""
+    poses: list[Array] = []
+    counts: list[int] = []
+    vias: list[tuple[int, int]] = []
+    T_start = T_prev
+    for k in range(i, j):
+        try:
+            P = move_poses(T_start, moves[k], step_mm, step_deg)
+        except ValueError as exc:  # a MoveC whose start, via and end define no circle
+            problems.append(Infeasibility("unreachable", k, workpiece=moves[k].workpiece, detail=str(exc)))
+            P = pose_from_robtarget(moves[k].target)[None]
+        via = moves[k].via
+        if via is not None:
+            d = np.linalg.norm(P[:, :3, 3] - np.asarray(via.pos_mm), axis=1)
+            vias.append((k, sum(counts) + int(np.argmin(d))))
+        poses.append(P)
+        counts.append(len(P))
+        T_start = pose_from_robtarget(moves[k].target)
+    return poses, counts, vias, T_start
 
 
 def _presolve_movej(moves: Sequence[Move], home: Array, T_home: Array, model: RobotModel, step_mm: float,
