@@ -31,6 +31,7 @@ COMMANDS = {
     "export-rapid": "write a standalone RAPID module from a move list",
     "inspect": "summarise an MCAP recording",
     "watch": "terminal HMI over Zenoh",
+    "hmi": "the operator HMI in the browser (HTTP + WebSocket, a Zenoh client of the cell)",
 }
 
 

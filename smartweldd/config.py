@@ -267,6 +267,20 @@ class DaemonConfig(_Section):
     log_level: Literal["debug", "info", "warning", "error"] = "info"
 
 
+class HmiConfig(_Section):
+    """The browser HMI, ``smartweldd hmi`` (owned by smartweldd/hmi)."""
+
+    #: address the HTTP server binds; 127.0.0.1 keeps it on the cell PC (a touch panel on the same machine)
+    host: str = "127.0.0.1"
+    port: int = Field(8470, ge=1, le=65535)
+    #: the daemon's Zenoh endpoints; empty = the daemon's own ``zenoh.listen`` (0.0.0.0 read as 127.0.0.1)
+    connect: list[str] = Field(default_factory=list)
+    #: no status for this long (s) shows the daemon as stale (the heartbeat is ``zenoh.status_heartbeat_s``)
+    stale_after_s: float = Field(3.5, gt=0)
+    #: demonstrations listed in the history, newest first
+    history_size: int = Field(20, ge=1, le=500)
+
+
 class Config(_Section):
     robot: RobotConfig = RobotConfig()
     workspace: WorkspaceConfig = WorkspaceConfig()
@@ -275,6 +289,7 @@ class Config(_Section):
     sim: SimConfig = SimConfig()
     zenoh: ZenohConfig = ZenohConfig()
     daemon: DaemonConfig = DaemonConfig()
+    hmi: HmiConfig = HmiConfig()
 
 
 ENV_PREFIX = "SMARTWELDD__"

@@ -17,7 +17,13 @@ from smartweldd.movelist import MoveList
 
 
 def run(args: argparse.Namespace) -> int:
-    demo = open_demo(args.demo)
+    print(summary_text(args.demo, events=args.events))
+    return 0
+
+
+def summary_text(path: str, *, events: int = 8) -> str:
+    """The summary of one demonstration file, as ``inspect`` prints it (the HMI's history shows it too)."""
+    demo = open_demo(path)
     buttons = [Event(b.t_s, f"{b.button} {'pressed' if b.pressed else 'released'}") for b in demo.buttons]
     transitions = [Event(t.t_s, f"{t.from_state} -> {t.to_state} ({t.event})"
                          + (f": {t.reason}" if t.reason else "")) for t in demo.transitions]
@@ -25,7 +31,7 @@ def run(args: argparse.Namespace) -> int:
     movelist = None
     if demo.movelist is not None:
         try:
-            movelist = MoveList.from_dict(demo.movelist, source=f"{args.demo} /demo/movelist")
+            movelist = MoveList.from_dict(demo.movelist, source=f"{path} /demo/movelist")
         except BadInputError as exc:
             notes.append(f"move list unreadable: {exc}")
     proc = demo.processing or {}
@@ -48,7 +54,6 @@ def run(args: argparse.Namespace) -> int:
     for key in ("cell_id", "started_utc", "source"):
         if demo.meta.get(key) is not None:
             metadata[key.removesuffix("_utc")] = str(demo.meta[key])
-    print(render(name=str(args.demo), partial=demo.partial, t_s=demo.t_s, buttons=buttons,
-                 transitions=transitions, movelist=movelist, metadata=metadata, notes=notes,
-                 event_limit=args.events))
-    return 0
+    return render(name=str(path), partial=demo.partial, t_s=demo.t_s, buttons=buttons,
+                  transitions=transitions, movelist=movelist, metadata=metadata, notes=notes,
+                  event_limit=events)

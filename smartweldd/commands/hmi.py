@@ -1,0 +1,44 @@
+"""``smartweldd hmi --config FILE``: the operator HMI in the browser.
+
+A process of its own (the daemon's event loop stays lean): a Zenoh client of the cell named by
+``daemon.cell_id`` and an HTTP + WebSocket server on ``hmi.host:hmi.port`` (127.0.0.1 by default) for one
+page, usable on a 10" touch panel. It reconnects by itself when the daemon restarts. Exit 0 on SIGTERM or
+Ctrl-C, 2 on a bad config or a port in use. See docs/hmi.md.
+"""
+
+from __future__ import annotations
+
+import argparse
+import asyncio
+import logging
+import signal
+
+from smartweldd.adapters.logging import configure_logging
+from smartweldd.config import load_config
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("--config", metavar="FILE", help="the cell's config (the daemon's); default: built-in")
+    parser.add_argument("--host", help="bind this address instead of hmi.host")
+    parser.add_argument("--port", type=int, help="listen on this port instead of hmi.port")
+
+
+async def _serve(cfg, host: str | None, port: int | None) -> None:  # type: ignore[no-untyped-def]
+    from smartweldd.hmi.server import serve
+
+    stop = asyncio.Event()
+    loop = asyncio.get_running_loop()
+    for sig in (signal.SIGTERM, signal.SIGINT):
+        loop.add_signal_handler(sig, stop.set)
+    try:
+        await serve(cfg, host=host, port=port, stop=stop)
+    finally:
+        for sig in (signal.SIGTERM, signal.SIGINT):
+            loop.remove_signal_handler(sig)
+
+
+def run(args: argparse.Namespace) -> int:
+    cfg = load_config(args.config)
+    configure_logging(cfg.daemon.log_format, level=getattr(logging, cfg.daemon.log_level.upper()))
+    asyncio.run(_serve(cfg, args.host, args.port))
+    return 0
