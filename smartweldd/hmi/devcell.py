@@ -250,3 +250,26 @@ def enabled(driver: Any, element_id: str) -> bool:
 
 def text(driver: Any, element_id: str) -> str:
     return str(driver.find_element("id", element_id).text)
+
+
+def wait_seen(driver: Any, state: str, timeout_s: float = 20.0) -> None:
+    """Wait until the page has shown ``state`` at some point (a short state can be over before a poll)."""
+    wait_page(driver, f"hmi.stats.transitions.some(t => t.state === '{state}')", timeout_s,
+              what=f"state {state} seen")
+
+
+def wait_homed_ready(driver: Any, timeout_s: float = 40.0) -> None:
+    """After a demonstration: ready with the robot homed (processing may finish before or after the operator
+    ends lead-through; either way a homing follows the last recording)."""
+    wait_page(driver, "(() => { const s = hmi.stats.transitions.map(t => t.state); const r = s.lastIndexOf('recording');"
+                      " return r >= 0 && s.slice(r).includes('homing') && hmi.status.state === 'ready'"
+                      " && s[s.length - 1] === 'ready' && hmi.program"
+                      " && hmi.program.demo_id === hmi.status.demo_id; })()", timeout_s,
+              what="ready after homing, program drawn")
+
+
+def press(driver: Any, element_id: str, timeout_s: float = 5.0) -> None:
+    """Click a button once it is enabled (the state that enables it may be a frame away)."""
+    wait_page(driver, f"!document.getElementById('{element_id}').disabled", timeout_s,
+              what=f"{element_id} enabled")
+    click(driver, element_id)

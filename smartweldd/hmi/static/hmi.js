@@ -13,7 +13,7 @@ const hmi = {
   program: null, programError: null, path: [], pathDemo: null, progress: null, executionDone: false,
   nextId: 1, pending: new Map(), pattern: [],
   // what the tests and docs/hmi.md read: when each new state reached the screen, on the page's clock
-  stats: { transitions: [], messages: 0, connects: 0 },
+  stats: { transitions: [], messages: 0, connects: 0, daemon_states: [] },
 };
 window.hmi = hmi;
 
@@ -51,7 +51,7 @@ function send(command, payload) {
 function onMessage(m) {
   switch (m.type) {
     case "hello": hmi.hello = m; onHello(); break;
-    case "daemon": hmi.daemon = m.state; hmi.daemonDetail = m.detail; renderHeader(); renderButtons(); break;
+    case "daemon": hmi.daemon = m.state; hmi.stats.daemon_states.push(m.state); hmi.daemonDetail = m.detail; renderHeader(); renderButtons(); break;
     case "status": onStatus(m.status, m.buttons); break;
     case "program": hmi.program = m.program; hmi.programError = m.error; renderProgram(); draw(); break;
     case "path":
@@ -263,12 +263,12 @@ function draw() {
     const cur = hmi.status && hmi.status.state === "executing" && hmi.progress ? hmi.progress.move - 1 : -1;
     for (const mv of p.moves) {
       const isCur = mv.index === cur;
-      g.strokeStyle = COLORS[mv.kind]; g.globalAlpha = mv.role === "weld" ? 1 : 0.55;
+      g.strokeStyle = COLORS[mv.kind];
       g.lineWidth = isCur ? 9 : mv.role === "weld" ? 4 : 2;
       g.setLineDash(mv.kind === "MoveJ" ? [8, 6] : []);
       if (isCur) { g.shadowColor = "#ffd21f"; g.shadowBlur = 16; }
       g.beginPath(); mv.points_mm.forEach((pt, i) => { const q = P(pt); i ? g.lineTo(q[0], q[1]) : g.moveTo(q[0], q[1]); }); g.stroke();
-      g.shadowBlur = 0; g.globalAlpha = 1;
+      g.shadowBlur = 0;
     }
     g.setLineDash([]);
     for (const mk of p.marks) drawMark(g, P, mk, s);
