@@ -4,7 +4,7 @@ VENV := .venv
 BIN := $(VENV)/bin
 STAMP := $(VENV)/.installed
 
-.PHONY: run test bench lint sim clean venv
+.PHONY: run test bench lint sim clean venv hmi hmi-screens browser
 
 $(STAMP): pyproject.toml
 	$(PY) -m venv $(VENV)
@@ -25,6 +25,19 @@ test: $(STAMP)
 ## bench: the accuracy benchmark (docs/accuracy.md) and the timing benchmarks (docs/performance.md)
 bench: $(STAMP)
 	$(BIN)/python -m smartweldd.cli bench
+
+## hmi: the browser HMI for a running daemon of config/sim.toml (open the address it prints)
+hmi: $(STAMP)
+	$(BIN)/python -m smartweldd hmi --config config/sim.toml
+
+## hmi-screens: regenerate the screenshots and the latency figure in docs/hmi.md (needs Chromium)
+hmi-screens: $(STAMP) browser
+	$(BIN)/python -m smartweldd.hmi.screens --out docs/hmi
+
+## browser: the system Chromium and chromedriver the HMI tests drive (Debian packages; as root)
+browser:
+	@if [ ! -x /usr/bin/chromium ] || [ ! -x /usr/bin/chromedriver ]; then \
+	  apt-get update && apt-get install -y chromium chromium-driver; fi
 
 lint: $(STAMP)
 	$(BIN)/ruff check smartweldd tests

@@ -22,8 +22,8 @@ from smartweldd.hmi.devcell import (
     click,
     enabled,
     page_js,
-    sim_cell_config,
     press,
+    sim_cell_config,
     text,
     wait_homed_ready,
     wait_page,
@@ -208,7 +208,7 @@ def test_the_page_shows_a_frozen_daemon_as_stale(cell: SimCellThread, page) -> N
 async def _freeze(seconds: float) -> None:
     import time
 
-    time.sleep(seconds)  # deliberately blocking: this is the hang being simulated
+    time.sleep(seconds)  # noqa: ASYNC251 - deliberately blocking the daemon's loop: the hang being simulated
 
 
 def test_the_page_reconnects_after_a_daemon_restart(cell: SimCellThread, page) -> None:  # type: ignore[no-untyped-def]
@@ -250,7 +250,7 @@ def test_history_lists_the_demonstrations_with_summary_and_download(cell: SimCel
     href = page.find_element("css selector", "#history li a.dl").get_attribute("href")
     import urllib.request
 
-    with urllib.request.urlopen(href, timeout=10) as r:  # noqa: S310 - our own server on 127.0.0.1
+    with urllib.request.urlopen(href, timeout=10) as r:
         body = r.read()
         assert r.headers["Content-Disposition"].startswith("attachment")
     assert body[:8] == b"\x89MCAP0\r\n" and any(body == p.read_bytes() for p in mcaps)

@@ -44,6 +44,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--data-dir", metavar="DIR", help="where the MCAP goes (default: daemon.data_dir)")
     parser.add_argument("--timeout", type=float, default=110.0, metavar="S", help="give up after S seconds")
     parser.add_argument("--verbose", action="store_true", help="show the daemon's log lines")
+    parser.add_argument("--no-hmi", action="store_true",
+                        help="do not start the browser HMI (by default it runs beside the cycle, on hmi.port)")
     parser.add_argument("--bench", metavar="FAMILY:SEED,...",
                         help="instead of a cycle: measure stop-recording press -> published move list at "
                              "real speed (250 Hz) for these synthetic demonstrations, with and without the "
@@ -147,14 +149,47 @@ class CycleReport:
         return "homing" in after and after[-1] in ("ready", "idle")
 
 
-async def run_cycle(cfg: Config, *, data_dir: str | None = None,
-                    timeout_s: float = 110.0) -> tuple[int, Daemon]:
+def port_is_free(port: int) -> bool:
+    with socket.socket() as s:
+        try:
+            s.bind(("127.0.0.1", port))
+        except OSError:
+            return False
+    return True
+
+
+@contextlib.asynccontextmanager
+async def hmi_beside(cfg: Config, daemon: Daemon, config_path: str | None,
+                     report: CycleReport) -> AsyncIterator[None]:
+    """``smartweldd hmi`` as its own process, pointed at this cycle's daemon, for as long as the cycle runs."""
+    from smartweldd.hmi.devcell import HmiProcess
+
+    port = cfg.hmi.port if port_is_free(cfg.hmi.port) else free_port()
+    hmi = HmiProcess(daemon.cfg, daemon.cfg.zenoh.listen[0], port=port, config_path=config_path)
+    try:
+        await asyncio.to_thread(hmi.start)
+    except RuntimeError as exc:
+        report.say(f"HMI did not start ({exc}); the cycle goes on without it")
+        yield
+        return
+    report.say(f"HMI: open {hmi.url} in a browser to watch the cycle")
+    try:
+        yield
+    finally:
+        await asyncio.to_thread(hmi.stop)
+
+
+async def run_cycle(cfg: Config, *, data_dir: str | None = None, timeout_s: float = 110.0,
+                    hmi: bool = False, config_path: str | None = None) -> tuple[int, Daemon]:
     report = CycleReport()
     code = 1
-    async with sim_cell(cfg, data_dir=data_dir) as (sim, daemon):
+    async with sim_cell(cfg, data_dir=data_dir, autostart=not hmi) as (sim, daemon), \
+            (hmi_beside(cfg, daemon, config_path, report) if hmi else contextlib.nullcontext()):
         endpoint = daemon.cfg.zenoh.listen[0]
         report.say(f"sim controller on 127.0.0.1:{sim.ports[0]}/{sim.ports[1]}, daemon {daemon.cell_id} "
                    f"on {endpoint}, speed x{sim.speed_factor:g}")
+        if hmi:
+            sim.start_scenario()  # once the HMI is up, so the page shows the whole cycle
         try:
             async with ZenohClient([endpoint], prefix=cfg.zenoh.prefix, cell_id=daemon.cell_id) as hmi, \
                     asyncio.timeout(timeout_s):
@@ -242,7 +277,8 @@ def run(args: argparse.Namespace) -> int:
                 print(f"median over {len(vals)} ({wp} workpiece(s)): {vals[len(vals) // 2]:.0f} ms "
                       f"(min {vals[0]:.0f}, max {vals[-1]:.0f})")
         return 0 if all(r["ok"] for r in rows) else 1
-    code, _ = asyncio.run(run_cycle(cfg, data_dir=args.data_dir, timeout_s=args.timeout))
+    code, _ = asyncio.run(run_cycle(cfg, data_dir=args.data_dir, timeout_s=args.timeout, hmi=not args.no_hmi,
+                                    config_path=args.config))
     return code
 
 

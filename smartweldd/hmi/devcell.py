@@ -132,8 +132,9 @@ class HmiProcess:
     """``python -m smartweldd hmi`` on a free port, connected to ``endpoint``; ``start()`` / ``stop()``."""
 
     def __init__(self, cfg: Config, endpoint: str, *, port: int | None = None,
-                 env: dict[str, str] | None = None) -> None:
+                 env: dict[str, str] | None = None, config_path: str | Path | None = None) -> None:
         self.cfg = cfg
+        self.config_path = str(config_path or REPO / "config" / "sim.toml")
         self.extra_env = dict(env or {})
         self.endpoint = endpoint
         self.port = port or free_port()
@@ -156,8 +157,8 @@ class HmiProcess:
             env.pop("SMARTWELDD__DAEMON__PATTERN_FILE")
         env.update(self.extra_env)
         self.proc = subprocess.Popen(
-            [sys.executable, "-m", "smartweldd", "hmi", "--config", str(REPO / "config" / "sim.toml")],
-            stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True, env=env, cwd=str(REPO))
+            [sys.executable, "-m", "smartweldd", "hmi", "--config", self.config_path],
+            stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True, env=env)
         lines: queue.Queue[str] = queue.Queue()
 
         def read() -> None:
@@ -261,7 +262,8 @@ def wait_seen(driver: Any, state: str, timeout_s: float = 20.0) -> None:
 def wait_homed_ready(driver: Any, timeout_s: float = 40.0) -> None:
     """After a demonstration: ready with the robot homed (processing may finish before or after the operator
     ends lead-through; either way a homing follows the last recording)."""
-    wait_page(driver, "(() => { const s = hmi.stats.transitions.map(t => t.state); const r = s.lastIndexOf('recording');"
+    wait_page(driver, "(() => { const s = hmi.stats.transitions.map(t => t.state);"
+                      " const r = s.lastIndexOf('recording');"
                       " return r >= 0 && s.slice(r).includes('homing') && hmi.status.state === 'ready'"
                       " && s[s.length - 1] === 'ready' && hmi.program"
                       " && hmi.program.demo_id === hmi.status.demo_id; })()", timeout_s,
