@@ -9,6 +9,7 @@ import json
 from pathlib import Path
 
 import aiohttp
+import numpy as np
 import pytest
 
 from smartweldd.adapters.pattern_io import load_pattern
@@ -22,6 +23,7 @@ from smartweldd.hmi.buttons import BUTTON_EVENTS, button_states
 from smartweldd.hmi.server import make_app
 from smartweldd.hmi.view import program_view, review_entries
 from smartweldd.movelist import MoveList
+from smartweldd.pipeline.pattern import Pattern, WorkpiecePose, first_off_table
 from smartweldd.pipeline.process import process
 from smartweldd.sim.demo import demo_for_scenario
 
@@ -94,6 +96,19 @@ def test_the_hmi_finds_the_daemon_on_loopback() -> None:
     cfg = parse_config({"hmi": {"connect": ["tcp/10.0.0.5:7447"]}}, environ={})
     assert daemon_endpoints(cfg) == ["tcp/10.0.0.5:7447"]
     assert Config().hmi.host == "127.0.0.1"
+
+
+def test_a_pattern_off_the_table_is_found_naming_the_workpiece_and_axis() -> None:
+    seam = np.array([[500.0, 0.0, 10.0], [560.0, 0.0, 10.0], [560.0, 40.0, 10.0]])
+    ok = Pattern((WorkpiecePose(), WorkpiecePose(0.0, 200.0, 0.0), WorkpiecePose(0.0, -200.0, 90.0)))
+    assert first_off_table(ok, seam, seam[0], (100.0, 950.0), (-800.0, 800.0)) is None
+    off = Pattern((WorkpiecePose(), WorkpiecePose(0.0, 780.0, 0.0)))
+    idx, field, reason = first_off_table(off, seam, seam[0], (100.0, 950.0), (-800.0, 800.0))  # type: ignore[misc]
+    assert (idx, field) == (1, "workpieces.1.y_mm") and "workpiece 2" in reason and "820" in reason
+    turned = Pattern((WorkpiecePose(), WorkpiecePose(400.0, 0.0, 180.0)))  # x 900 - 60 = fine, 900 + 0 ok
+    assert first_off_table(turned, seam, seam[0], (100.0, 950.0), (-800.0, 800.0)) is None
+    far = Pattern((WorkpiecePose(460.0, 0.0, 0.0),))
+    assert first_off_table(far, seam, seam[0], (100.0, 950.0), (-800.0, 800.0))[1] == "workpieces.0.x_mm"  # type: ignore[index]
 
 
 # ---------------------------------------------------------------------------------------------- history

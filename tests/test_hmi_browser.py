@@ -60,7 +60,7 @@ def page(hmi: HmiProcess) -> Iterator[object]:
 
 
 def daemon_movelist(cell: SimCellThread):  # type: ignore[no-untyped-def]
-    return cell.call(lambda: cell.daemon._movelist)
+    return cell.call(lambda: cell.daemon.demo.movelist)
 
 
 def ensure_ready(cell: SimCellThread, page) -> None:  # type: ignore[no-untyped-def]
@@ -161,7 +161,7 @@ def test_abort_during_execution_stops_the_motion(cell: SimCellThread, page) -> N
 def test_bad_input_shows_the_daemons_error_beside_the_field(cell: SimCellThread, page) -> None:  # type: ignore[no-untyped-def]
     ensure_ready(cell, page)
     demo = page_js(page, "hmi.program.demo_id")
-    n_reprocess = cell.call(lambda: cell.daemon._reprocess_n)
+    n_reprocess = cell.call(lambda: cell.daemon.demo.reprocesses)
 
     # a pipeline parameter out of range: the daemon names it, the page shows it under that input
     page.find_element("css selector", "nav [data-tab=reprocess]").click()
@@ -189,10 +189,20 @@ def test_bad_input_shows_the_daemons_error_beside_the_field(cell: SimCellThread,
     click(page, "btn-set_pattern")
     assert "not a number" in text(page, "err-wp-1-y_mm")
 
+    # a workpiece off the table: the daemon refuses the pattern, naming the field; the page shows it there
+    cell_input.clear()
+    cell_input.send_keys("5000")
+    click(page, "btn-set_pattern")
+    wait_page(page, "document.getElementById('err-wp-1-y_mm').textContent.includes('off the table')", 5)
+    assert "workpiece 2" in text(page, "err-wp-1-y_mm")
+    assert "bad" in cell_input.get_attribute("class") and text(page, "err-set_pattern") == ""
+    assert cell.call(lambda: len(cell.daemon.runner.pattern.workpieces)) == 3
+    assert cell.call(lambda: cell.daemon.runner.pattern.workpieces[1].y_mm) == 200.0
+
     # nothing changed: same state, same move list, no reprocessing
     assert page_js(page, "hmi.status.state") == "ready" and page_js(page, "hmi.program.demo_id") == demo
     assert cell.call(lambda: cell.daemon.machine.state.value) == "ready"
-    assert cell.call(lambda: cell.daemon._reprocess_n) == n_reprocess
+    assert cell.call(lambda: cell.daemon.demo.reprocesses) == n_reprocess
     page.find_element("css selector", "nav [data-tab=program]").click()
 
 

@@ -10,6 +10,8 @@ import collections
 import time
 from typing import TYPE_CHECKING, Any
 
+import numpy as np
+
 from smartweldd.adapters.link import ControllerLink, LinkDown, LinkUp
 from smartweldd.adapters.logging import bind_cell_context, get_logger
 from smartweldd.api.models import (
@@ -26,8 +28,9 @@ from smartweldd.api.models import (
     SetPatternRequest,
 )
 from smartweldd.cell import machine as m
-from smartweldd.errors import StateError
-from smartweldd.pipeline.pattern import Pattern
+from smartweldd.errors import BadInputError, StateError
+from smartweldd.kinematics import fk
+from smartweldd.pipeline.pattern import Pattern, first_off_table
 from smartweldd.protocol.constants import Button, Colour
 from smartweldd.protocol.messages import ButtonEdge, ControllerError, Joints
 from smartweldd.protocol.messages import Progress as LinkProgress
@@ -151,8 +154,18 @@ class CommandHandler:
         state = d.machine.state
         if state in (m.State.EXECUTING, m.State.PROCESSING, m.State.HOMING):
             raise StateError(state.value, cmd.NAME, f"cannot change the pattern while {state.value}")
-        d.runner.pattern = Pattern.from_dict({"workpieces": [w.model_dump() for w in cmd.workpieces]},
-                                             source="set_pattern")
+        pattern = Pattern.from_dict({"workpieces": [w.model_dump() for w in cmd.workpieces]},
+                                    source="set_pattern")
+        if d.demo.q_deg is not None and len(d.demo.q_deg):
+            # with a demonstration at hand, a copy that would leave the table is refused now, naming the
+            # field, instead of failing later as an infeasible program (and a fault)
+            model = d.cfg.robot.model()
+            tcp = fk(np.asarray(d.demo.q_deg[::10]), model)[:, :3, 3]
+            ws = d.cfg.workspace
+            off = first_off_table(pattern, tcp, tcp[0], ws.x_mm, ws.y_mm)
+            if off is not None:
+                raise BadInputError(f"set_pattern: {off[2]}", key=off[1])
+        d.runner.pattern = pattern
         message = f"pattern set: {len(cmd.workpieces)} workpiece(s)"
         if state is m.State.READY:
             # the waiting move list was made for the old pattern: rebuild it before anyone can execute it

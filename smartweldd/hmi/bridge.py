@@ -26,6 +26,7 @@ from typing import Any
 
 import structlog
 
+from smartweldd.adapters.pattern_io import load_pattern
 from smartweldd.adapters.zenoh_api import ApiError, ClientEvent, ZenohClient
 from smartweldd.api.models import LivePath, MoveListMsg, Progress, Status
 from smartweldd.config import Config
@@ -52,6 +53,68 @@ def daemon_endpoints(cfg: Config) -> list[str]:
     return [e.replace("0.0.0.0", "127.0.0.1").replace("[::]", "[::1]") for e in cfg.zenoh.listen]
 
 
+class Pages:
+    """The open pages: one bounded queue each; a page that falls behind is dropped (it reconnects)."""
+
+    def __init__(self) -> None:
+        self._queues: set[asyncio.Queue[Message]] = set()
+
+    def add(self, first: list[Message]) -> asyncio.Queue[Message]:
+        q: asyncio.Queue[Message] = asyncio.Queue(maxsize=PAGE_QUEUE)
+        for msg in first:
+            q.put_nowait(msg)
+        self._queues.add(q)
+        return q
+
+    def discard(self, q: asyncio.Queue[Message]) -> None:
+        self._queues.discard(q)
+
+    def broadcast(self, msg: Message) -> None:
+        for q in list(self._queues):
+            try:
+                q.put_nowait(msg)
+            except asyncio.QueueFull:
+                self._queues.discard(q)
+                with contextlib.suppress(asyncio.QueueFull):
+                    q.get_nowait()
+                    q.put_nowait({"type": "overflow"})  # the page's socket handler closes it
+
+
+def hello_message(cfg: Config) -> Message:
+    """What a page needs once: the cell, the table, the reprocess parameters (value and bounds), the pattern."""
+    pipe = cfg.pipeline
+    params = {}
+    for name, field in type(pipe).model_fields.items():
+        bounds = {}
+        for meta in field.metadata:
+            for attr in ("gt", "ge", "lt", "le"):
+                if getattr(meta, attr, None) is not None:
+                    bounds[attr] = getattr(meta, attr)
+        params[name] = {"value": getattr(pipe, name), "bounds": bounds}
+    try:
+        pattern = load_pattern(cfg.daemon.pattern_file).to_dict()["workpieces"]
+    except SmartweldError:
+        pattern = [{"x_mm": 0.0, "y_mm": 0.0, "rz_deg": 0.0}]
+    return {"type": "hello", "cell_id": cfg.daemon.cell_id, "table": table_view(cfg), "params": params,
+            "pattern": pattern, "stale_after_s": cfg.hmi.stale_after_s}
+
+
+def status_message(st: Status) -> Message:
+    """A status and the buttons that apply in it (from the state machine's table)."""
+    return {"type": "status", "status": st.model_dump(mode="json"),
+            "buttons": button_states(st.state, link_up=st.controller_link == "up", has_movelist=st.has_movelist)}
+
+
+async def ask(client: ZenohClient, name: str) -> dict[str, Any] | None:
+    """A read-only command's answer, or None when it failed (the events will catch the page up anyway)."""
+    try:
+        reply = await client.command(name)
+    except ApiError as exc:
+        log.debug("hmi_catch_up_failed", command=name, error=str(exc))
+        return None
+    return reply if reply.get("ok") else None
+
+
 class CellBridge:
     """The latest picture of one cell and a queue per open page. Run :meth:`run` as a task."""
 
@@ -62,7 +125,7 @@ class CellBridge:
         self.connect = connect if connect is not None else daemon_endpoints(cfg)
         self._view = view
         self._client: ZenohClient | None = None
-        self._pages: set[asyncio.Queue[Message]] = set()
+        self.pages = Pages()
         self.daemon = "connecting"
         self.daemon_detail = ""
         self.status: Status | None = None
@@ -78,61 +141,24 @@ class CellBridge:
 
     # ---------------------------------------------------------------------------------------------- pages
     def subscribe(self) -> asyncio.Queue[Message]:
-        q: asyncio.Queue[Message] = asyncio.Queue(maxsize=PAGE_QUEUE)
-        for msg in self.snapshot():
-            q.put_nowait(msg)
-        self._pages.add(q)
-        return q
+        """A queue for a new page, holding the whole picture first."""
+        return self.pages.add(self.snapshot())
 
     def unsubscribe(self, q: asyncio.Queue[Message]) -> None:
-        self._pages.discard(q)
-
-    def _broadcast(self, msg: Message) -> None:
-        for q in list(self._pages):
-            try:
-                q.put_nowait(msg)
-            except asyncio.QueueFull:
-                self._pages.discard(q)
-                with contextlib.suppress(asyncio.QueueFull):
-                    q.get_nowait()
-                    q.put_nowait({"type": "overflow"})  # the page's socket handler closes it
+        self.pages.discard(q)
 
     def snapshot(self) -> list[Message]:
-        out: list[Message] = [self._hello(), self._daemon_msg()]
+        out: list[Message] = [hello_message(self.cfg), self._daemon_msg()]
         if self.status is not None:
-            out.append(self._status_msg(self.status))
+            out.append(status_message(self.status))
         out.append(self._program_msg())
         out.append({"type": "path", "demo_id": self.path_demo, "reset": True, "points": list(self.path_points)})
         if self.progress is not None:
             out.append({"type": "progress", "progress": self.progress.model_dump(mode="json")})
         return out
 
-    def _hello(self) -> Message:
-        pipe = self.cfg.pipeline
-        params = {}
-        for name, field in type(pipe).model_fields.items():
-            bounds = {}
-            for meta in field.metadata:
-                for attr in ("gt", "ge", "lt", "le"):
-                    if getattr(meta, attr, None) is not None:
-                        bounds[attr] = getattr(meta, attr)
-            params[name] = {"value": getattr(pipe, name), "bounds": bounds}
-        from smartweldd.adapters.pattern_io import load_pattern
-
-        try:
-            pattern = load_pattern(self.cfg.daemon.pattern_file).to_dict()["workpieces"]
-        except SmartweldError:
-            pattern = [{"x_mm": 0.0, "y_mm": 0.0, "rz_deg": 0.0}]
-        return {"type": "hello", "cell_id": self.cell_id, "table": table_view(self.cfg), "params": params,
-                "pattern": pattern, "stale_after_s": self.cfg.hmi.stale_after_s}
-
     def _daemon_msg(self) -> Message:
         return {"type": "daemon", "state": self.daemon, "detail": self.daemon_detail}
-
-    def _status_msg(self, st: Status) -> Message:
-        return {"type": "status", "status": st.model_dump(mode="json"),
-                "buttons": button_states(st.state, link_up=st.controller_link == "up",
-                                         has_movelist=st.has_movelist)}
 
     def _program_msg(self) -> Message:
         return {"type": "program", "program": self.program, "error": self.program_error}
@@ -141,7 +167,7 @@ class CellBridge:
         if (state, detail) != (self.daemon, self.daemon_detail):
             self.daemon, self.daemon_detail = state, detail
             log.info("hmi_daemon", state=state, detail=detail)
-            self._broadcast(self._daemon_msg())
+            self.pages.broadcast(self._daemon_msg())
 
     # ----------------------------------------------------------------------------------------- commands
     async def command(self, name: str, payload: Any) -> dict[str, Any]:
@@ -186,7 +212,7 @@ class CellBridge:
         """One session: catch up with get_status/get_movelist, then follow events until the daemon is gone."""
         self._client = client
         self.connected.set()
-        reply = await self._ask(client, "get_movelist")
+        reply = await ask(client, "get_movelist")
         if reply is not None:
             if reply.get("status"):
                 self._on_status(Status.model_validate(reply["status"]))
@@ -208,14 +234,6 @@ class CellBridge:
                 return
             await self._on_event(ev)
 
-    async def _ask(self, client: ZenohClient, name: str) -> dict[str, Any] | None:
-        try:
-            reply = await client.command(name)
-        except ApiError as exc:
-            log.debug("hmi_catch_up_failed", command=name, error=str(exc))
-            return None
-        return reply if reply.get("ok") else None
-
     async def _on_event(self, ev: ClientEvent) -> None:
         p = ev.payload
         if isinstance(p, Status):
@@ -230,7 +248,7 @@ class CellBridge:
             self._on_path(p)
         elif isinstance(p, Progress):
             self.progress = p
-            self._broadcast({"type": "progress", "progress": p.model_dump(mode="json")})
+            self.pages.broadcast({"type": "progress", "progress": p.model_dump(mode="json")})
 
     def _on_status(self, st: Status) -> None:
         self._last_status_mono = time.monotonic()
@@ -243,12 +261,12 @@ class CellBridge:
             self._reset_path(st.demo_id)
         if not st.has_movelist and self.program is not None and st.state not in ("processing",):
             self.program, self._program_key = None, None  # discarded, or a new demonstration began
-            self._broadcast(self._program_msg())
-        self._broadcast(self._status_msg(st))
+            self.pages.broadcast(self._program_msg())
+        self.pages.broadcast(status_message(st))
 
     def _reset_path(self, demo_id: str | None) -> None:
         self.path_demo, self.path_points = demo_id, []
-        self._broadcast({"type": "path", "demo_id": demo_id, "reset": True, "points": []})
+        self.pages.broadcast({"type": "path", "demo_id": demo_id, "reset": True, "points": []})
 
     def _on_path(self, p: LivePath) -> None:
         if p.demo_id != self.path_demo:
@@ -256,7 +274,7 @@ class CellBridge:
         pts = [[round(q.pos_mm[0], 2), round(q.pos_mm[1], 2)] for q in p.points]
         self.path_points.extend(pts)
         del self.path_points[:-MAX_PATH_POINTS]
-        self._broadcast({"type": "path", "demo_id": p.demo_id, "reset": False, "points": pts})
+        self.pages.broadcast({"type": "path", "demo_id": p.demo_id, "reset": False, "points": pts})
 
     async def _on_movelist(self, msg: MoveListMsg) -> None:
         key = msg.demo_id or ""
@@ -270,4 +288,4 @@ class CellBridge:
         except (SmartweldError, ValueError) as exc:
             self.program, self.program_error = None, f"cannot draw the move list: {exc}"
         if self._program_key == key:
-            self._broadcast(self._program_msg())
+            self.pages.broadcast(self._program_msg())

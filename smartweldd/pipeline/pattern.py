@@ -120,6 +120,23 @@ class Pattern:
         return {"workpieces": [{"x_mm": w.x_mm, "y_mm": w.y_mm, "rz_deg": w.rz_deg} for w in self.workpieces]}
 
 
+def first_off_table(pattern: Pattern, seam_mm: Array, origin_mm: Vec3 | Array, x_mm: tuple[float, float],
+                    y_mm: tuple[float, float]) -> tuple[int, str, str] | None:
+    """The first workpiece whose copy of the demonstrated points ``seam_mm`` (N, 3) leaves the table (the
+    workspace box's x/y extent, mm): ``(index, field, reason)`` with ``field`` like ``workpieces.1.y_mm``; None
+    when every copy stays on it. The final word stays with the feasibility check of the whole program."""
+    for i, w in enumerate(pattern.workpieces):
+        p = w.transform_points(np.asarray(seam_mm, dtype=float), origin_mm)
+        for axis, key, (lo, hi) in ((0, "x_mm", x_mm), (1, "y_mm", y_mm)):
+            vals = p[:, axis]
+            if vals.min() < lo or vals.max() > hi:
+                worst = float(vals.min() if vals.min() < lo else vals.max())
+                return i, f"workpieces.{i}.{key}", (
+                    f"workpiece {i + 1} (x {w.x_mm:g} mm, y {w.y_mm:g} mm, rz {w.rz_deg:g} deg) puts the seam "
+                    f"off the table: {key[0]} reaches {worst:.0f} mm, the table is {lo:g}..{hi:g} mm")
+    return None
+
+
 def rotate_seam_start(seam: Seam, start_segment: int) -> Seam:
     """A closed seam started at the junction before segment ``start_segment`` (same path, same direction)."""
     if start_segment == 0:
