@@ -109,6 +109,12 @@ def watch_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--timeout", type=float, default=3.0, help="seconds to wait for a command's answer")
 
 
+def hmi_arguments(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("--config", metavar="FILE", help="the cell's config (the daemon's); default: built-in")
+    parser.add_argument("--host", help="bind this address instead of hmi.host")
+    parser.add_argument("--port", type=int, help="listen on this port instead of hmi.port")
+
+
 #: command name -> the function that adds its arguments to its subparser
 ADD_ARGUMENTS: dict[str, Callable[[argparse.ArgumentParser], None]] = {
     "bench": bench_arguments,
@@ -120,4 +126,5 @@ ADD_ARGUMENTS: dict[str, Callable[[argparse.ArgumentParser], None]] = {
     "run": run_arguments,
     "sim": sim_arguments,
     "watch": watch_arguments,
+    "hmi": hmi_arguments,
 }

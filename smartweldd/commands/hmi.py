@@ -14,13 +14,8 @@ import logging
 import signal
 
 from smartweldd.adapters.logging import configure_logging
+from smartweldd.commands.arguments import hmi_arguments as add_arguments  # noqa: F401  (the parser)
 from smartweldd.config import load_config
-
-
-def add_arguments(parser: argparse.ArgumentParser) -> None:
-    parser.add_argument("--config", metavar="FILE", help="the cell's config (the daemon's); default: built-in")
-    parser.add_argument("--host", help="bind this address instead of hmi.host")
-    parser.add_argument("--port", type=int, help="listen on this port instead of hmi.port")
 
 
 async def _serve(cfg, host: str | None, port: int | None) -> None:  # type: ignore[no-untyped-def]
