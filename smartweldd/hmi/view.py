@@ -14,9 +14,9 @@ from typing import Any
 import numpy as np
 
 from smartweldd.config import Config
-from smartweldd.diagnostics.plots import geometry
 from smartweldd.movelist import MoveList
 from smartweldd.pipeline.feasibility import check_program
+from smartweldd.pipeline.interpolate import move_paths
 
 #: points per drawn move at most (a MoveC is sampled every mm; the page needs far fewer)
 MAX_POINTS_PER_MOVE = 48
@@ -81,7 +81,7 @@ def workpiece_marks(ml: MoveList, paths: list[Any]) -> list[dict[str, Any]]:
 def program_view(ml: MoveList, cfg: Config, demo_id: str | None) -> dict[str, Any]:
     """Everything the program panel shows, as JSON-ready values."""
     model = cfg.robot.model()
-    paths = geometry(ml, model, step_mm=2.0)
+    paths = move_paths(ml, model, step_mm=2.0)
     report = check_program(ml, cfg, model)
     lo, hi = model.limits_deg[5]
     j6_lo, j6_hi = report.j6_range_deg
