@@ -104,10 +104,17 @@ function renderHeader() {
   $("link").textContent = "controller: " + (st ? st.controller_link : "-");
   const h = $("hmi-link"); h.dataset.ws = hmi.wsState; h.textContent = "HMI: " + hmi.wsState;
   const fault = $("fault");
-  if (st && st.state === "fault" && st.last_error) { fault.hidden = false; fault.textContent = "Fault: " + st.last_error.reason; }
-  else if (st && st.last_error && st.state !== "fault" && st.last_error.code === "infeasible") {
-    fault.hidden = false; fault.textContent = "Processing failed: " + st.last_error.reason;
-  } else fault.hidden = true;
+  const err = st && st.last_error && (st.state === "fault" || st.last_error.code === "infeasible") ? st.last_error : null;
+  fault.hidden = !err;
+  if (err) {
+    // "program is infeasible (17 problem(s)): - move 5 ...: ... - move 6 ...": the first problem large, the rest folded
+    const parts = err.reason.split(/ - (?=move \d)/);
+    $("fault-head").textContent = (st.state === "fault" ? "Fault: " : "Processing failed: ") + parts[0].replace(/:\s*$/, "") + (parts.length > 1 ? ": " + parts[1] : "");
+    $("fault-more").hidden = parts.length <= 2;
+    $("fault-more-n").textContent = parts.length - 2;
+    const ul = $("fault-list"); ul.innerHTML = "";
+    for (const p of parts.slice(2)) { const li = document.createElement("li"); li.textContent = p; ul.appendChild(li); }
+  }
 }
 function fmtAge(s) { return s < 60 ? s.toFixed(0) + " s" : Math.floor(s / 60) + " min " + Math.floor(s % 60) + " s"; }
 
@@ -139,7 +146,11 @@ async function command(cmd, payload, opts = {}) {
   const e = reply.error || { reason: "failed" };
   const field = fieldKey(e.field);
   const target = field && opts.fields ? opts.fields(field) : null;
-  if (target) { target.input.classList.add("bad"); target.err.textContent = e.reason; }
+  if (target) {
+    // beside the field, the field's name and the command are already plain: keep the sentence
+    target.input.classList.add("bad");
+    target.err.textContent = e.reason.replace(/ \(key '[^']*'\)$/, "").replace(/^(set_pattern|reprocess): /, "");
+  }
   else err.textContent = e.reason;
   err.dataset.code = e.code || "";
   return reply;
