@@ -4,7 +4,8 @@ The simulated controller (250 Hz joint stream) runs in this process; the daemon 
 child process, so what is measured is the daemon alone: its RSS (plus its pipeline worker's), its open file
 descriptors and the size of its ``data_dir``, sampled every ``--every`` seconds and after each cycle. Each
 cycle is what an operator does: lead-through on, record the scripted demonstration, stop, the move list is
-processed, executed (``auto_confirm``, the sim config), and the robot homes back to idle.
+processed, executed (``auto_confirm``, the sim config), and the robot homes (ready again, the list kept);
+the next cycle starts with lead-through.
 
 The verdict (issue 15): RSS within 10 % of its value after the first cycle, and flat file descriptors.
 Output: one line per sample on stdout (CSV), a summary at the end; ``--csv FILE`` also writes the samples.
@@ -108,7 +109,8 @@ async def soak(minutes: float, every_s: float, data_dir: Path, speed: float, out
                     while time.monotonic() - t0 < minutes * 60:
                         sim.start_scenario()
                         await hmi.wait_for(lambda e: _state(e) == "executing", timeout_s=600.0)
-                        ev = await hmi.wait_for(lambda e: _state(e) in ("idle", "fault"), timeout_s=600.0)
+                        # executed and homed: ready again (the move list is kept for another run)
+                        ev = await hmi.wait_for(lambda e: _state(e) in ("ready", "idle", "fault"), timeout_s=900.0)
                         if _state(ev) == "fault":
                             raise RuntimeError(f"cycle {cycles + 1} ended in fault: {ev.payload}")
                         cycles += 1
@@ -175,8 +177,8 @@ def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(prog="python -m smartweldd.bench.soak", description=__doc__.split("\n\n")[0])
     ap.add_argument("--minutes", type=float, default=5.0, help="how long to run cycles (default 5)")
     ap.add_argument("--every", type=float, default=30.0, metavar="S", help="sample every S seconds (default 30)")
-    ap.add_argument("--speed", type=float, default=2.0,
-                    help="simulated seconds per real second (default 2); the stream stays 250 frames/s")
+    ap.add_argument("--speed", type=float, default=8.0,
+                    help="simulated seconds per real second (default 8); the stream stays 250 frames/s")
     ap.add_argument("--data-dir", metavar="DIR", help="the daemon's data_dir (default: a temporary folder)")
     ap.add_argument("--csv", metavar="FILE", help="also write the samples here")
     ap.add_argument("--verbose", action="store_true", help="show the daemon's log")
