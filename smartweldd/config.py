@@ -261,6 +261,12 @@ class DaemonConfig(_Section):
     process_in_subprocess: bool = True
     #: bound on one processing job (s): past it the worker process is killed and the cell faults naming this key
     processing_timeout_s: float = Field(120.0, gt=0)
+    #: a new recording starts only with this much free space in data_dir (MB); else the HMI is told why
+    min_free_mb: float = Field(500.0, ge=0)
+    #: retention: the oldest demonstrations are deleted beyond this total size of data_dir (MB; 0 = no cap)
+    retention_max_mb: float = Field(20000.0, ge=0)
+    #: retention: demonstrations older than this are deleted (days; 0 = kept forever)
+    retention_max_age_days: float = Field(90.0, ge=0)
     #: flush the demonstration's MCAP chunk this often (s): what a crash can lose at most
     mcap_flush_s: float = Field(1.0, gt=0, le=60.0)
     #: log level of the daemon (debug, info, warning, error)

@@ -35,8 +35,9 @@ from smartweldd.adapters.link import ControllerLink
 from smartweldd.adapters.logging import CellLogContext, bind_cell_context, get_logger
 from smartweldd.adapters.mcap import recover
 from smartweldd.adapters.sdnotify import Notifier
+from smartweldd.adapters.storage import room_problem
 from smartweldd.adapters.zenoh_api import ZenohApi
-from smartweldd.api.models import ErrorCode, Status
+from smartweldd.api.models import ErrorCode, ErrorInfo, Status
 from smartweldd.cell import machine as m
 from smartweldd.config import Config
 from smartweldd.daemon.commander import RobotCommander
@@ -113,6 +114,7 @@ class Daemon:
         recovered = await asyncio.to_thread(recover, self.data_dir)
         for p in recovered:
             log.warning("mcap_recovered", path=str(p))
+        await self.recorder.apply_retention()
         self.board.update_log_context()
         trigger = shutdown_trigger or asyncio.Event().wait
         self.runner.worker.start()
@@ -199,6 +201,8 @@ class Daemon:
         """Feed one event to the machine and carry out its actions; StateError propagates, nothing changed."""
         before = self.machine.state
         try:
+            if isinstance(event, m.DownButton) and before is m.State.LEAD_THROUGH:
+                self._check_room(event)
             actions = self.machine.handle(event)
         except StateError as exc:
             self.metrics.rejected_events += 1
@@ -221,6 +225,18 @@ class Daemon:
             self.state_changed.fire()
         self._auto_confirm()
         return actions
+
+    def _check_room(self, event: m.Event) -> None:
+        """No new recording without room for it: the press is refused and the HMI told why (issue 15).
+
+        A statvfs and a probe file on the loop: well under a millisecond on a local disk."""
+        problem = room_problem(self.data_dir, self.cfg.daemon.min_free_mb)
+        if problem is None:
+            return
+        log.warning("recording_refused", reason=problem)
+        self.board.last_error = ErrorInfo(code="failed", reason=problem)
+        self.board.publish()
+        raise StateError(self.machine.state.value, event.name, problem)
 
     def try_dispatch(self, event: m.Event, *, error_code: ErrorCode | None = None) -> bool:
         """:meth:`dispatch` for events that may be refused (late results, buttons): False if rejected."""

@@ -98,7 +98,15 @@ class ProcessingRunner:
         return True
 
     async def _run(self, job: int, params: dict[str, Any]) -> None:
-        writer, demo_id = await self._writer_for(params)
+        try:
+            writer, demo_id = await self._writer_for(params)
+        except OSError as exc:
+            # no file to log into (data_dir unwritable, disk full): fault with the reason, never stay here
+            reason = self.recorder.open_error or f"cannot open the recording file: {exc.strerror or exc}"
+            log.error("processing_failed", error=reason)
+            if job == self._job:
+                self.dispatch(m.ProcessingFailed(reason), error_code="failed")
+            return
         cfg = self.pipeline_cfg(params)
         pattern = self.pattern
         out = await self._compute(writer, cfg, pattern)

@@ -22,6 +22,7 @@ import numpy as np
 from smartweldd import __version__
 from smartweldd.adapters.logging import CellLogContext, get_logger
 from smartweldd.adapters.mcap import DemoWriter
+from smartweldd.adapters.storage import apply_retention
 from smartweldd.adapters.zenoh_api import ZenohApi
 from smartweldd.config import Config
 from smartweldd.daemon.demo import DemoState
@@ -87,6 +88,8 @@ class Recorder:
         #: the samples of the current recording (compact numpy, not per-sample Python objects)
         self._samples = SampleBuffer()
         self._decimator = PathDecimator(cfg.zenoh.path_decimation_hz)
+        #: why the current recording has no file (it could not be opened), or None
+        self.open_error: str | None = None
 
     # ------------------------------------------------------------------------------------ the recording
     def new_writer(self, demo_id: str, **meta: Any) -> DemoWriter:
@@ -100,8 +103,16 @@ class Recorder:
             self.tasks.spawn(self.close(), "mcap-finish")
         self.demo.demo_id = self.demo.base_id = self._new_demo_id()
         self.demo.reprocesses = 0
-        self.writer = self.new_writer(self.demo.demo_id)
-        self.writer.add_transition("lead_through", "recording", "down_button")
+        try:
+            self.writer = self.new_writer(self.demo.demo_id)
+            self.writer.add_transition("lead_through", "recording", "down_button")
+        except OSError as exc:
+            # the samples are still kept in memory; processing then faults naming the file (a way out)
+            self.writer = None
+            self.open_error = f"cannot open the recording file in {self.data_dir}: {exc.strerror or exc}"
+            log.error("recording_file_failed", error=self.open_error)
+        else:
+            self.open_error = None
         self._samples.clear()
         self._t_ms0 = None
         self.demo.forget_recording()
@@ -180,7 +191,21 @@ class Recorder:
         self.metrics.demos.append(path)
         log.info("mcap_written", path=str(path), samples=writer.samples)
         self.written.fire()
+        await self.apply_retention()
         return path
+
+    async def apply_retention(self) -> None:
+        """Delete the oldest demonstrations past ``daemon.retention_*`` (off the loop); never the current one."""
+        d = self.cfg.daemon
+        keep = {x for x in (self.demo.base_id, self.demo.demo_id) if x}
+        try:
+            removed = await asyncio.to_thread(apply_retention, self.data_dir, d.retention_max_mb,
+                                              d.retention_max_age_days, keep=keep)
+        except OSError as exc:
+            log.warning("retention_failed", error=str(exc))
+            return
+        if removed:
+            log.info("retention_removed", demos=removed)
 
     async def wait_written(self, n: int, timeout_s: float) -> list[Path]:
         """Every finished file, once there are at least ``n``."""
