@@ -11,9 +11,23 @@ from smartweldd.adapters.storage import apply_retention, demos, room_problem
 from smartweldd.adapters.zenoh_api import ClientEvent, ZenohClient
 from smartweldd.api.models import Status
 from smartweldd.commands.demo_cycle import sim_cell
-from tests_support_sim import sim_config  # type: ignore[import-not-found]
+from smartweldd.config import Config, load_config
 
 DAY = 86400.0
+SIM_TOML = Path(__file__).resolve().parents[1] / "config" / "sim.toml"
+
+
+def sim_config(tmp_path: Path, **daemon: object) -> Config:
+    cfg = load_config(SIM_TOML, environ={})
+    return cfg.model_copy(update={
+        "sim": cfg.sim.model_copy(update={"family": "open", "seed": 1, "speed_factor": 15.0}),
+        "daemon": cfg.daemon.model_copy(update={"data_dir": str(tmp_path), "pattern_file": None,
+                                                "write_plots": False, "auto_confirm": False, **daemon}),
+    })
+
+
+def _mcap_files(folder: Path) -> list[Path]:
+    return list(folder.glob("*.mcap*"))
 
 
 def _demo(folder: Path, demo_id: str, mb: float, age_days: float, now: float, extra: tuple[str, ...] = ()) -> None:
@@ -73,4 +87,4 @@ async def test_with_the_disk_full_no_recording_starts_and_the_hmi_says_why(tmp_p
         assert isinstance(ev.payload, Status) and ev.payload.state == "lead_through"
         assert ev.payload.last_error is not None and "daemon.min_free_mb" in ev.payload.last_error.reason
         assert daemon.metrics.samples_recorded == 0
-    assert not list(tmp_path.glob("*.mcap*"))
+    assert not _mcap_files(tmp_path)
