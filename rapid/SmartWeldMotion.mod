@@ -190,7 +190,7 @@ MODULE SmartWeldMotion
     swUploading := TRUE;
     swUpN := m.n_moves;
     swUpNext := 0;
-    swUpSum := 0;
+    swUpSum := SW_CRC_INIT;
   ENDPROC
 
   PROC SwCmdMove()
@@ -221,7 +221,8 @@ MODULE SmartWeldMotion
         [m.c_cf1, m.c_cf4, m.c_cf6, m.c_cfx], [9E9, 9E9, 9E9, 9E9, 9E9, 9E9]];
       swVia{i1}.rot := NOrient(swVia{i1}.rot);
     ENDIF
-    swUpSum := (swUpSum + SwByteSum(swRxPay, SW_LEN_MOVE)) MOD 65536;
+    ! the list CRC chains the payloads in index order (constants.upload_checksum)
+    swUpSum := SwCrc(swUpSum, swRxPay, 1, SW_LEN_MOVE);
     swUpNext := swUpNext + 1;
   ENDPROC
 

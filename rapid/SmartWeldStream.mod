@@ -41,6 +41,8 @@ MODULE SmartWeldStream
   VAR dnum swSeenTickMs := 0;
 
   PROC main()
+    ! this task's clock is the wire clock of both channels (SmartWeldLink.sys, swWireNowMs)
+    swClockOwner := TRUE;
     SwLinkInit;
     SwAliasSignals;
     SwButtonsReset;

@@ -118,9 +118,78 @@ class Infeasibility:
 
 
 class LinkError(SmartweldError):
-    """The controller link failed: connection lost, handshake refused, peer silent."""
+    """The controller link failed: connection lost, handshake refused, peer silent.
+
+    Subclasses carry their data as attributes (``endpoint``, ``channel``, the refused command and the
+    controller's reason), so callers decide on the type and the fields, never on the text (issue 13).
+    ``fatal`` says that reconnecting cannot help.
+    """
 
     exit_code = EXIT_LINK
+    fatal = False
+
+    def __init__(self, message: str, *, endpoint: str | None = None, channel: str | None = None) -> None:
+        super().__init__(message)
+        #: ``host:port`` of the controller channel concerned, if one is
+        self.endpoint = endpoint
+        #: ``"command"`` or ``"stream"``, if one channel is concerned
+        self.channel = channel
+
+
+class ConnectError(LinkError):
+    """A channel could not be connected, or the controller sent no HELLO in time."""
+
+
+class LinkDownError(LinkError):
+    """A command was asked for while the link is down (commands are never queued for a later session)."""
+
+
+class PeerSilentError(LinkError):
+    """No whole valid frame from the controller for ``timeout_s`` on ``channel`` (bytes do not count)."""
+
+    def __init__(self, message: str, *, timeout_s: float, endpoint: str | None = None,
+                 channel: str | None = None) -> None:
+        super().__init__(message, endpoint=endpoint, channel=channel)
+        self.timeout_s = timeout_s
+
+
+class CommandTimeoutError(LinkError):
+    """A command got no answer (ACK, EXEC_DONE, HOME_DONE) within ``timeout_s``."""
+
+    def __init__(self, message: str, *, command: str, timeout_s: float, endpoint: str | None = None,
+                 channel: str | None = None) -> None:
+        super().__init__(message, endpoint=endpoint, channel=channel)
+        self.command = command
+        self.timeout_s = timeout_s
+
+
+class CommandRefusedError(LinkError):
+    """The controller answered ``command`` with a refusal: ``status`` (AckStatus name), and the ERROR frame's
+    ``code`` (ErrorCode name) and ``move_index`` that said why, when one came."""
+
+    def __init__(self, message: str, *, command: str, status: str, code: str | None = None,
+                 move_index: int | None = None, endpoint: str | None = None, channel: str | None = None) -> None:
+        super().__init__(message, endpoint=endpoint, channel=channel)
+        self.command = command
+        self.status = status
+        self.code = code
+        self.move_index = move_index
+
+
+class MotionStoppedError(LinkError):
+    """The controller stopped while EXECUTE or HOME ran without finishing it: its program is not running
+    (a protective stop, a collision, a singularity RAPID cannot catch) or the motors went off. ``reason`` is
+    ``"program_stopped"`` or ``"motors_off"``."""
+
+    def __init__(self, message: str, *, reason: str, endpoint: str | None = None) -> None:
+        super().__init__(message, endpoint=endpoint)
+        self.reason = reason
+
+
+class IncompatibleControllerError(LinkError):
+    """The controller cannot be used by this daemon (another protocol version): fatal, no retry."""
+
+    fatal = True
 
 
 class ProtocolError(LinkError):

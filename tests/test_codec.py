@@ -6,6 +6,8 @@ of any layout in constants.py fails this file as well as the RAPID consistency t
 
 from __future__ import annotations
 
+import binascii
+import random
 import struct
 
 import pytest
@@ -24,6 +26,7 @@ from smartweldd.protocol.constants import (
     MAX_FRAME_BYTES,
     MESSAGES,
     PAYLOAD_SIZE,
+    TRAILER_SIZE,
     AbortReason,
     AckStatus,
     Button,
@@ -70,8 +73,14 @@ T1 = RobTarget((500.0, -12.5, 100.25), (0.0, 1.0, 0.0, 0.0), (-1, 0, -2, 1))
 T2 = RobTarget((510.0, 0.0, 100.0), (0.5, 0.5, -0.5, 0.5), (0, 0, 1, 0))
 
 
-def _hdr(t: int, n: int, seq: int) -> bytes:
-    return struct.pack("<HBBHH", 0x5753, 1, t, n, seq)
+def _hdr(t: int, n: int, seq: int, version: int = 2) -> bytes:
+    return struct.pack("<HBBHH", 0x5753, version, t, n, seq)
+
+
+def _frame(t: int, payload: bytes, seq: int, version: int = 2) -> bytes:
+    """A whole v2 frame written out by hand: header, payload, CRC-16/CCITT-FALSE trailer (little-endian)."""
+    body = _hdr(t, len(payload), seq, version) + payload
+    return body + struct.pack("<H", binascii.crc_hqx(body, 0xFFFF))
 
 
 def _rt(t: RobTarget) -> tuple[float | int, ...]:
@@ -83,7 +92,7 @@ _RT = "fffffffhhhhffffff"
 
 # (message, type code, literal payload format, payload values) for every message type
 TABLE: list[tuple[Message, int, str, tuple[float | int, ...]]] = [
-    (Hello(Role.DAEMON, Channel.COMMAND, 0, 500, 2000), 0x01, "<HBBHHH", (1, 1, 1, 0, 500, 2000)),
+    (Hello(Role.DAEMON, Channel.COMMAND, 0, 500, 2000), 0x01, "<HBBHHH", (2, 1, 1, 0, 500, 2000)),
     (Heartbeat(123456), 0x02, "<I", (123456,)),
     (LeadThrough(True), 0x10, "<B", (1,)),
     (UploadBegin(2), 0x11, "<H", (2,)),
@@ -97,7 +106,7 @@ TABLE: list[tuple[Message, int, str, tuple[float | int, ...]]] = [
     (Home(-1), 0x16, "<b", (-1,)),
     (Light(Colour.YELLOW, True), 0x17, "<BB", (2, 1)),
     (StreamControl(True, 4), 0x18, "<BB", (1, 4)),
-    (Hello(Role.CONTROLLER, Channel.STREAM, 500, 500, 2000), 0x01, "<HBBHHH", (1, 2, 2, 500, 500, 2000)),
+    (Hello(Role.CONTROLLER, Channel.STREAM, 500, 500, 2000), 0x01, "<HBBHHH", (2, 2, 2, 500, 500, 2000)),
     (Ack(MsgType.UPLOAD_END, AckStatus.OK, 7, 2), 0x40, "<BBHi", (0x13, 0, 7, 2)),
     (Joints(41, 99000, (1.0, -2.5, 30.0, 0.0, 60.0, -180.0)), 0x41, "<IIB" + "f" * 13,
      (41, 99000, 0, 1.0, -2.5, 30.0, 0.0, 60.0, -180.0, *(0.0,) * 7)),
@@ -142,7 +151,7 @@ def test_message_to_exact_bytes(msg: Message, code: int, fmt: str, values: tuple
         for i in range(msg.index):
             sender.send(UploadMove(i, msg.code, msg.speed_mm_s, msg.target, msg.via))
         seq += 1 + msg.index
-    assert sender.send(msg) == _hdr(code, len(payload), seq) + payload
+    assert sender.send(msg) == _frame(code, payload, seq)
     assert len(payload) == PAYLOAD_SIZE[msg.TYPE]
 
 
@@ -153,15 +162,15 @@ def test_exact_bytes_to_message(msg: Message, code: int, fmt: str, values: tuple
     frames = b""
     seq = 0
     if not isinstance(msg, Hello):
-        frames += _hdr(0x01, 10, 0) + struct.pack("<HBBHHH", 1, int(sender_role), 1, 0, 0, 0)
+        frames += _frame(0x01, struct.pack("<HBBHHH", 2, int(sender_role), 1, 0, 0, 0), 0)
         seq = 1
     if isinstance(msg, UploadMove):
-        frames += _hdr(0x11, 2, seq) + struct.pack("<H", msg.index + 1)
+        frames += _frame(0x11, struct.pack("<H", msg.index + 1), seq)
         for i in range(msg.index):  # earlier moves of the upload, so the index is in order
-            frames += _hdr(0x12, 131, seq + 1 + i) + struct.pack(fmt, i, *values[1:])
+            frames += _frame(0x12, struct.pack(fmt, i, *values[1:]), seq + 1 + i)
         seq += 1 + msg.index
     payload = struct.pack(fmt, *values)
-    receiver.receive_data(frames + _hdr(code, len(payload), seq) + payload)
+    receiver.receive_data(frames + _frame(code, payload, seq))
     events = []
     while (ev := receiver.next_event()) is not None:
         events.append(ev)
@@ -183,14 +192,15 @@ def test_upload_bytes_and_checksum() -> None:
     d = Connection(Role.DAEMON, Channel.COMMAND)
     c = Connection(Role.CONTROLLER, Channel.COMMAND)
     stream = d.send(Hello(Role.DAEMON, Channel.COMMAND)) + b"".join(d.send(m) for m in msgs)
-    first = HEADER_SIZE + 10 + HEADER_SIZE + 2  # after HELLO and UPLOAD_BEGIN
-    offsets = [first + k * (HEADER_SIZE + 131) for k in range(3)]
+    f = HEADER_SIZE + TRAILER_SIZE
+    first = f + 10 + f + 2  # after HELLO and UPLOAD_BEGIN
+    offsets = [first + k * (f + 131) for k in range(3)]
     move_payloads = [stream[o + HEADER_SIZE:o + HEADER_SIZE + 131] for o in offsets]
     assert all(p[2] == code for p, code in zip(move_payloads, (3, 1, 2), strict=True))
-    expected = sum(sum(p) for p in move_payloads) % 65536
+    expected = binascii.crc_hqx(b"".join(move_payloads), 0xFFFF)  # one CRC over the whole list, in order
     end = msgs[-1]
     assert isinstance(end, UploadEnd) and end.n_moves == 3 and end.checksum == expected
-    assert stream[-4:] == struct.pack("<HH", 3, expected)
+    assert stream[-6:-2] == struct.pack("<HH", 3, expected)
     c.receive_data(stream)
     got = []
     while (ev := c.next_event()) is not None:
@@ -251,7 +261,9 @@ def test_clean_close_and_close_mid_frame() -> None:
     (lambda b: b"XX" + b[2:], "bad magic"),
     (lambda b: b[:3] + bytes([0x7F]) + b[4:], "unknown message type"),
     (lambda b: b[:4] + struct.pack("<H", 5) + b[6:], "payload length"),
-    (lambda b: b[:6] + struct.pack("<H", 9) + b[8:], "seq 9, expected 1"),
+    (lambda b: _frame(b[2], b[8:-2], 9), "seq 9, expected 1"),
+    (lambda b: b[:6] + struct.pack("<H", 9) + b[8:], "CRC"),
+    (lambda b: b[:-1] + bytes([b[-1] ^ 0x01]), "CRC"),
 ])
 def test_bad_header_is_a_protocol_error_and_sticks(mutate, match) -> None:
     d, c = _open_pair()
@@ -265,8 +277,8 @@ def test_bad_header_is_a_protocol_error_and_sticks(mutate, match) -> None:
 
 def test_version_mismatch_is_clear() -> None:
     c = Connection(Role.CONTROLLER)
-    c.receive_data(struct.pack("<HBBHH", 0x5753, 2, 1, 10, 0) + struct.pack("<HBBHHH", 2, 1, 1, 0, 0, 0))
-    with pytest.raises(VersionMismatchError, match="v2, this side speaks v1"):
+    c.receive_data(struct.pack("<HBBHH", 0x5753, 1, 1, 10, 0) + struct.pack("<HBBHHH", 1, 1, 1, 0, 0, 0))
+    with pytest.raises(VersionMismatchError, match="v1, this side speaks v2"):
         c.next_event()
 
 
@@ -284,7 +296,7 @@ def test_handshake_and_channel_rules(frames: list[Message], match: str) -> None:
         p = struct.pack("<" + "".join({"UINT": "H", "USINT": "B", "UDINT": "I", "SINT": "b", "INT": "h",
                                        "DINT": "i", "FLOAT4": "f"}[t] for _, t in MESSAGES[m.TYPE].fields),
                         *m.to_fields())
-        raw += _hdr(int(m.TYPE), len(p), seq) + p
+        raw += _frame(int(m.TYPE), p, seq)
     c.receive_data(raw)
     with pytest.raises(ProtocolError, match=match):
         while c.next_event() is not None:
@@ -296,7 +308,7 @@ def test_wrong_direction_is_rejected_both_ways() -> None:
     with pytest.raises(LocalProtocolError, match="may not send JOINTS"):
         d.send(Joints(0, 0, (0.0,) * 6))
     # the controller receiving a controller-only message (a buggy peer)
-    raw = _hdr(0x45, 3, 1) + struct.pack("<BH", 0, 0)
+    raw = _frame(0x45, struct.pack("<BH", 0, 0), 1)
     c.receive_data(raw)
     with pytest.raises(ProtocolError, match="may not be sent by the daemon"):
         c.next_event()
@@ -309,8 +321,7 @@ def test_bad_enum_and_nan_payloads() -> None:
         (struct.pack("<IIB", 0, 0, 0) + struct.pack("<f", float("nan")) + b"\0" * 48, 0x41, "not finite"),
     ]:
         d = Connection(Role.DAEMON)
-        d.receive_data(_hdr(1, 10, 0) + struct.pack("<HBBHHH", 1, 2, 2, 0, 0, 0) + _hdr(code, len(payload), 1)
-                       + payload)
+        d.receive_data(_frame(1, struct.pack("<HBBHHH", 2, 2, 2, 0, 0, 0), 0) + _frame(code, payload, 1))
         assert isinstance(d.next_event(), Hello)
         with pytest.raises(ProtocolError, match=match):
             d.next_event()
@@ -371,15 +382,14 @@ def test_controller_rejects_a_bad_upload_count_and_checksum() -> None:
     for end, match in [(UploadEnd(2, 0), "says 2 moves"), (UploadEnd(1, 1), "checksum 1")]:
         d, c = _open_pair(Channel.COMMAND)
         raw = d.send(UploadBegin(1)) + d.send(UploadMove(0, MoveCode.MOVEL, 5.0, T1))
-        hdr = _hdr(0x13, 4, d.next_send_seq)
-        c.receive_data(raw + hdr + struct.pack("<HH", end.n_moves, end.checksum))
+        c.receive_data(raw + _frame(0x13, struct.pack("<HH", end.n_moves, end.checksum), d.next_send_seq))
         with pytest.raises(ProtocolError, match=match):
             while c.next_event() is not None:
                 pass
 
 
 def test_every_payload_fits_a_rapid_rawbytes() -> None:
-    assert max(PAYLOAD_SIZE.values()) + HEADER_SIZE <= MAX_FRAME_BYTES
+    assert max(PAYLOAD_SIZE.values()) + HEADER_SIZE + TRAILER_SIZE <= MAX_FRAME_BYTES
     assert HEADER_SIZE == 8
 
 
@@ -397,8 +407,71 @@ def test_protocol_doc_lists_every_message_with_its_layout() -> None:
         assert title in by_title, f"docs/protocol.md has no section {title!r}"
         body = by_title[title]
         size = PAYLOAD_SIZE[t]
-        assert f"payload {size} byte" in body and f"frame {size + HEADER_SIZE} bytes" in body, title
+        assert f"payload {size} byte" in body and f"frame {size + HEADER_SIZE + TRAILER_SIZE} bytes" in body, title
         for name, off in field_offsets(spec.fields).items():
             if "_eax_" in name and not name.endswith("_eax_a"):
                 continue  # the six external axes share one row
             assert f"| {off} | `{name}`" in body, f"{title}: field {name} at offset {off} missing or moved"
+
+
+def test_every_single_bit_flip_of_a_command_frame_is_refused() -> None:
+    """Guards issue 9 "one flipped bit changes a command": in v1 a flipped type byte turned a LEADTHROUGH
+    frame into a valid HOME frame. With the CRC trailer every one of the frame's 8 * 11 single-bit flips (and
+    every 2-bit flip in the type byte) is a ProtocolError, never another valid message."""
+    d = Connection(Role.DAEMON, Channel.COMMAND)
+    hello = d.send(Hello(Role.DAEMON, Channel.COMMAND))
+    frame = d.send(LeadThrough(True))
+    flips = [(i, 1 << b) for i in range(len(frame)) for b in range(8)]
+    flips += [(3, (1 << a) | (1 << b)) for a in range(8) for b in range(a + 1, 8)]
+    for i, mask in flips:
+        bad = bytearray(frame)
+        bad[i] ^= mask
+        c = Connection(Role.CONTROLLER, Channel.COMMAND)
+        c.receive_data(hello + bytes(bad))
+        assert isinstance(c.next_event(), Hello)
+        with pytest.raises(ProtocolError):
+            ev = c.next_event()
+            if ev is None:  # a flipped length bit can make the frame look longer: the rest never comes
+                c.receive_data(b"")
+                c.next_event()
+
+
+def test_crc_is_ccitt_false_and_the_rapid_table_step_matches() -> None:
+    """The table that rapid_gen writes into SmartWeldProtocol.sys, stepped the way RAPID's SwCrc steps it
+    (high byte XOR data byte indexes CRC_TABLE_HI/LO, new high = old low XOR HI[idx], new low = LO[idx]),
+    gives the same CRC as binascii, and the standard check value."""
+    from smartweldd.protocol.constants import CRC_TABLE_HI, CRC_TABLE_LO, crc16
+
+    assert crc16(b"123456789") == 0x29B1
+    rng = random.Random(9)
+    for n in (0, 1, 7, 131, 1000):
+        data = bytes(rng.randrange(256) for _ in range(n))
+        hi, lo = 0xFF, 0xFF
+        for b in data:
+            idx = hi ^ b
+            hi, lo = lo ^ CRC_TABLE_HI[idx], CRC_TABLE_LO[idx]
+        assert (hi << 8) | lo == crc16(data) == binascii.crc_hqx(data, 0xFFFF)
+
+
+def test_mutated_uploads_never_pass() -> None:
+    """Guards issue 9: the v1 byte-sum checksum let 51 of 300 000 mutated uploads through. Here 3 000 uploads
+    with 1-4 random bit flips anywhere in the MOVE frames: none is accepted by the controller's codec."""
+    d = Connection(Role.DAEMON, Channel.COMMAND)
+    stream = d.send(Hello(Role.DAEMON, Channel.COMMAND)) + b"".join(d.send(m) for m in upload_messages(_movelist()))
+    start = len(Connection(Role.DAEMON, Channel.COMMAND).send(Hello(Role.DAEMON, Channel.COMMAND)))
+    rng = random.Random(1)
+    accepted = 0
+    for _ in range(3000):
+        bad = bytearray(stream)
+        for _ in range(rng.randint(1, 4)):
+            bad[rng.randrange(start, len(bad))] ^= 1 << rng.randrange(8)
+        c = Connection(Role.CONTROLLER, Channel.COMMAND)
+        c.receive_data(bytes(bad))
+        c.receive_data(b"")
+        try:
+            while not isinstance(c.next_event(), ConnectionClosed):
+                pass
+            accepted += 1
+        except ProtocolError:
+            pass
+    assert accepted == 0

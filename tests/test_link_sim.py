@@ -17,7 +17,7 @@ import pytest
 
 from smartweldd.adapters.link import ControllerLink, LinkDown, LinkEvent, LinkUp
 from smartweldd.config import Config, LinkConfig
-from smartweldd.errors import LinkError
+from smartweldd.errors import IncompatibleControllerError, LinkError
 from smartweldd.kinematics import fk_pose
 from smartweldd.movelist import Move, MoveList, RobTarget
 from smartweldd.pipeline.recording import Recording
@@ -64,8 +64,8 @@ async def test_handshake() -> None:
 
 
 async def test_version_mismatch_is_fatal_and_clear() -> None:
-    async with cell(Faults(hello_version=2)) as (_sim, link):
-        with pytest.raises(LinkError, match="v2, this side speaks v1"):
+    async with cell(Faults(hello_version=1)) as (_sim, link):
+        with pytest.raises(IncompatibleControllerError, match="v1, this side speaks v2"):
             await link.connected(3.0)
         down = await wait_for(link, LinkDown)
         assert isinstance(down, LinkDown) and down.fatal

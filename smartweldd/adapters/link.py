@@ -53,7 +53,17 @@ from types import TracebackType
 from typing import Any
 
 from smartweldd.config import LinkConfig
-from smartweldd.errors import LinkError, VersionMismatchError
+from smartweldd.errors import (
+    CommandRefusedError,
+    CommandTimeoutError,
+    ConnectError,
+    IncompatibleControllerError,
+    LinkDownError,
+    LinkError,
+    MotionStoppedError,
+    PeerSilentError,
+    VersionMismatchError,
+)
 from smartweldd.movelist import MoveList
 from smartweldd.protocol.codec import Connection, upload_messages
 from smartweldd.protocol.constants import (
@@ -166,7 +176,8 @@ class _Chan:
             async with asyncio.timeout(timeout_s):
                 await self.writer.drain()
         except (TimeoutError, OSError) as exc:
-            raise LinkError(f"cannot write to the {self.name} channel at {self.endpoint}: {exc!r}") from exc
+            raise LinkError(f"cannot write to the {self.name} channel at {self.endpoint}: {exc!r}",
+                            endpoint=self.endpoint, channel=self.name) from exc
 
     async def close(self) -> None:
         self.writer.close()
@@ -241,9 +252,9 @@ class ControllerLink:
                     if self._fatal is not None:
                         raise self._fatal
         except TimeoutError as exc:
-            raise LinkError(f"controller at {self.cfg.host}:{self.cfg.command_port}/{self.cfg.stream_port} "
-                            f"not connected within {timeout_s:.1f} s (last: {self.last_down_reason})"
-                            ) from exc
+            raise ConnectError(f"controller at {self.cfg.host}:{self.cfg.command_port}/{self.cfg.stream_port} "
+                               f"not connected within {timeout_s:.1f} s (last: {self.last_down_reason})",
+                               endpoint=f"{self.cfg.host}:{self.cfg.command_port}") from exc
 
     async def disconnected(self, timeout_s: float) -> None:
         """Wait until the link is down."""
@@ -297,7 +308,8 @@ class ControllerLink:
         n = len(msgs) - 2
         hello = self.controller_hello
         if hello is not None and hello.capacity and n > hello.capacity:
-            raise LinkError(f"move list has {n} moves, the controller stores at most {hello.capacity}")
+            raise CommandRefusedError(f"move list has {n} moves, the controller stores at most {hello.capacity}",
+                                      command="UPLOAD_BEGIN", status=AckStatus.TOO_MANY.name)
         async with self._upload_lock:
             ch = self._chan(Channel.COMMAND)
             fut: asyncio.Future[Ack] = asyncio.get_running_loop().create_future()
@@ -312,13 +324,14 @@ class ControllerLink:
                     async with asyncio.timeout(timeout_s):
                         ack = await fut
                 except TimeoutError as exc:
-                    raise LinkError(f"controller did not acknowledge the upload of {n} moves within "
-                                    f"{timeout_s:.1f} s") from exc
+                    raise CommandTimeoutError(f"controller did not acknowledge the upload of {n} moves within "
+                                              f"{timeout_s:.1f} s", command="UPLOAD_END", timeout_s=timeout_s,
+                                              endpoint=ch.endpoint, channel=ch.name) from exc
             finally:
                 self._upload_fut = None
         if ack.status != AckStatus.OK or ack.acked_type != MsgType.UPLOAD_END:
             what = f"move {ack.value}" if ack.acked_type == MsgType.MOVE else ack.acked_type.name
-            raise LinkError(f"controller refused the upload at {what}: {ack.status.name}{self._err_detail()}")
+            raise self._refused(f"controller refused the upload at {what}", ack)
         return ack.value
 
     async def execute(self, from_index: int = 0) -> None:
@@ -341,7 +354,8 @@ class ControllerLink:
             async with asyncio.timeout(timeout_s):
                 return await asyncio.shield(fut)
         except TimeoutError as exc:
-            raise LinkError(f"move list still running after {timeout_s:.1f} s") from exc
+            raise CommandTimeoutError(f"move list still running after {timeout_s:.1f} s", command="EXECUTE",
+                                      timeout_s=timeout_s) from exc
 
     async def abort(self, reason: AbortReason = AbortReason.OPERATOR) -> None:
         """Stop motion now. Sent on the stream channel (read during motion), else on the command channel."""
@@ -360,22 +374,36 @@ class ControllerLink:
                 async with asyncio.timeout(timeout_s):
                     done = await fut
             except TimeoutError as exc:
-                raise LinkError(f"homing not done within {timeout_s:.1f} s") from exc
+                raise CommandTimeoutError(f"homing not done within {timeout_s:.1f} s", command="HOME",
+                                          timeout_s=timeout_s) from exc
         finally:
             self._home_fut = None
             self._motion_busy = self._exec_fut is not None and not self._exec_fut.done()
         if done.status != ExecStatus.OK:
-            raise LinkError(f"homing ended with {done.status.name}{self._err_detail()}")
+            e = self.last_controller_error
+            raise CommandRefusedError(f"homing ended with {done.status.name}{self._err_detail()}",
+                                      command="HOME", status=done.status.name,
+                                      code=e.code.name if e is not None else None)
         return done
 
     def _err_detail(self) -> str:
         e = self.last_controller_error
         return f" ({e.describe()})" if e is not None else ""
 
+    def _refused(self, what: str, ack: Ack) -> CommandRefusedError:
+        """The typed refusal of one ACK, with the ERROR frame that preceded it (the controller sends it first)."""
+        e = self.last_controller_error
+        ch = self._chans.get(Channel.COMMAND)
+        return CommandRefusedError(f"{what}: {ack.status.name}{self._err_detail()}", command=ack.acked_type.name,
+                                   status=ack.status.name, code=e.code.name if e is not None else None,
+                                   move_index=e.move_index if e is not None and e.move_index >= 0 else None,
+                                   endpoint=ch.endpoint if ch is not None else None)
+
     def _chan(self, channel: Channel) -> _Chan:
         ch = self._chans.get(channel)
         if ch is None or not self._up.is_set():
-            raise LinkError(f"controller link is down ({self.last_down_reason or 'not connected yet'})")
+            raise LinkDownError(f"controller link is down ({self.last_down_reason or 'not connected yet'})",
+                                endpoint=f"{self.cfg.host}:{self.cfg.command_port}")
         return ch
 
     async def _command(self, channel: Channel, msg: Message, timeout_s: float | None = None) -> Ack:
@@ -391,12 +419,13 @@ class ControllerLink:
             async with asyncio.timeout(timeout_s):
                 ack = await fut
         except TimeoutError as exc:
-            raise LinkError(f"no ACK for {msg.TYPE.name} (seq {seq}) on the {ch.name} channel within "
-                            f"{timeout_s:.1f} s") from exc
+            raise CommandTimeoutError(f"no ACK for {msg.TYPE.name} (seq {seq}) on the {ch.name} channel within "
+                                      f"{timeout_s:.1f} s", command=msg.TYPE.name, timeout_s=timeout_s,
+                                      endpoint=ch.endpoint, channel=ch.name) from exc
         finally:
             self._pending.pop(key, None)
         if ack.status != AckStatus.OK:
-            raise LinkError(f"controller refused {msg.TYPE.name}: {ack.status.name}{self._err_detail()}")
+            raise self._refused(f"controller refused {msg.TYPE.name}", ack)
         return ack
 
     # ------------------------------------------------------------------------------------- the loops
@@ -407,7 +436,8 @@ class ControllerLink:
                 await self._run_session()
                 attempt = 0  # the session was up; start the backoff afresh
             except VersionMismatchError as exc:
-                self._fatal = LinkError(f"controller link refused: {exc}")
+                self._fatal = IncompatibleControllerError(f"controller link refused: {exc}",
+                                                          endpoint=f"{self.cfg.host}:{self.cfg.command_port}")
                 self._fatal.__cause__ = exc
                 self.last_down_reason = str(exc)
                 self._fatal_event.set()
@@ -425,8 +455,8 @@ class ControllerLink:
             async with asyncio.timeout(self.cfg.connect_timeout_s):
                 reader, writer = await asyncio.open_connection(self.cfg.host, port)
         except (TimeoutError, OSError) as exc:
-            raise LinkError(f"cannot connect the {channel.name.lower()} channel to {endpoint}: {exc!r}"
-                            ) from exc
+            raise ConnectError(f"cannot connect the {channel.name.lower()} channel to {endpoint}: {exc!r}",
+                               endpoint=endpoint, channel=channel.name.lower()) from exc
         ch = _Chan(channel, reader, writer, Connection(Role.DAEMON, channel), endpoint)
         try:
             ch.write(Hello(Role.DAEMON, channel, 0, round(self.cfg.heartbeat_s * 1000),
@@ -438,13 +468,14 @@ class ControllerLink:
                     if isinstance(ev, Hello):
                         return ch, ev
                     if isinstance(ev, ConnectionClosed):
-                        raise LinkError(f"{endpoint} closed the {ch.name} channel during the handshake")
+                        raise ConnectError(f"{endpoint} closed the {ch.name} channel during the handshake",
+                                           endpoint=endpoint, channel=ch.name)
                     if ev is None:
                         ch.conn.receive_data(await reader.read(_READ_CHUNK))
         except TimeoutError as exc:
             await ch.close()
-            raise LinkError(f"no HELLO from {endpoint} ({ch.name} channel) within "
-                            f"{self.cfg.connect_timeout_s:.1f} s") from exc
+            raise ConnectError(f"no HELLO from {endpoint} ({ch.name} channel) within "
+                               f"{self.cfg.connect_timeout_s:.1f} s", endpoint=endpoint, channel=ch.name) from exc
         except BaseException:
             await ch.close()
             raise
@@ -510,20 +541,45 @@ class ControllerLink:
             await asyncio.sleep(self.cfg.heartbeat_s)
 
     async def _receive_loop(self, ch: _Chan) -> None:
+        # Liveness counts whole valid frames, never bytes: the deadline moves only when the codec returns a
+        # frame, so a peer dripping one byte a second is as silent as one sending nothing (issue 9).
+        loop = asyncio.get_running_loop()
+        deadline = loop.time() + self.cfg.peer_timeout_s
         while True:
             try:
-                async with asyncio.timeout(self.cfg.peer_timeout_s):
+                async with asyncio.timeout_at(deadline):
                     data = await ch.reader.read(_READ_CHUNK)
             except TimeoutError as exc:
                 if ch.channel == Channel.COMMAND and (self._motion_busy or self._controller_executing):
+                    deadline = loop.time() + self.cfg.peer_timeout_s
                     continue  # the motion task is inside a move and cannot write (module docstring)
-                raise LinkError(f"controller silent for {self.cfg.peer_timeout_s:.1f} s on the {ch.name} "
-                                f"channel ({ch.endpoint})") from exc
+                raise PeerSilentError(f"controller silent for {self.cfg.peer_timeout_s:.1f} s on the {ch.name} "
+                                      f"channel ({ch.endpoint}): no whole frame", timeout_s=self.cfg.peer_timeout_s,
+                                      endpoint=ch.endpoint, channel=ch.name) from exc
             ch.conn.receive_data(data)
             while (ev := ch.conn.next_event()) is not None:
                 if isinstance(ev, ConnectionClosed):
-                    raise LinkError(f"controller closed the {ch.name} channel ({ch.endpoint})")
+                    raise LinkError(f"controller closed the {ch.name} channel ({ch.endpoint})",
+                                    endpoint=ch.endpoint, channel=ch.name)
+                deadline = loop.time() + self.cfg.peer_timeout_s
                 self._dispatch(ch.channel, ev)
+
+    def _check_motion_alive(self, st: ControllerState) -> None:
+        """A stop RAPID cannot catch (protective stop, collision, singularity) raises no ERRNO: the motion
+        task just stops, and the command channel goes silent. The controller's STATE says so
+        (program_running 0, or motors_on 0) within its report period; fail the waiting EXECUTE or HOME at
+        once instead of waiting execute_timeout_s (issue 9)."""
+        if not self._motion_busy or (st.program_running and st.motors_on):
+            return
+        reason = "program_stopped" if not st.program_running else "motors_off"
+        text = ("the controller's motion program stopped during motion (protective stop, collision or an "
+                "error it cannot report)" if reason == "program_stopped" else "the motors went off during motion")
+        err = MotionStoppedError(text, reason=reason, endpoint=f"{self.cfg.host}:{self.cfg.command_port}")
+        for f in (self._exec_fut, self._home_fut):
+            if f is not None and not f.done():
+                f.set_exception(err)
+                f.exception()
+        self._motion_busy = False
 
     def _dispatch(self, channel: Channel, msg: Message) -> None:
         if isinstance(msg, Heartbeat):
@@ -542,6 +598,7 @@ class ControllerLink:
             self.stats.on_sample(msg)
         elif isinstance(msg, ControllerState):
             self._controller_executing = msg.executing
+            self._check_motion_alive(msg)
         elif isinstance(msg, ControllerError):
             self.last_controller_error = msg
         elif isinstance(msg, ExecDone):

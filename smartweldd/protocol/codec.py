@@ -37,12 +37,15 @@ from smartweldd.protocol.constants import (
     PAYLOAD_SIZE,
     PROTOCOL_VERSION,
     SEQ_MODULO,
+    TRAILER_FORMAT,
+    TRAILER_SIZE,
     Channel,
     Direction,
     MoveCode,
     MoveRole,
     MsgType,
     Role,
+    crc16,
     upload_checksum,
 )
 from smartweldd.protocol.messages import (
@@ -57,6 +60,7 @@ from smartweldd.protocol.messages import (
 )
 
 _HEADER = struct.Struct(HEADER_FORMAT)
+_TRAILER = struct.Struct(TRAILER_FORMAT)
 _PAYLOAD = {t: struct.Struct(f) for t, f in PAYLOAD_FORMAT.items()}
 _VALID_TYPES = {int(t) for t in MsgType}
 
@@ -122,13 +126,13 @@ class _Upload:
         if isinstance(msg, UploadBegin):
             if msg.n_moves < 1:
                 return "UPLOAD_BEGIN with 0 moves"
-            self.expected, self.next_index, self.checksum = msg.n_moves, 0, 0
+            self.expected, self.next_index, self.checksum = msg.n_moves, 0, upload_checksum([])
         elif isinstance(msg, UploadMove):
             if msg.index != self.next_index or msg.index >= self.expected:
                 return (f"MOVE index {msg.index} out of order (expected {self.next_index} of "
                         f"{self.expected})")
             self.next_index += 1
-            self.checksum = (self.checksum + upload_checksum([payload])) % 65536
+            self.checksum = crc16(payload, self.checksum)
         elif isinstance(msg, UploadEnd):
             if msg.n_moves != self.expected or self.next_index != self.expected:
                 return (f"UPLOAD_END says {msg.n_moves} moves, UPLOAD_BEGIN said {self.expected}, "
@@ -179,6 +183,8 @@ class Connection:
         self.last_received_seq: int | None = None
         self.last_sent_seq: int | None = None
         self.bytes_received = 0
+        #: whole valid frames received (liveness counts these, never bytes)
+        self.frames_received = 0
         # the upload sub-protocol runs in the daemon -> controller direction only
         self._upload_out = _Upload()
         self._upload_in = _Upload()
@@ -222,12 +228,18 @@ class Connection:
             self._fail(f"{at}: unknown message type {type_code:#04x}")
         mtype = MsgType(type_code)
         spec = MESSAGES[mtype]
-        if HEADER_SIZE + length > MAX_FRAME_BYTES or length != PAYLOAD_SIZE[mtype]:
+        if HEADER_SIZE + length + TRAILER_SIZE > MAX_FRAME_BYTES or length != PAYLOAD_SIZE[mtype]:
             self._fail(f"{at}: {mtype.name} payload length {length}, expected {PAYLOAD_SIZE[mtype]}")
-        if len(self._buf) < HEADER_SIZE + length:
+        end = HEADER_SIZE + length
+        if len(self._buf) < end + TRAILER_SIZE:
             if self._eof:
                 self._fail(f"connection closed in the middle of a {mtype.name} frame")
             return None
+        (crc,) = _TRAILER.unpack_from(self._buf, end)
+        if crc != crc16(bytes(self._buf[:end])):
+            # checked before anything the header says is acted on: a flipped bit must not change a command
+            self._fail(f"{at}: {mtype.name} frame CRC {crc:#06x} does not match its bytes "
+                       f"({crc16(bytes(self._buf[:end])):#06x}): the frame was corrupted")
         if seq != self._recv_seq:
             self._fail(f"{at}: {mtype.name} has seq {seq}, expected {self._recv_seq}: a frame was lost, "
                        f"duplicated or reordered by the sender")
@@ -239,7 +251,7 @@ class Connection:
             self._fail(f"{at}: expected HELLO first, got {mtype.name}")
         if self.their_state == ConnState.OPEN and mtype == MsgType.HELLO:
             self._fail(f"{at}: a second HELLO")
-        payload = bytes(self._buf[HEADER_SIZE:HEADER_SIZE + length])
+        payload = bytes(self._buf[HEADER_SIZE:end])
         try:
             msg = decode_payload(mtype, payload)
         except (ValueError, TypeError, OverflowError, struct.error) as exc:
@@ -252,8 +264,9 @@ class Connection:
             problem = self._upload_in.step(msg, payload)
             if problem is not None:
                 self._fail(f"{at}: {problem}")
-        del self._buf[:HEADER_SIZE + length]
-        self.bytes_received += HEADER_SIZE + length
+        del self._buf[:end + TRAILER_SIZE]
+        self.bytes_received += end + TRAILER_SIZE
+        self.frames_received += 1
         self.last_received_seq = seq
         self._recv_seq = (seq + 1) % SEQ_MODULO
         return msg
@@ -310,6 +323,7 @@ class Connection:
             self._upload_out = upload
         seq = self._send_seq
         frame = _HEADER.pack(MAGIC, PROTOCOL_VERSION, int(mtype), len(payload), seq) + payload
+        frame += _TRAILER.pack(crc16(frame))
         self._send_seq = (seq + 1) % SEQ_MODULO
         self.last_sent_seq = seq
         if mtype == MsgType.HELLO:

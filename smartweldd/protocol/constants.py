@@ -16,13 +16,15 @@ names are stable: the RAPID generator turns them into constant names.
 
 from __future__ import annotations
 
+import binascii
 from dataclasses import dataclass
 from enum import IntEnum
 
 #: ``UINT`` 0x5753: the bytes ``b"SW"`` on the wire (little-endian), first in every frame.
 MAGIC = 0x5753
 #: Bumped on any incompatible change of this file. Both peers send it in HELLO and in every header.
-PROTOCOL_VERSION = 1
+#: v2: a CRC-16 trailer on every frame and a CRC-16 upload checksum (v1 had neither, issue 9).
+PROTOCOL_VERSION = 2
 #: RAPID ``rawbytes`` holds at most 1024 bytes; no frame is longer.
 MAX_FRAME_BYTES = 1024
 #: Move list capacity of the controller (size of the RAPID arrays in the motion task).
@@ -48,13 +50,21 @@ RAPID_TYPES: dict[str, tuple[str, int]] = {
 Layout = tuple[tuple[str, str], ...]
 
 #: The fixed header, 8 bytes, in front of every payload. ``length`` is the payload length (not counting the
-#: header); ``seq`` counts frames per direction per connection from 0 and wraps at 65536.
+#: header or the trailer); ``seq`` counts frames per direction per connection from 0 and wraps at 65536.
 HEADER_LAYOUT: Layout = (
     ("magic", "UINT"),
     ("version", "USINT"),
     ("type", "USINT"),
     ("length", "UINT"),
     ("seq", "UINT"),
+)
+
+
+#: The trailer, 2 bytes, after every payload: CRC-16/CCITT-FALSE (:func:`crc16`) of the header and the
+#: payload. One flipped bit anywhere in a frame (e.g. the type byte turning LEADTHROUGH into HOME) no longer
+#: yields another valid frame: every error burst of up to 16 bits is detected.
+TRAILER_LAYOUT: Layout = (
+    ("crc", "UINT"),
 )
 
 
@@ -138,7 +148,7 @@ MESSAGES: dict[MsgType, MessageSpec] = {
             ("timeout_ms", "UINT"),  # daemon: silence after which a peer counts as lost; controller: echoes
         )),
         MessageSpec(MsgType.HEARTBEAT, Direction.BOTH, _BOTH_CHANNELS, (
-            ("t_ms", "UDINT"),  # sender's clock in ms (wraps), for diagnostics only
+            ("t_ms", "UDINT"),  # sender's clock in ms (wraps); the controller's is the wire clock (t_ms)
         )),
         MessageSpec(MsgType.LEADTHROUGH, Direction.TO_CONTROLLER, (Channel.COMMAND,), (
             ("on", "USINT"),  # 0 off, 1 on
@@ -158,7 +168,7 @@ MESSAGES: dict[MsgType, MessageSpec] = {
         )),
         MessageSpec(MsgType.UPLOAD_END, Direction.TO_CONTROLLER, (Channel.COMMAND,), (
             ("n_moves", "UINT"),  # must equal UPLOAD_BEGIN.n_moves and the MOVE frames received
-            ("checksum", "UINT"),  # sum of all MOVE payload bytes mod 65536 (see upload_checksum)
+            ("checksum", "UINT"),  # CRC-16 over all MOVE payloads of the list, in order (upload_checksum)
         )),
         MessageSpec(MsgType.EXECUTE, Direction.TO_CONTROLLER, (Channel.COMMAND,), (
             ("from_index", "UINT"),  # first move to run (0 = the whole list)
@@ -336,17 +346,57 @@ HEADER_SIZE = layout_size(HEADER_LAYOUT)  # 8
 PAYLOAD_FORMAT: dict[MsgType, str] = {t: struct_format(s.fields) for t, s in MESSAGES.items()}
 #: payload size in bytes per message type (every payload has a fixed size)
 PAYLOAD_SIZE: dict[MsgType, int] = {t: layout_size(s.fields) for t, s in MESSAGES.items()}
-MAX_PAYLOAD_BYTES = MAX_FRAME_BYTES - HEADER_SIZE
+TRAILER_FORMAT = struct_format(TRAILER_LAYOUT)
+TRAILER_SIZE = layout_size(TRAILER_LAYOUT)  # 2
+MAX_PAYLOAD_BYTES = MAX_FRAME_BYTES - HEADER_SIZE - TRAILER_SIZE
 
-assert all(HEADER_SIZE + n <= MAX_FRAME_BYTES for n in PAYLOAD_SIZE.values())
+assert all(HEADER_SIZE + n + TRAILER_SIZE <= MAX_FRAME_BYTES for n in PAYLOAD_SIZE.values())
+
+
+# ------------------------------------------------------------------------------------------------- CRC-16
+#: CRC-16/CCITT-FALSE: polynomial 0x1021, initial value 0xFFFF, not reflected, no final XOR; check value
+#: crc16(b"123456789") == 0x29B1. Chosen over CRC-32 because RAPID computes it table-driven with nothing but
+#: ``BitXOr`` on two ``byte`` values (the table is split into a high and a low byte, CRC_TABLE_HI/LO, and
+#: generated into SmartWeldProtocol.sys), where a CRC-32 needs four byte lanes or the dnum bit functions.
+CRC_POLY = 0x1021
+CRC_INIT = 0xFFFF
+
+
+def _crc_table() -> tuple[int, ...]:
+    out = []
+    for i in range(256):
+        c = i << 8
+        for _ in range(8):
+            c = ((c << 1) ^ CRC_POLY) if c & 0x8000 else (c << 1)
+        out.append(c & 0xFFFF)
+    return tuple(out)
+
+
+#: the 256-entry table of the byte-wise CRC-16 (entry = the CRC register after shifting one byte i through)
+CRC_TABLE: tuple[int, ...] = _crc_table()
+CRC_TABLE_HI: tuple[int, ...] = tuple(t >> 8 for t in CRC_TABLE)
+CRC_TABLE_LO: tuple[int, ...] = tuple(t & 0xFF for t in CRC_TABLE)
+
+
+def crc16(data: bytes, crc: int = CRC_INIT) -> int:
+    """CRC-16/CCITT-FALSE of ``data``, continuing from ``crc`` (pass a previous result to chain buffers).
+
+    The same byte-wise table step as the RAPID ``SwCrc`` (high byte XOR data byte indexes the table, the
+    low byte moves up), so the two cannot differ in anything but a typo that tests/test_rapid.py catches.
+    """
+    # binascii.crc_hqx is this CRC in C (poly 0x1021, not reflected, initial value given); the table above
+    # is what RAPID uses, and tests check the table step against it
+    return binascii.crc_hqx(data, crc)
 
 
 def upload_checksum(move_payloads: list[bytes]) -> int:
-    """UPLOAD_END checksum: the sum of every byte of every MOVE payload, mod 65536.
+    """UPLOAD_END checksum: the CRC-16 of every MOVE payload of the list, chained in index order.
 
-    Chosen because RAPID can compute it with UnpackRawBytes ``\\IntX:=USINT`` and ``num`` arithmetic if it
-    reduces the running sum mod 65536 after each frame (one frame sums to at most 131 * 255, far below 2^23,
-    where float32 stops being exact). TCP already protects the bytes; this catches a lost or
-    duplicated frame in a buggy sender or receiver.
+    Each MOVE frame already carries its own CRC; this one covers the list as a whole, so a frame lost,
+    repeated or swapped in a buggy sender or receiver (which the per-frame CRC cannot see) fails the upload.
+    (v1 used a byte sum mod 65536, which let 51 of 300 000 mutated uploads through, issue 9.)
     """
-    return sum(sum(p) for p in move_payloads) % 65536
+    crc = CRC_INIT
+    for p in move_payloads:
+        crc = crc16(p, crc)
+    return crc

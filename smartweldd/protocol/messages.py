@@ -13,14 +13,18 @@ received frames and ``LocalProtocolError`` for frames we were asked to send.
 
 from __future__ import annotations
 
+import functools
 import math
+import typing
 from dataclasses import dataclass
+from enum import IntEnum
 from typing import Any, ClassVar
 
 from smartweldd.movelist import RobTarget
 from smartweldd.protocol.constants import (
     EXTAX_UNUSED,
     JOINTS_HAS_POSE,
+    MESSAGES,
     PROTOCOL_VERSION,
     AbortReason,
     AckStatus,
@@ -70,16 +74,71 @@ def _reals(values: Any, n: int, name: str) -> tuple[float, ...]:
 
 
 class Message:
-    """Base of every protocol message. ``TYPE`` is its code; ``to_fields``/``from_fields`` map the layout."""
+    """Base of every protocol message. ``TYPE`` is its code.
+
+    The wire order of the fields is stated once, in ``constants.MESSAGES[TYPE].fields``; ``to_fields`` and
+    ``from_fields`` are derived from it. A message whose dataclass fields carry the layout's names needs no
+    code of its own: each value is converted by its annotation (an ``IntEnum`` is checked and sent as its
+    code, a ``bool`` as 0/1, a ``float`` must be finite). Only messages that group several wire fields into
+    one value (a robtarget, the six joints) override ``wire_values``/``from_wire``; ``check`` holds a rule the
+    types cannot say (HOME's sign, ERROR's joint range) and runs for both directions.
+    """
 
     TYPE: ClassVar[MsgType]
 
+    def check(self) -> None:
+        """Raise ValueError naming the field when a value is out of its range (both directions)."""
+
+    def wire_values(self) -> dict[str, Any]:
+        """Field name -> wire value, for every field of the layout."""
+        hints = _hints(type(self))
+        return {name: _to_wire(hints[name], getattr(self, name), name) for name in _wire_names(self.TYPE)}
+
+    @classmethod
+    def from_wire(cls, values: dict[str, Any]) -> Message:
+        hints = _hints(cls)
+        return cls(**{name: _from_wire(hints[name], v, name) for name, v in values.items()})
+
     def to_fields(self) -> tuple[Any, ...]:
-        raise NotImplementedError
+        self.check()
+        values = self.wire_values()
+        return tuple(values[name] for name in _wire_names(self.TYPE))
 
     @classmethod
     def from_fields(cls, values: tuple[Any, ...]) -> Message:
-        raise NotImplementedError
+        msg = cls.from_wire(dict(zip(_wire_names(cls.TYPE), values, strict=True)))
+        msg.check()
+        return msg
+
+
+@functools.cache
+def _wire_names(t: MsgType) -> tuple[str, ...]:
+    return tuple(name for name, _ in MESSAGES[t].fields)
+
+
+@functools.cache
+def _hints(cls: type) -> dict[str, Any]:
+    return typing.get_type_hints(cls)
+
+
+def _to_wire(hint: Any, value: Any, name: str) -> Any:
+    if isinstance(hint, type) and issubclass(hint, IntEnum):
+        return int(_enum(hint, value, name))
+    if hint is bool:
+        return int(bool(value))
+    if hint is float:
+        return _real(value, name)
+    return value
+
+
+def _from_wire(hint: Any, value: Any, name: str) -> Any:
+    if isinstance(hint, type) and issubclass(hint, IntEnum):
+        return _enum(hint, value, name)
+    if hint is bool:
+        return _bool(value, name)
+    if hint is float:
+        return _real(value, name)
+    return value
 
 
 @dataclass(frozen=True)
@@ -103,14 +162,6 @@ class Hello(Message):
     timeout_ms: int = 0
     version: int = PROTOCOL_VERSION
 
-    def to_fields(self) -> tuple[Any, ...]:
-        return (self.version, int(self.role), int(self.channel), self.capacity, self.heartbeat_ms,
-                self.timeout_ms)
-
-    @classmethod
-    def from_fields(cls, v: tuple[Any, ...]) -> Hello:
-        # the version is checked by the codec (with a clear message) before the enums here
-        return cls(_enum(Role, v[1], "role"), _enum(Channel, v[2], "channel"), v[3], v[4], v[5], v[0])
 
 
 @dataclass(frozen=True)
@@ -118,12 +169,6 @@ class Heartbeat(Message):
     TYPE: ClassVar[MsgType] = MsgType.HEARTBEAT
     t_ms: int = 0
 
-    def to_fields(self) -> tuple[Any, ...]:
-        return (self.t_ms,)
-
-    @classmethod
-    def from_fields(cls, v: tuple[Any, ...]) -> Heartbeat:
-        return cls(v[0])
 
 
 # ------------------------------------------------------------------------------------- daemon -> controller
@@ -132,12 +177,6 @@ class LeadThrough(Message):
     TYPE: ClassVar[MsgType] = MsgType.LEADTHROUGH
     on: bool
 
-    def to_fields(self) -> tuple[Any, ...]:
-        return (int(bool(self.on)),)
-
-    @classmethod
-    def from_fields(cls, v: tuple[Any, ...]) -> LeadThrough:
-        return cls(_bool(v[0], "on"))
 
 
 @dataclass(frozen=True)
@@ -145,25 +184,27 @@ class UploadBegin(Message):
     TYPE: ClassVar[MsgType] = MsgType.UPLOAD_BEGIN
     n_moves: int
 
-    def to_fields(self) -> tuple[Any, ...]:
-        return (self.n_moves,)
-
-    @classmethod
-    def from_fields(cls, v: tuple[Any, ...]) -> UploadBegin:
-        return cls(v[0])
 
 
-def _target_fields(t: RobTarget | None) -> tuple[Any, ...]:
+_RT_PARTS = ("x", "y", "z", "q1", "q2", "q3", "q4", "cf1", "cf4", "cf6", "cfx",
+             "eax_a", "eax_b", "eax_c", "eax_d", "eax_e", "eax_f")
+
+
+def _target_values(prefix: str, t: RobTarget | None) -> dict[str, Any]:
+    """The robtarget as the wire's ``<prefix>_x ... <prefix>_eax_f`` fields (all zero for None)."""
     if t is None:
-        return (0.0,) * 7 + (0, 0, 0, 0) + (0.0,) * 6
-    return (*_reals(t.pos_mm, 3, "pos_mm"), *_reals(t.quat_wxyz, 4, "quat_wxyz"),
-            *(int(c) for c in t.conf), *(EXTAX_UNUSED,) * 6)
+        vals: tuple[Any, ...] = (0.0,) * 7 + (0, 0, 0, 0) + (0.0,) * 6
+    else:
+        vals = (*_reals(t.pos_mm, 3, f"{prefix} pos_mm"), *_reals(t.quat_wxyz, 4, f"{prefix} quat_wxyz"),
+                *(int(c) for c in t.conf), *(EXTAX_UNUSED,) * 6)
+    return {f"{prefix}_{k}": v for k, v in zip(_RT_PARTS, vals, strict=True)}
 
 
-def _target_from(v: tuple[Any, ...], name: str) -> RobTarget:
-    pos = _reals(v[0:3], 3, f"{name} pos")
-    quat = _reals(v[3:7], 4, f"{name} quat")
-    _reals(v[11:17], 6, f"{name} extax")  # external axes: must be numbers, values unused (no track, no axes)
+def _target_from(prefix: str, values: dict[str, Any]) -> RobTarget:
+    v = [values[f"{prefix}_{k}"] for k in _RT_PARTS]
+    pos = _reals(v[0:3], 3, f"{prefix} pos")
+    quat = _reals(v[3:7], 4, f"{prefix} quat")
+    _reals(v[11:17], 6, f"{prefix} extax")  # external axes: must be numbers, values unused (no track, no axes)
     return RobTarget(pos, quat, (int(v[7]), int(v[8]), int(v[9]), int(v[10])))  # type: ignore[arg-type]
 
 
@@ -181,20 +222,23 @@ class UploadMove(Message):
     workpiece: int = 1
     zone_mm: int = 0
 
-    def to_fields(self) -> tuple[Any, ...]:
+    def check(self) -> None:
         code = _enum(MoveCode, self.code, "code")
         if (code == MoveCode.MOVEC) != (self.via is not None):
             raise ValueError(f"move {self.index}: a MoveC needs a via point, other moves must not have one")
-        return (self.index, int(code), int(self.role), self.zone_mm, self.workpiece,
-                _real(self.speed_mm_s, "speed_mm_s"), *_target_fields(self.target), *_target_fields(self.via))
+
+    def wire_values(self) -> dict[str, Any]:
+        return {"index": self.index, "code": int(self.code), "role": int(_enum(MoveRole, self.role, "role")),
+                "zone_mm": self.zone_mm, "workpiece": self.workpiece,
+                "speed_mm_s": _real(self.speed_mm_s, "speed_mm_s"),
+                **_target_values("t", self.target), **_target_values("c", self.via)}
 
     @classmethod
-    def from_fields(cls, v: tuple[Any, ...]) -> UploadMove:
-        code = _enum(MoveCode, v[1], "code")
-        target = _target_from(v[6:23], "target")
-        via = _target_from(v[23:40], "via") if code == MoveCode.MOVEC else None
-        return cls(v[0], code, _real(v[5], "speed_mm_s"), target, via, _enum(MoveRole, v[2], "role"),
-                   v[4], v[3])
+    def from_wire(cls, v: dict[str, Any]) -> UploadMove:
+        code = _enum(MoveCode, v["code"], "code")
+        via = _target_from("c", v) if code == MoveCode.MOVEC else None
+        return cls(v["index"], code, _real(v["speed_mm_s"], "speed_mm_s"), _target_from("t", v), via,
+                   _enum(MoveRole, v["role"], "role"), v["workpiece"], v["zone_mm"])
 
 
 @dataclass(frozen=True)
@@ -203,12 +247,6 @@ class UploadEnd(Message):
     n_moves: int
     checksum: int
 
-    def to_fields(self) -> tuple[Any, ...]:
-        return (self.n_moves, self.checksum)
-
-    @classmethod
-    def from_fields(cls, v: tuple[Any, ...]) -> UploadEnd:
-        return cls(v[0], v[1])
 
 
 @dataclass(frozen=True)
@@ -216,12 +254,6 @@ class Execute(Message):
     TYPE: ClassVar[MsgType] = MsgType.EXECUTE
     from_index: int = 0
 
-    def to_fields(self) -> tuple[Any, ...]:
-        return (self.from_index,)
-
-    @classmethod
-    def from_fields(cls, v: tuple[Any, ...]) -> Execute:
-        return cls(v[0])
 
 
 @dataclass(frozen=True)
@@ -229,12 +261,6 @@ class Abort(Message):
     TYPE: ClassVar[MsgType] = MsgType.ABORT
     reason: AbortReason = AbortReason.OPERATOR
 
-    def to_fields(self) -> tuple[Any, ...]:
-        return (int(self.reason),)
-
-    @classmethod
-    def from_fields(cls, v: tuple[Any, ...]) -> Abort:
-        return cls(_enum(AbortReason, v[0], "reason"))
 
 
 @dataclass(frozen=True)
@@ -244,16 +270,9 @@ class Home(Message):
     TYPE: ClassVar[MsgType] = MsgType.HOME
     j6_sign: int
 
-    def to_fields(self) -> tuple[Any, ...]:
+    def check(self) -> None:
         if self.j6_sign not in (-1, 1):
             raise ValueError(f"j6_sign: {self.j6_sign!r} is not -1 or +1")
-        return (self.j6_sign,)
-
-    @classmethod
-    def from_fields(cls, v: tuple[Any, ...]) -> Home:
-        if v[0] not in (-1, 1):
-            raise ValueError(f"j6_sign: {v[0]!r} is not -1 or +1")
-        return cls(v[0])
 
 
 @dataclass(frozen=True)
@@ -262,12 +281,6 @@ class Light(Message):
     colour: Colour
     blink: bool = False
 
-    def to_fields(self) -> tuple[Any, ...]:
-        return (int(self.colour), int(bool(self.blink)))
-
-    @classmethod
-    def from_fields(cls, v: tuple[Any, ...]) -> Light:
-        return cls(_enum(Colour, v[0], "colour"), _bool(v[1], "blink"))
 
 
 @dataclass(frozen=True)
@@ -278,12 +291,6 @@ class StreamControl(Message):
     on: bool
     period_ms: int = 4
 
-    def to_fields(self) -> tuple[Any, ...]:
-        return (int(bool(self.on)), self.period_ms)
-
-    @classmethod
-    def from_fields(cls, v: tuple[Any, ...]) -> StreamControl:
-        return cls(_bool(v[0], "on"), v[1])
 
 
 # ------------------------------------------------------------------------------------- controller -> daemon
@@ -297,12 +304,6 @@ class Ack(Message):
     acked_seq: int
     value: int = 0
 
-    def to_fields(self) -> tuple[Any, ...]:
-        return (int(self.acked_type), int(self.status), self.acked_seq, self.value)
-
-    @classmethod
-    def from_fields(cls, v: tuple[Any, ...]) -> Ack:
-        return cls(_enum(MsgType, v[0], "acked_type"), _enum(AckStatus, v[1], "status"), v[2], v[3])
 
 
 @dataclass(frozen=True)
@@ -316,27 +317,36 @@ class Joints(Message):
     tcp_pos_mm: Vec3 | None = None
     tcp_quat_wxyz: Quat | None = None
 
-    def to_fields(self) -> tuple[Any, ...]:
-        has_pose = self.tcp_pos_mm is not None
-        if has_pose != (self.tcp_quat_wxyz is not None):
+    def check(self) -> None:
+        if (self.tcp_pos_mm is None) != (self.tcp_quat_wxyz is None):
             raise ValueError("tcp_pos_mm and tcp_quat_wxyz go together")
+
+    def wire_values(self) -> dict[str, Any]:
+        joints = _reals(self.joints_deg, 6, "joints_deg")
         pos = _reals(self.tcp_pos_mm, 3, "tcp_pos_mm") if self.tcp_pos_mm is not None else (0.0,) * 3
         quat = (_reals(self.tcp_quat_wxyz, 4, "tcp_quat_wxyz") if self.tcp_quat_wxyz is not None
                 else (0.0,) * 4)
-        return (self.sample, self.t_ms, JOINTS_HAS_POSE if has_pose else 0,
-                *_reals(self.joints_deg, 6, "joints_deg"), *pos, *quat)
+        return {"sample": self.sample, "t_ms": self.t_ms,
+                "flags": JOINTS_HAS_POSE if self.tcp_pos_mm is not None else 0,
+                **dict(zip(_JOINT_NAMES, joints, strict=True)), **dict(zip(_POS_NAMES, pos, strict=True)),
+                **dict(zip(_QUAT_NAMES, quat, strict=True))}
 
     @classmethod
-    def from_fields(cls, v: tuple[Any, ...]) -> Joints:
-        flags = v[2]
+    def from_wire(cls, v: dict[str, Any]) -> Joints:
+        flags = v["flags"]
         if flags & ~JOINTS_HAS_POSE:
             raise ValueError(f"flags: unknown bits in {flags:#04x}")
-        joints = _reals(v[3:9], 6, "joints")
-        pos = _reals(v[9:12], 3, "tcp pos")
-        quat = _reals(v[12:16], 4, "tcp quat")
+        joints = _reals([v[n] for n in _JOINT_NAMES], 6, "joints")
+        pos = _reals([v[n] for n in _POS_NAMES], 3, "tcp pos")
+        quat = _reals([v[n] for n in _QUAT_NAMES], 4, "tcp quat")
         if flags & JOINTS_HAS_POSE:
-            return cls(v[0], v[1], joints, pos, quat)  # type: ignore[arg-type]
-        return cls(v[0], v[1], joints)  # type: ignore[arg-type]
+            return cls(v["sample"], v["t_ms"], joints, pos, quat)  # type: ignore[arg-type]
+        return cls(v["sample"], v["t_ms"], joints)  # type: ignore[arg-type]
+
+
+_JOINT_NAMES = ("j1", "j2", "j3", "j4", "j5", "j6")
+_POS_NAMES = ("x", "y", "z")
+_QUAT_NAMES = ("q1", "q2", "q3", "q4")
 
 
 @dataclass(frozen=True)
@@ -349,12 +359,6 @@ class ButtonEdge(Message):
     edge_no: int
     t_ms: int = 0
 
-    def to_fields(self) -> tuple[Any, ...]:
-        return (int(self.button), int(bool(self.pressed)), self.edge_no, self.t_ms)
-
-    @classmethod
-    def from_fields(cls, v: tuple[Any, ...]) -> ButtonEdge:
-        return cls(_enum(Button, v[0], "button"), _bool(v[1], "pressed"), v[2], v[3])
 
 
 @dataclass(frozen=True)
@@ -368,14 +372,6 @@ class ControllerState(Message):
     moves_loaded: int = 0
     t_ms: int = 0
 
-    def to_fields(self) -> tuple[Any, ...]:
-        return (int(bool(self.motors_on)), int(bool(self.lead_through)), int(self.op_mode),
-                int(bool(self.program_running)), int(bool(self.executing)), self.moves_loaded, self.t_ms)
-
-    @classmethod
-    def from_fields(cls, v: tuple[Any, ...]) -> ControllerState:
-        return cls(_bool(v[0], "motors_on"), _bool(v[1], "lead_through"), _enum(OpMode, v[2], "op_mode"),
-                   _bool(v[3], "program_running"), _bool(v[4], "executing"), v[5], v[6])
 
 
 @dataclass(frozen=True)
@@ -385,12 +381,6 @@ class Progress(Message):
     phase: ProgressPhase
     t_ms: int = 0
 
-    def to_fields(self) -> tuple[Any, ...]:
-        return (self.move_index, int(self.phase), self.t_ms)
-
-    @classmethod
-    def from_fields(cls, v: tuple[Any, ...]) -> Progress:
-        return cls(v[0], _enum(ProgressPhase, v[1], "phase"), v[2])
 
 
 @dataclass(frozen=True)
@@ -399,12 +389,6 @@ class ExecDone(Message):
     status: ExecStatus
     n_done: int
 
-    def to_fields(self) -> tuple[Any, ...]:
-        return (int(self.status), self.n_done)
-
-    @classmethod
-    def from_fields(cls, v: tuple[Any, ...]) -> ExecDone:
-        return cls(_enum(ExecStatus, v[0], "status"), v[1])
 
 
 @dataclass(frozen=True)
@@ -418,14 +402,9 @@ class ControllerError(Message):
     value: float = 0.0
     errno: int = 0
 
-    def to_fields(self) -> tuple[Any, ...]:
-        return (int(self.code), self.errno, self.move_index, self.joint, _real(self.value, "value"))
-
-    @classmethod
-    def from_fields(cls, v: tuple[Any, ...]) -> ControllerError:
-        if not 0 <= v[3] <= 6:
-            raise ValueError(f"joint: {v[3]} is not 0..6")
-        return cls(_enum(ErrorCode, v[0], "code"), v[2], v[3], _real(v[4], "value"), v[1])
+    def check(self) -> None:
+        if not 0 <= self.joint <= 6:
+            raise ValueError(f"joint: {self.joint} is not 0..6")
 
     def describe(self) -> str:
         s = f"controller error {self.code.name}"
@@ -444,12 +423,6 @@ class HomeDone(Message):
     status: ExecStatus
     j6_deg: float
 
-    def to_fields(self) -> tuple[Any, ...]:
-        return (int(self.status), _real(self.j6_deg, "j6_deg"))
-
-    @classmethod
-    def from_fields(cls, v: tuple[Any, ...]) -> HomeDone:
-        return cls(_enum(ExecStatus, v[0], "status"), _real(v[1], "j6_deg"))
 
 
 #: message class per type code; the codec dispatches on it

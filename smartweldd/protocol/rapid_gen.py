@@ -101,6 +101,8 @@ def _consts() -> list[str]:
         f"  CONST num SW_MAGIC := {C.MAGIC};",
         f"  CONST num SW_VERSION := {C.PROTOCOL_VERSION};",
         f"  CONST num SW_HDR_LEN := {C.HEADER_SIZE};",
+        f"  CONST num SW_CRC_LEN := {C.TRAILER_SIZE};",
+        f"  CONST num SW_CRC_INIT := {C.CRC_INIT};",
         f"  CONST num SW_MAX_FRAME := {C.MAX_FRAME_BYTES};",
         f"  CONST num SW_MAX_PAYLOAD := {C.MAX_PAYLOAD_BYTES};",
         f"  CONST num SW_MAX_MOVES := {C.MAX_MOVES};",
@@ -138,6 +140,47 @@ def _sends(spec: C.MessageSpec) -> bool:
 
 def _receives(spec: C.MessageSpec) -> bool:
     return spec.direction in (C.Direction.TO_CONTROLLER, C.Direction.BOTH)
+
+
+def _byte_table(name: str, values: tuple[int, ...]) -> list[str]:
+    rows = [", ".join(str(v) for v in values[i:i + 16]) for i in range(0, len(values), 16)]
+    out = [f"  CONST byte {name}{{{len(values)}}} := ["]
+    out += [f"    {r}," for r in rows[:-1]] + [f"    {rows[-1]}];"]
+    return out
+
+
+def _crc() -> list[str]:
+    """The CRC-16/CCITT-FALSE tables (constants.CRC_TABLE_HI/LO) and the byte-wise step of constants.crc16."""
+    out = ["  ! -- CRC-16/CCITT-FALSE (constants.crc16): the table split into high and low bytes, so that the only",
+           "  ! bit operation needed is BitXOr on two bytes (RAPID num is a float: no shifts on it)."]
+    out += _byte_table("SW_CRC_HI", C.CRC_TABLE_HI) + _byte_table("SW_CRC_LO", C.CRC_TABLE_LO)
+    return out
+
+
+def _crc_routine() -> list[str]:
+    """The byte-wise step of constants.crc16 (RAPID declares data before routines: the tables are in _crc)."""
+    out = [
+        "  ! The CRC of n bytes of raw from index first, continuing from crc (SW_CRC_INIT to start): the",
+        "  ! frame trailer over header and payload, and the upload checksum chained over the MOVE payloads.",
+        "  FUNC num SwCrc(num crc, VAR rawbytes raw, num first, num n)",
+        "    VAR byte hi;",
+        "    VAR byte lo;",
+        "    VAR byte b;",
+        "    VAR num v;",
+        "    VAR num idx;",
+        "    hi := crc DIV 256;",
+        "    lo := crc MOD 256;",
+        "    FOR i FROM first TO first + n - 1 DO",
+        "      UnpackRawBytes raw, i, v \\IntX:=USINT;".replace("\\\\", "\\"),
+        "      b := v;",
+        "      idx := BitXOr(hi, b) + 1;",
+        "      hi := BitXOr(lo, SW_CRC_HI{idx});",
+        "      lo := SW_CRC_LO{idx};",
+        "    ENDFOR",
+        "    RETURN hi * 256 + lo;",
+        "  ENDFUNC",
+    ]
+    return out
 
 
 def _routines() -> list[str]:
@@ -187,7 +230,8 @@ def generate() -> str:
         "  ! tests/test_rapid.py fails when this file is stale.",
         f"  ! Protocol v{C.PROTOCOL_VERSION}: little-endian frames, an {C.HEADER_SIZE}-byte header "
         "(magic UINT, version USINT, type USINT,",
-        "  ! length UINT, seq UINT), then a fixed-size payload. RAPID byte indices are 1-based.",
+        "  ! length UINT, seq UINT), then a fixed-size payload, then a CRC-16 trailer (UINT) over both.",
+        "  ! RAPID byte indices are 1-based.",
         "  ! Load this module in both tasks (motion and background); each task gets its own copy.",
         "",
     ]
@@ -195,7 +239,10 @@ def generate() -> str:
     lines.append("")
     lines += _consts()
     lines.append("")
+    lines += _crc()
+    lines.append("")
     lines += _routines()
+    lines += _crc_routine()
     lines.append("ENDMODULE")
     return "\n".join(lines) + "\n"
 

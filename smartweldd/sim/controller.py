@@ -254,6 +254,11 @@ class SimController:
             self._scenario_t0 = self.t_sim
             self._q_rest = self.q_deg.copy()
 
+    def _wire_ms(self) -> int:
+        """THE clock on the wire (every t_ms, both channels): the simulated controller clock, as RAPID's
+        background-task clock is the only one it puts on the wire."""
+        return int(self.t_sim * 1000) % (1 << 32)
+
     @property
     def _stalled(self) -> bool:
         return asyncio.get_running_loop().time() < self._stalled_until
@@ -327,9 +332,8 @@ class SimController:
     async def _heartbeat_loop(self, peer: _Peer) -> None:
         assert peer.hello is not None
         period = max(peer.hello.heartbeat_ms, 50) / 1000.0
-        loop = asyncio.get_running_loop()
         while peer.open:
-            self._send_to(peer, Heartbeat(int(loop.time() * 1000) % (1 << 32)))
+            self._send_to(peer, Heartbeat(self._wire_ms()))  # one time base on the wire: the servo clock
             await asyncio.sleep(period)
 
     def _send_to(self, peer: _Peer, msg: Message) -> None:
@@ -339,18 +343,23 @@ class SimController:
     async def _receive_loop(self, peer: _Peer) -> None:
         assert peer.hello is not None
         timeout = max(peer.hello.timeout_ms, 100) / 1000.0
+        loop = asyncio.get_running_loop()
+        # as RAPID's SwTryRecv: only a whole valid frame is a sign of life, bytes are not
+        deadline = loop.time() + timeout
         while True:
             try:
-                async with asyncio.timeout(timeout):
+                async with asyncio.timeout_at(deadline):
                     data = await peer.reader.read(_READ_CHUNK)
             except TimeoutError:
                 if peer.channel == Channel.COMMAND and self._motion is not None:
+                    deadline = loop.time() + timeout
                     continue  # RAPID's motion task is not reading either
                 return  # the daemon is silent: drop it and wait for the next connection
             peer.conn.receive_data(data)
             while (ev := peer.conn.next_event()) is not None:
                 if isinstance(ev, ConnectionClosed):
                     return
+                deadline = loop.time() + timeout
                 seq = peer.conn.last_received_seq
                 assert seq is not None
                 if peer.channel == Channel.COMMAND:
@@ -494,7 +503,7 @@ class SimController:
             self._advance_scenario()
         if self._stream_on and Channel.STREAM in self._peers and not self._stalled:
             pos, quat = fk_pose(self.q_deg, self.model)
-            self._send(Channel.STREAM, Joints(self._sample, int(self.t_sim * 1000) % (1 << 32),
+            self._send(Channel.STREAM, Joints(self._sample, self._wire_ms(),
                                               tuple(float(x) for x in self.q_deg),  # type: ignore[arg-type]
                                               tuple(float(x) for x in pos[0]),  # type: ignore[arg-type]
                                               tuple(float(x) for x in quat[0])))  # type: ignore[arg-type]
@@ -512,7 +521,7 @@ class SimController:
         self._state_due = asyncio.get_running_loop().time() + STATE_PERIOD_S
         self._send(Channel.STREAM, ControllerState(True, self.lead_through, OpMode.AUTO, True,
                                                    self._motion is not None, len(self._program),
-                                                   int(self.t_sim * 1000) % (1 << 32)))
+                                                   self._wire_ms()))
 
     def _plan(self, m: _Motion) -> Trajectory:
         if m.kind == "home":
@@ -542,7 +551,7 @@ class SimController:
                     self._finish_motion(ExecStatus.ERROR)
                     return
                 if m.kind == "list":
-                    self._send(Channel.COMMAND, Progress(m.index, ProgressPhase.STARTED, int(m.t0 * 1000)))
+                    self._send(Channel.COMMAND, Progress(m.index, ProgressPhase.STARTED, int(m.t0 * 1000) % (1 << 32)))
             t = self.t_sim - m.t0
             if t < m.traj.duration_s:
                 self.q_deg = m.traj.at(t)
@@ -552,7 +561,7 @@ class SimController:
                 self._finish_motion(ExecStatus.OK)
                 return
             m.t0 += m.traj.duration_s
-            self._send(Channel.COMMAND, Progress(m.index, ProgressPhase.DONE, int(m.t0 * 1000)))
+            self._send(Channel.COMMAND, Progress(m.index, ProgressPhase.DONE, int(m.t0 * 1000) % (1 << 32)))
             self.log.moves_done.append(m.index)
             self.log.move_end_q[m.index] = self.q_deg.copy()
             if self.record_paths:
@@ -580,7 +589,7 @@ class SimController:
             self.scenario_done.set()
 
     def _button(self, button: Button, pressed: bool) -> None:
-        edge = ButtonEdge(button, pressed, self._edge_no, int(self.t_sim * 1000) % (1 << 32))
+        edge = ButtonEdge(button, pressed, self._edge_no, self._wire_ms())
         self._edge_no = (self._edge_no + 1) % 65536
         if pressed and button == Button.UP:
             # RAPID: the motion task toggles SetLeadThrough on the Up button (thesis 3.1)
