@@ -1,16 +1,22 @@
 MODULE SmartWeldMotion
-  ! The motion task (T_ROB1): serves the COMMAND channel (docs/protocol.md). It switches lead-through,
-  ! stores an uploaded move list (up to SW_MAX_MOVES moves: code, speed, zone, target, circle point), runs
-  ! it with MoveL / MoveC / MoveJ and the torch tool, reporting PROGRESS per move and EXEC_DONE at the end,
-  ! and homes with J6 at -180 or +180 deg (thesis 3.1).
+  ! The motion task (T_ROB1): serves the COMMAND channel (docs/protocol.md, "controller behaviour"). It
+  ! switches lead-through for the daemon (its one owner), stores an uploaded move list (up to SW_MAX_MOVES
+  ! moves: code, speed, zone, target, circle point), runs it with TriggL / TriggC / TriggJ and the torch tool,
+  ! reporting PROGRESS when the robot reaches each move and EXEC_DONE at the end, and homes with J6 at -180
+  ! or +180 deg (thesis 3.1).
   !
   ! While the robot moves this task is inside a move instruction and cannot read its socket, so ABORT comes
-  ! through the background task: it increments the PERS swAbortCount, and the IPers interrupt below stops the
-  ! robot on its path, clears the path and lets the list loop end with EXEC_DONE(ABORTED).
+  ! through the background task, and so does the news that the daemon's link is gone (peer silent, socket
+  ! closed): the background task increments the PERS swAbortCount, and the IPers TRAP below stops the robot
+  ! on its path, clears the path and LEAVES the move with ExitCycle, never returning into it (ROS-Industrial
+  ! abb_driver rapid/ROS_motion.mod does the same in abort_trajectory). main then reports EXEC_DONE(ABORTED)
+  ! or, if the link is gone, closes the socket and accepts again.
   !
-  ! Motion errors (a joint out of range, a target out of reach) are caught by the ERROR handlers and
-  ! REPORTED (ERROR frame with the RAPID error number and the move index, then EXEC_DONE(ERROR) or
-  ! HOME_DONE(ERROR)); the program keeps serving. Socket errors close the client socket and accept again.
+  ! Errors RAPID can catch (CalcJointT on every target before the list moves: ERR_ROBLIMIT,
+  ! ERR_OUTSIDE_REACH) are REPORTED: ERROR(code, move), then EXEC_DONE(ERROR) or HOME_DONE(ERROR); the program
+  ! keeps serving. Stops it cannot catch (protective stop, collision, a singularity or a joint limit in the
+  ! middle of a path) stop this task: the background task then reports program_running 0 in STATE, which
+  ! the daemon treats as a fault.
 
   ! -- the move list (RAPID arrays are 1-based: move index k is element k + 1)
   VAR robtarget swTgt{SW_MAX_MOVES};
@@ -24,77 +30,102 @@ MODULE SmartWeldMotion
   VAR num swUpN := 0;
   VAR num swUpNext := 0;
   VAR num swUpSum := 0;
-  ! -- execution
-  VAR bool swAborted := FALSE;
+  ! -- execution: what runs (0 nothing, 1 a list, 2 homing), the move the program pointer is on, the moves
+  ! the robot has started and finished (counted by the trigger TRAPs), and an ExitCycle to report
+  CONST num SW_KIND_LIST := 1;
+  CONST num SW_KIND_HOME := 2;
+  VAR num swMotionKind := 0;
   VAR num swCurMove := -1;
   VAR num swNDone := 0;
+  VAR num swStartIdx := 0;
+  VAR num swDoneIdx := 0;
+  VAR bool swExitPending := FALSE;
+  VAR num swExitReason := 0;
   VAR jointtarget swJt;
   VAR intnum swIntAbort;
   VAR intnum swIntTick;
-  VAR num swUpSeen := 0;
+  VAR intnum swIntStarted;
+  VAR intnum swIntDone;
+  VAR triggdata swTgStarted;
+  VAR triggdata swTgDone;
+  ! the TRAPs build their frames here: a TRAP may run between a SwPack* into swTx and its SwSend
+  VAR rawbytes swTxTrap;
   VAR num swLtErrno := 0;
 
   PROC main()
     SwMotionInit;
+    IF swExitPending SwAfterExit;
     WHILE TRUE DO
-      SwLinkAccept SW_CMD_PORT, SW_CHAN_COMMAND, SW_MAX_MOVES;
-      IF swUp THEN
-        SwCommandSession;
-      ELSE
-        SwLocalDuties;
-      ENDIF
+      IF NOT swUp SwLinkAccept SW_CMD_PORT, SW_CHAN_COMMAND, SW_MAX_MOVES;
+      IF swUp SwCommandSession;
     ENDWHILE
   ENDPROC
 
+  ! Runs at every start of main, also after ExitCycle (which keeps every variable, the socket and the
+  ! stored list: ABB's ExitCycle description).
   PROC SwMotionInit()
     SwLinkInit;
     ! MoveJ honours each target's confdata: that is how the J6 branch planned by the daemon's feasibility
     ! check is chosen. Linear moves follow the closest configuration along the path.
     ConfJ \On;
     ConfL \Off;
-    swExecuting := FALSE;
-    swNMoves := 0;
-    swMovesLoaded := 0;
+    ! Near a wrist singularity let the controller turn the torch slightly off its orientation instead of
+    ! stopping (the daemon keeps the weld away from singular points; this is the margin).
+    SingArea \Wrist;
+    swMovesLoaded := swNMoves;
+    ! IDelete first: main starts again after ExitCycle (ROS_motion.mod, same reason)
     IDelete swIntAbort;
     CONNECT swIntAbort WITH SwTrapAbort;
     IPers swAbortCount, swIntAbort;
     IDelete swIntTick;
     CONNECT swIntTick WITH SwTrapTick;
-    ITimer 0.5, swIntTick;
-    swUpSeen := swUpPressCount;
+    ITimer SW_TICK_S, swIntTick;
+    ! PROGRESS when the ROBOT gets there, not when the program pointer passes (it runs ahead with zones):
+    ! trigger interrupts on every move (abb_motion_program_exec robot/HOME/motion_program_exec.mod uses
+    ! TriggInt \Start on TriggL/TriggC/TriggJ the same way).
+    IDelete swIntStarted;
+    CONNECT swIntStarted WITH SwTrapStarted;
+    TriggInt swTgStarted, 0 \Start, swIntStarted;
+    IDelete swIntDone;
+    CONNECT swIntDone WITH SwTrapDone;
+    TriggInt swTgDone, 0, swIntDone;
     swLeadThroughOn := IsLeadThrough();
   ENDPROC
 
-  ! One connection: runs until the link fails; the handler closes the client socket (SwLinkAccept reopens
-  ! the sockets) and returns to main, which accepts again. An unknown error is reported, not fatal.
+  ! One connection: runs until the link fails; the handler closes the client socket and returns to main,
+  ! which accepts again. An unknown error is reported, not fatal.
   PROC SwCommandSession()
     WHILE swUp DO
+      ! the heartbeat first, on every turn: during a long upload a frame is always waiting, and a heartbeat
+      ! only in the idle branch starved for the whole upload (issue 9)
+      SwBeatIfDue;
       IF SwTryRecv() THEN
         SwDispatch;
       ELSE
-        SwLocalDuties;
-        SwBeatIfDue;
         IF SwPeerSilent() SwLinkFail "daemon silent on the command channel";
         WaitTime SW_IDLE_POLL_S;
       ENDIF
     ENDWHILE
   ERROR
-    IF ERRNO = ERR_SOCK_CLOSED OR ERRNO = ERR_SOCK_TIMEOUT OR ERRNO = ERR_SW_LINK THEN
-      SkipWarn;
-      SwLinkDrop;
-      RETURN;
+    IF ERRNO <> ERR_SOCK_CLOSED AND ERRNO <> ERR_SOCK_TIMEOUT AND ERRNO <> ERR_SW_LINK THEN
+      TPWrite "SmartWeld motion: error " \Num:=ERRNO;
     ENDIF
-    TPWrite "SmartWeld motion: error " \Num:=ERRNO;
     SkipWarn;
-    SwLinkDrop;
+    SwLinkLost;
     RETURN;
   ENDPROC
 
+  ! The daemon is gone: close the socket, and lead-through has no owner any more, so the arm holds.
+  PROC SwLinkLost()
+    SwLinkDrop;
+    IF IsLeadThrough() SwSetLeadThrough FALSE;
+  ENDPROC
+
+  ! BEGIN GENERATED dispatch (rapid_gen, from protocol/behaviour.py DISPATCH): do not edit by hand
   PROC SwDispatch()
-    VAR SwAbort ab;
     TEST swHdr.type
     CASE SW_MSG_HEARTBEAT:
-      ! liveness only: SwTryRecv noted the time
+      ! a sign of life only: SwTryRecv noted the time
     CASE SW_MSG_LEADTHROUGH:
       SwCmdLeadThrough;
     CASE SW_MSG_UPLOAD_BEGIN:
@@ -108,26 +139,26 @@ MODULE SmartWeldMotion
     CASE SW_MSG_HOME:
       SwCmdHome;
     CASE SW_MSG_ABORT:
-      ! Read here only when nothing moves (during motion this task is inside MoveL): nothing to stop.
-      SwUnpackAbort swRxPay, ab;
-      swAbortReason := ab.reason;
-      SwSendAck SW_ACK_OK, 0;
+      SwCmdAbortIdle;
     CASE SW_MSG_HELLO:
       SwLinkFail "a second HELLO";
     DEFAULT:
-      ! a stream-channel message on the command channel
-      SwSendError SW_ERR_INTERNAL, 0, -1, 0, 0;
-      SwSendAck SW_ACK_REFUSED, 0;
+      ! a message of the other channel (the daemon's codec never sends one)
+      SwRefuse SW_ERR_BUSY;
     ENDTEST
   ENDPROC
+  ! END GENERATED dispatch
 
   ! ------------------------------------------------------------------------------------------- lead-through
-  ! THE lead-through switch: every change of lead-through goes through this routine. Whether SetLeadThrough
-  ! works on a GoFa under RobotWare 7 is not confirmed; if the cell needs another way (e.g. RWS
+  ! THE lead-through switch: every change of lead-through goes through this routine, and only the daemon's
+  ! LEADTHROUGH (or a lost link, to off) calls it: one owner. (v1 also toggled it on the ASI button here,
+  ! while the daemon sent LEADTHROUGH on the same press: it could toggle twice.) Whether SetLeadThrough works
+  ! on a GoFa under RobotWare 7 is not confirmed; if the cell needs another way (e.g. RWS
   ! /rw/motionsystem/mechunits/ROB_1/lead-through), only this routine changes. swLtErrno is 0 on success.
   PROC SwSetLeadThrough(bool on)
     swLtErrno := 0;
     IF on THEN
+      IF NOT IsLeadThrough() SwActivateTorch;
       SetLeadThrough \On;
     ELSE
       SetLeadThrough \Off;
@@ -139,6 +170,12 @@ MODULE SmartWeldMotion
     swLeadThroughOn := IsLeadThrough();
     SkipWarn;
     RETURN;
+  ENDPROC
+
+  ! Lead-through compensates the load of the ACTIVE tool; at program start that is tool0. A fine move to
+  ! where the robot already is, with the torch, makes the torch and its load active without moving.
+  PROC SwActivateTorch()
+    MoveL CRobT(\Tool:=tSmartWeldTorch \WObj:=wobj0), SW_V_HOME, fine, tSmartWeldTorch \WObj:=wobj0;
   ENDPROC
 
   PROC SwCmdLeadThrough()
@@ -153,23 +190,10 @@ MODULE SmartWeldMotion
     ENDIF
   ENDPROC
 
-  ! The ASI up button toggles lead-through here (thesis 3.1, SW_LOCAL_LEADTHROUGH), with or without the
-  ! daemon. Runs only while idle; presses during motion were dropped by SwForgetPresses.
-  PROC SwLocalDuties()
-    IF swUpPressCount <> swUpSeen THEN
-      swUpSeen := swUpPressCount;
-      IF SW_LOCAL_LEADTHROUGH SwSetLeadThrough NOT IsLeadThrough();
-    ENDIF
-  ENDPROC
-
-  ! An up press while the robot moved must not make the arm compliant once it stops.
-  PROC SwForgetPresses()
-    swUpSeen := swUpPressCount;
-  ENDPROC
-
   ! ------------------------------------------------------------------------------------------------ upload
   ! UPLOAD_BEGIN, MOVE x n, UPLOAD_END: only the end is answered (ACK OK with the moves stored), unless the
-  ! controller refuses earlier (ACK with the refused frame's type, after an ERROR frame saying why).
+  ! controller refuses earlier (ACK with the refused frame's type, after an ERROR frame saying why). A bad
+  ! upload is answered and the session goes on: it is the daemon's data, not the link, that is wrong.
   PROC SwCmdUploadBegin()
     VAR SwUploadBegin m;
     SwUnpackUploadBegin swRxPay, m;
@@ -267,35 +291,31 @@ MODULE SmartWeldMotion
     SwSendAck SW_ACK_OK, swNMoves;
   ENDPROC
 
-  ! -------------------------------------------------------------------------------------------- execution
-  ! Motion needs lead-through off and the motors on; otherwise ERROR + ACK REFUSED and FALSE.
-  FUNC bool SwMotionAllowed()
-    IF IsLeadThrough() THEN
-      SwSendError SW_ERR_BUSY, 0, -1, 0, 0;
-      SwSendAck SW_ACK_REFUSED, 0;
-      RETURN FALSE;
-    ENDIF
-    IF NOT swMotorsOn THEN
-      SwSendError SW_ERR_MOTORS_OFF, 0, -1, 0, 0;
-      SwSendAck SW_ACK_REFUSED, 0;
-      RETURN FALSE;
-    ENDIF
-    RETURN TRUE;
-  ENDFUNC
+  ! ABORT on the command channel: read only when nothing moves (during motion it comes on the stream
+  ! channel), so there is nothing to stop.
+  PROC SwCmdAbortIdle()
+    VAR SwAbort ab;
+    SwUnpackAbort swRxPay, ab;
+    SwSendAck SW_ACK_OK, 0;
+  ENDPROC
 
+  ! -------------------------------------------------------------------------------------------- execution
   PROC SwCmdExecute()
     VAR SwExecute m;
+    VAR num code;
     SwUnpackExecute swRxPay, m;
-    IF swNMoves = 0 OR m.from_index >= swNMoves THEN
-      SwSendError SW_ERR_NO_PROGRAM, 0, -1, 0, swNMoves;
-      SwSendAck SW_ACK_REFUSED, 0;
+    code := SwRefusal(SW_MSG_EXECUTE, IsLeadThrough(), swMotorsOn, swNMoves, m.from_index);
+    IF code <> 0 THEN
+      SwRefuse code;
       RETURN;
     ENDIF
-    IF NOT SwMotionAllowed() RETURN;
     SwSendAck SW_ACK_OK, 0;
     SwRunList m.from_index;
-    SwForgetPresses;
-    ! the daemon's frames waited in the socket while the robot moved: silence is not its fault
+    SwAfterMotion;
+  ENDPROC
+
+  ! The daemon's frames waited in the socket while the robot moved: that silence is not its fault.
+  PROC SwAfterMotion()
     swLastRxMs := SwNowMs();
   ENDPROC
 
@@ -313,9 +333,8 @@ MODULE SmartWeldMotion
     VAR num i1;
     VAR speeddata v;
     VAR zonedata z;
-    swAborted := FALSE;
     swNDone := 0;
-    swExecuting := TRUE;
+    swMotionKind := SW_KIND_LIST;
     ! Check every target the controller's way before anything moves: CalcJointT raises ERR_ROBLIMIT or
     ! ERR_OUTSIDE_REACH, which the handler reports with the move index, so a bad list never starts.
     k := from_index;
@@ -326,45 +345,41 @@ MODULE SmartWeldMotion
       IF swCode{i1} = SW_CODE_MOVEC swJt := CalcJointT(swVia{i1}, tSmartWeldTorch \WObj:=wobj0);
       k := k + 1;
     ENDWHILE
+    swStartIdx := from_index;
+    swDoneIdx := from_index;
+    swExecuting := TRUE;
     k := from_index;
-    WHILE k < swNMoves AND NOT swAborted DO
+    WHILE k < swNMoves DO
       i1 := k + 1;
       swCurMove := k;
-      SwSendProgress k, SW_PHASE_STARTED;
       ! the uploaded speed is the TCP speed; orientation and external-axis speeds as ABB's v100 family
       v := [swSpeed{i1}, SW_V_ORI_DEG_S, 5000, 1000];
       z := SwZone(swZoneMm{i1});
       TEST swCode{i1}
       CASE SW_CODE_MOVEL:
-        MoveL swTgt{i1}, v, z, tSmartWeldTorch \WObj:=wobj0;
+        TriggL swTgt{i1}, v, swTgStarted \T2:=swTgDone, z, tSmartWeldTorch \WObj:=wobj0;
       CASE SW_CODE_MOVEC:
-        MoveC swVia{i1}, swTgt{i1}, v, z, tSmartWeldTorch \WObj:=wobj0;
+        TriggC swVia{i1}, swTgt{i1}, v, swTgStarted \T2:=swTgDone, z, tSmartWeldTorch \WObj:=wobj0;
       DEFAULT:
-        MoveJ swTgt{i1}, v, z, tSmartWeldTorch \WObj:=wobj0;
+        TriggJ swTgt{i1}, v, swTgStarted \T2:=swTgDone, z, tSmartWeldTorch \WObj:=wobj0;
       ENDTEST
-      IF NOT swAborted THEN
-        SwSendProgress k, SW_PHASE_DONE;
-        swNDone := swNDone + 1;
-      ENDIF
-      SwBeatIfDue;
       k := k + 1;
     ENDWHILE
     WaitRob \InPos;
+    ! the last move's DONE TRAP runs as the robot arrives; wait for it so PROGRESS comes before EXEC_DONE
+    WaitUntil swDoneIdx >= swNMoves \MaxTime:=1;
     swExecuting := FALSE;
+    swMotionKind := 0;
     swCurMove := -1;
-    IF swAborted THEN
-      SwSendExecDone SW_EXEC_ABORTED;
-    ELSE
-      SwSendExecDone SW_EXEC_OK;
-    ENDIF
+    SwSendExecDone SW_EXEC_OK;
   ERROR
-    SwHaltMotion;
-    swExecuting := FALSE;
-    IF ERRNO = ERR_SOCK_CLOSED OR ERRNO = ERR_SOCK_TIMEOUT OR ERRNO = ERR_SW_LINK THEN
-      ! the daemon is gone in the middle of the list: the robot stays where it stopped, unsupervised
-      ! welding is worse than an unfinished seam
-      RAISE;
+    IF ERRNO = ERR_WAIT_MAXTIME THEN
+      SkipWarn;
+      TRYNEXT;
     ENDIF
+    swExecuting := FALSE;
+    swMotionKind := 0;
+    IF ERRNO = ERR_SOCK_CLOSED OR ERRNO = ERR_SOCK_TIMEOUT OR ERRNO = ERR_SW_LINK RAISE;
     SwReportMotionError ERRNO, swCurMove;
     SwSendExecDone SW_EXEC_ERROR;
     swCurMove := -1;
@@ -375,76 +390,103 @@ MODULE SmartWeldMotion
   ! ------------------------------------------------------------------------------------------------ homing
   PROC SwCmdHome()
     VAR SwHome m;
+    VAR num code;
     SwUnpackHome swRxPay, m;
-    IF NOT SwMotionAllowed() RETURN;
+    code := SwRefusal(SW_MSG_HOME, IsLeadThrough(), swMotorsOn, swNMoves, 0);
+    IF code <> 0 THEN
+      SwRefuse code;
+      RETURN;
+    ENDIF
     SwSendAck SW_ACK_OK, 0;
     SwGoHome m.j6_sign;
-    SwForgetPresses;
-    swLastRxMs := SwNowMs();
+    SwAfterMotion;
   ENDPROC
 
   ! Home with J6 at -180 (j6_sign < 0: clockwise demonstrations) or +180 deg (thesis 3.1).
   PROC SwGoHome(num j6_sign)
     VAR jointtarget jt;
-    VAR SwHomeDone d;
     jt := SW_HOME;
     jt.robax.rax_6 := 180;
     IF j6_sign < 0 jt.robax.rax_6 := -180;
-    swAborted := FALSE;
-    swExecuting := TRUE;
+    swMotionKind := SW_KIND_HOME;
     swCurMove := -1;
+    swExecuting := TRUE;
     MoveAbsJ jt \NoEOffs, SW_V_HOME, fine, tSmartWeldTorch;
     swExecuting := FALSE;
-    d.status := SW_EXEC_OK;
-    IF swAborted d.status := SW_EXEC_ABORTED;
-    jt := CJointT();
-    d.j6_deg := jt.robax.rax_6;
-    SwPackHomeDone swTx, swTxSeq, d;
-    SwSend;
+    swMotionKind := 0;
+    SwSendHomeDone SW_EXEC_OK;
   ERROR
-    SwHaltMotion;
     swExecuting := FALSE;
+    swMotionKind := 0;
     IF ERRNO = ERR_SOCK_CLOSED OR ERRNO = ERR_SOCK_TIMEOUT OR ERRNO = ERR_SW_LINK RAISE;
     SwReportMotionError ERRNO, -1;
-    jt := CJointT();
-    d.status := SW_EXEC_ERROR;
-    d.j6_deg := jt.robax.rax_6;
-    SwPackHomeDone swTx, swTxSeq, d;
-    SwSend;
+    SwSendHomeDone SW_EXEC_ERROR;
     SkipWarn;
     RETURN;
   ENDPROC
 
-  ! ------------------------------------------------------------------------------------------------ helpers
-  ! Stop on the path, forget what is planned, and be ready to move again.
-  PROC SwHaltMotion()
-    StopMove;
+  PROC SwSendHomeDone(num status)
+    VAR SwHomeDone d;
+    VAR jointtarget jt;
+    jt := CJointT();
+    d.status := status;
+    d.j6_deg := jt.robax.rax_6;
+    SwPackHomeDone swTx, swTxSeq, d;
+    SwSend;
+  ENDPROC
+
+  ! ---------------------------------------------------------------------------------------- leaving a move
+  ! Stop the robot on its path, forget the path, and leave the move: ExitCycle restarts main with the data
+  ! kept, and SwAfterExit reports what happened. Returning from the TRAP instead would resume the interrupted
+  ! move instruction (with zones the program pointer is already on the next move). Source: ROS-Industrial
+  ! abb_driver rapid/ROS_motion.mod, abort_trajectory and clear_path.
+  PROC SwExit(num reason)
+    IF NOT (IsStopMoveAct(\FromMoveTask) OR IsStopMoveAct(\FromNonMoveTask)) StopMove;
     ClearPath;
     StartMove;
+    swExitPending := TRUE;
+    swExitReason := reason;
+    ExitCycle;
   ENDPROC
 
-  ! A RAPID error during motion as an ERROR frame: the protocol code, the RAPID error number, the move.
+  ! main after an ExitCycle from SwExit: EXEC_DONE(ABORTED) or HOME_DONE(ABORTED) to the daemon that asked
+  ! for the abort, or, if the daemon's link is what was lost, close the socket and accept again.
+  PROC SwAfterExit()
+    VAR num kind;
+    kind := swMotionKind;
+    swExitPending := FALSE;
+    swExecuting := FALSE;
+    swMotionKind := 0;
+    swCurMove := -1;
+    IF swExitReason = SW_ABORT_LINK_LOST OR NOT swUp THEN
+      SwLinkLost;
+      RETURN;
+    ENDIF
+    IF kind = SW_KIND_HOME THEN
+      SwSendHomeDone SW_EXEC_ABORTED;
+    ELSE
+      SwSendExecDone SW_EXEC_ABORTED;
+    ENDIF
+    SwAfterMotion;
+  ERROR
+    SkipWarn;
+    SwLinkLost;
+    RETURN;
+  ENDPROC
+
+  ! ------------------------------------------------------------------------------------------------ helpers
+  ! A RAPID error during motion as an ERROR frame: the protocol code and the move (behaviour.motion_error).
+  ! RAPID cannot tell which joint; only an unknown error carries its ERRNO.
   PROC SwReportMotionError(num err, num move_index)
-    VAR num code;
+    TPWrite "SmartWeld: motion error at move " \Num:=move_index;
     TEST err
     CASE ERR_ROBLIMIT:
-      code := SW_ERR_JOINT_LIMIT;
+      SwSendError SW_ERR_JOINT_LIMIT, 0, move_index, 0, 0;
     CASE ERR_OUTSIDE_REACH:
-      code := SW_ERR_OUT_OF_REACH;
+      SwSendError SW_ERR_OUT_OF_REACH, 0, move_index, 0, 0;
     DEFAULT:
-      code := SW_ERR_INTERNAL;
+      SwSendError SW_ERR_INTERNAL, err, move_index, 0, 0;
     ENDTEST
-    TPWrite "SmartWeld: motion error at move " \Num:=move_index;
-    SwSendError code, err, move_index, 0, 0;
-  ENDPROC
-
-  PROC SwSendProgress(num k, num phase)
-    VAR SwProgress p;
-    p.move_index := k;
-    p.phase := phase;
-    p.t_ms := SwWireMs();
-    SwPackProgress swTx, swTxSeq, p;
-    SwSend;
   ENDPROC
 
   PROC SwSendExecDone(num status)
@@ -455,19 +497,42 @@ MODULE SmartWeldMotion
     SwSend;
   ENDPROC
 
-  ! ABORT from the daemon, passed on by the background task (swAbortCount changed). Stop on the path and
-  ! drop the rest of it; the list loop sees swAborted and ends with EXEC_DONE(ABORTED).
-  TRAP SwTrapAbort
-    swAborted := TRUE;
-    IF swExecuting THEN
-      StopMove;
-      ClearPath;
-      StartMove;
-    ENDIF
+  ! PROGRESS from a trigger TRAP, in its own buffer; a socket that fails here is a lost link: stop.
+  PROC SwTrapProgress(num k, num phase)
+    VAR SwProgress p;
+    p.move_index := k;
+    p.phase := phase;
+    p.t_ms := SwWireMs();
+    SwPackProgress swTxTrap, swTxSeq, p;
+    SwSendFrom swTxTrap;
+  ERROR
+    SkipWarn;
+    SwExit SW_ABORT_LINK_LOST;
+  ENDPROC
+
+  ! The robot starts move swStartIdx (TriggInt \Start on its Trigg instruction).
+  TRAP SwTrapStarted
+    SwTrapProgress swStartIdx, SW_PHASE_STARTED;
+    swStartIdx := swStartIdx + 1;
   ENDTRAP
 
-  ! Twice a second, also during motion: tell the background task this program runs, and whether the
-  ! robot is in lead-through (it may also be switched on the FlexPendant).
+  ! The robot reaches the end of move swDoneIdx (TriggInt at distance 0 from its end point; with a zone,
+  ! the middle of the corner path).
+  TRAP SwTrapDone
+    swNDone := swNDone + 1;
+    SwTrapProgress swDoneIdx, SW_PHASE_DONE;
+    swDoneIdx := swDoneIdx + 1;
+  ENDTRAP
+
+  ! ABORT from the daemon, or the daemon's link lost, passed on by the background task (swAbortCount
+  ! changed, swAbortReason says which). Only motion is stopped: idle, there is nothing to do.
+  TRAP SwTrapAbort
+    IF swMotionKind = 0 RETURN;
+    SwExit swAbortReason;
+  ENDTRAP
+
+  ! Every SW_TICK_S, also during motion: tell the background task this program runs (a stopped task runs
+  ! no TRAPs, so the tick stops with it), and whether the robot is in lead-through.
   TRAP SwTrapTick
     swMotionTick := (swMotionTick + 1) MOD 65536;
     swLeadThroughOn := IsLeadThrough();

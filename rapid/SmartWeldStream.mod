@@ -7,12 +7,17 @@ MODULE SmartWeldStream
   ! ABORT must work while the motion task is inside MoveL and cannot read its own socket, so it arrives here
   ! and is passed on through the PERS swAbortCount, on which the motion task has an IPers interrupt.
   !
+  ! It also SUPERVISES the motion: when the daemon's link is lost (no whole frame for timeout_ms, the socket
+  ! closed, a bad frame) while a list or homing runs, it passes an abort with reason LINK_LOST to the motion
+  ! task, which stops the robot within the same timeout (SmartWeldMotion.mod, SwTrapAbort). A pulled cable
+  ! sends no RST: only this silence shows it.
+  !
   ! The cycle is scheduled against ClkRead deadlines (not a fixed WaitTime), so the work of a cycle does not
-  ! add to its period: 4 ms = 250 Hz. Each sample carries a counter and the controller time, so the daemon
-  ! sees a late or lost sample instead of guessing. See rapid/README.md for what a real OmniCore achieves.
+  ! add to its period: 10 ms = 100 Hz by default. Each sample carries a counter and the controller time, so
+  ! the daemon sees a late or lost sample instead of guessing. This task's clock is the wire clock.
 
   VAR bool swStreamOn := FALSE;
-  VAR num swPeriodS := 0.004;
+  VAR num swPeriodS := 0.01;
   VAR dnum swSample := 0;
   VAR clock swLoopClk;
   VAR num swNextS := 0;
@@ -20,13 +25,15 @@ MODULE SmartWeldStream
   VAR signaldi swDiUp;
   VAR signaldi swDiDown;
   VAR signaldo swDoMotors;
-  VAR signalgo swGoLight;
-  VAR signaldo swDoBlink;
+  VAR signalgo swGoRed;
+  VAR signalgo swGoGreen;
+  VAR signalgo swGoBlue;
+  VAR signalgo swGoPeriod;
   VAR bool swHaveUp := FALSE;
   VAR bool swHaveDown := FALSE;
   VAR bool swHaveMotors := FALSE;
   VAR bool swHaveLight := FALSE;
-  VAR bool swHaveBlink := FALSE;
+  VAR bool swHavePeriod := FALSE;
   VAR num swAliasStep := 0;
   ! buttons, index 1 = up, 2 = down: raw level, debounced level, since when the raw level holds
   VAR num swBtnRaw{2};
@@ -46,6 +53,8 @@ MODULE SmartWeldStream
     SwLinkInit;
     SwAliasSignals;
     SwButtonsReset;
+    ! no daemon yet: the ring says so
+    SwSetLight SW_COLOUR_RED, 1;
     WHILE TRUE DO
       SwLinkAccept SW_STREAM_PORT, SW_CHAN_STREAM, 0;
       IF swUp THEN
@@ -54,12 +63,13 @@ MODULE SmartWeldStream
         ! no daemon: keep the debounced levels current, so a button held while it connects is no edge
         SwButtonsPoll;
         IF swHaveMotors swMotorsOn := DOutput(swDoMotors) = 1;
+        swWireNowMs := SwNowMs();
       ENDIF
     ENDWHILE
   ENDPROC
 
-  ! One connection: runs until the link fails; the handler closes the client socket (sockets are reopened
-  ! by SwLinkAccept) and returns to main, which accepts again.
+  ! One connection: runs until the link fails; the handler stops any motion, closes the client socket
+  ! (sockets are reopened by SwLinkAccept) and returns to main, which accepts again.
   PROC SwStreamSession()
     swStreamOn := FALSE;
     swSample := 0;
@@ -71,18 +81,25 @@ MODULE SmartWeldStream
       SwStreamCycle;
     ENDWHILE
   ERROR
-    IF ERRNO = ERR_SOCK_CLOSED OR ERRNO = ERR_SOCK_TIMEOUT OR ERRNO = ERR_SW_LINK THEN
-      SkipWarn;
-      SwLinkDrop;
-      swStreamOn := FALSE;
-      RETURN;
+    IF ERRNO <> ERR_SOCK_CLOSED AND ERRNO <> ERR_SOCK_TIMEOUT AND ERRNO <> ERR_SW_LINK THEN
+      ! an unexpected error must not stop the stream task for good: report it, drop the link, serve again
+      TPWrite "SmartWeld stream: error " \Num:=ERRNO;
     ENDIF
-    ! An unexpected error must not stop the stream task for good: report it, drop the link, serve again.
-    TPWrite "SmartWeld stream: error " \Num:=ERRNO;
     SkipWarn;
     SwLinkDrop;
     swStreamOn := FALSE;
+    SwLinkLostInMotion;
+    SwSetLight SW_COLOUR_RED, 1;
     RETURN;
+  ENDPROC
+
+  ! The daemon's link is gone: nobody supervises the robot any more, so a running list or homing stops
+  ! (the motion task's IPers TRAP on swAbortCount, reason LINK_LOST).
+  PROC SwLinkLostInMotion()
+    IF swExecuting THEN
+      swAbortReason := SW_ABORT_LINK_LOST;
+      swAbortCount := swAbortCount + 1;
+    ENDIF
   ENDPROC
 
   PROC SwStreamCycle()
@@ -122,45 +139,58 @@ MODULE SmartWeldStream
     ENDIF
   ENDPROC
 
+  ! BEGIN GENERATED dispatch (rapid_gen, from protocol/behaviour.py DISPATCH): do not edit by hand
   PROC SwStreamDispatch()
-    VAR SwStream sc;
-    VAR SwLight lt;
-    VAR SwAbort ab;
-    VAR num period;
     TEST swHdr.type
     CASE SW_MSG_HEARTBEAT:
-      ! liveness only: SwTryRecv noted the time
+      ! a sign of life only: SwTryRecv noted the time
     CASE SW_MSG_STREAM:
-      SwUnpackStream swRxPay, sc;
-      IF sc.on = 1 THEN
-        period := sc.period_ms;
-        IF period < SW_STREAM_PERIOD_MIN_MS period := SW_STREAM_PERIOD_MIN_MS;
-        IF period > SW_STREAM_PERIOD_MAX_MS period := SW_STREAM_PERIOD_MAX_MS;
-        ! the sample counter starts at 0 with every STREAM on (a gap in it = a lost sample)
-        swSample := 0;
-        swPeriodS := period / 1000;
-        swStreamOn := TRUE;
-      ELSE
-        swStreamOn := FALSE;
-      ENDIF
-      SwSendAck SW_ACK_OK, 0;
+      SwStmStream;
     CASE SW_MSG_LIGHT:
-      SwUnpackLight swRxPay, lt;
-      SwSetLight lt.colour, lt.blink;
-      SwSendAck SW_ACK_OK, 0;
+      SwStmLight;
     CASE SW_MSG_ABORT:
-      SwUnpackAbort swRxPay, ab;
-      swAbortReason := ab.reason;
-      ! the motion task's IPers interrupt fires on this change (SmartWeldMotion.mod, SwTrapAbort)
-      swAbortCount := swAbortCount + 1;
-      SwSendAck SW_ACK_OK, 0;
+      SwStmAbort;
     CASE SW_MSG_HELLO:
       SwLinkFail "a second HELLO";
     DEFAULT:
-      ! a command-channel message on the stream channel
-      SwSendError SW_ERR_INTERNAL, 0, -1, 0, 0;
-      SwSendAck SW_ACK_REFUSED, 0;
+      ! a message of the other channel (the daemon's codec never sends one)
+      SwRefuse SW_ERR_BUSY;
     ENDTEST
+  ENDPROC
+  ! END GENERATED dispatch
+
+  PROC SwStmStream()
+    VAR SwStream sc;
+    VAR num period;
+    SwUnpackStream swRxPay, sc;
+    IF sc.on = 1 THEN
+      period := sc.period_ms;
+      IF period < SW_STREAM_PERIOD_MIN_MS period := SW_STREAM_PERIOD_MIN_MS;
+      IF period > SW_STREAM_PERIOD_MAX_MS period := SW_STREAM_PERIOD_MAX_MS;
+      ! the sample counter starts at 0 with every STREAM on (a gap in it = a lost sample)
+      swSample := 0;
+      swPeriodS := period / 1000;
+      swStreamOn := TRUE;
+    ELSE
+      swStreamOn := FALSE;
+    ENDIF
+    SwSendAck SW_ACK_OK, 0;
+  ENDPROC
+
+  PROC SwStmLight()
+    VAR SwLight lt;
+    SwUnpackLight swRxPay, lt;
+    SwSetLight lt.colour, lt.blink;
+    SwSendAck SW_ACK_OK, 0;
+  ENDPROC
+
+  PROC SwStmAbort()
+    VAR SwAbort ab;
+    SwUnpackAbort swRxPay, ab;
+    swAbortReason := ab.reason;
+    ! the motion task's IPers interrupt fires on this change (SmartWeldMotion.mod, SwTrapAbort)
+    swAbortCount := swAbortCount + 1;
+    SwSendAck SW_ACK_OK, 0;
   ENDPROC
 
   PROC SwSendSample()
@@ -228,7 +258,6 @@ MODULE SmartWeldStream
       swBtnSince{idx} := now;
     ELSEIF level <> swBtnStable{idx} AND now - swBtnSince{idx} >= SW_DEBOUNCE_MS THEN
       swBtnStable{idx} := level;
-      IF code = SW_BTN_UP AND level = 1 swUpPressCount := swUpPressCount + 1;
       IF swUp THEN
         b.button := code;
         b.pressed := level;
@@ -241,10 +270,25 @@ MODULE SmartWeldStream
     ENDIF
   ENDPROC
 
-  ! -- light ring
+  ! -- light ring: the daemon's LIGHT shows the cell state (its state machine's colour per state); without
+  ! a daemon the ring blinks red.
   PROC SwSetLight(num colour, num blink)
-    IF swHaveLight SetGO swGoLight, colour;
-    IF swHaveBlink SetDO swDoBlink, blink;
+    VAR num r;
+    VAR num g;
+    VAR num b;
+    SwColourRgb colour, r, g, b;
+    IF swHaveLight THEN
+      SetGO swGoRed, r * SW_LED_FULL;
+      SetGO swGoGreen, g * SW_LED_FULL;
+      SetGO swGoBlue, b * SW_LED_FULL;
+    ENDIF
+    IF swHavePeriod THEN
+      IF blink = 1 THEN
+        SetGO swGoPeriod, SW_LED_BLINK_PERIOD;
+      ELSE
+        SetGO swGoPeriod, 0;
+      ENDIF
+    ENDIF
   ENDPROC
 
   ! -- controller state
@@ -273,7 +317,7 @@ MODULE SmartWeldStream
       swSeenTickMs := now;
     ENDIF
     s.program_running := 0;
-    IF now - swSeenTickMs < 1500 s.program_running := 1;
+    IF now - swSeenTickMs < SW_TICK_STALE_MS s.program_running := 1;
     s.executing := 0;
     IF swExecuting s.executing := 1;
     s.moves_loaded := swMovesLoaded;
@@ -305,11 +349,13 @@ MODULE SmartWeldStream
     swHaveMotors := SW_SIG_MOTORS_ON <> "";
     IF swHaveMotors AliasIO SW_SIG_MOTORS_ON, swDoMotors;
     swAliasStep := 4;
-    swHaveLight := SW_SIG_LIGHT_COLOUR <> "";
-    IF swHaveLight AliasIO SW_SIG_LIGHT_COLOUR, swGoLight;
+    swHaveLight := SW_SIG_LED_RED <> "" AND SW_SIG_LED_GREEN <> "" AND SW_SIG_LED_BLUE <> "";
+    IF swHaveLight AliasIO SW_SIG_LED_RED, swGoRed;
+    IF swHaveLight AliasIO SW_SIG_LED_GREEN, swGoGreen;
+    IF swHaveLight AliasIO SW_SIG_LED_BLUE, swGoBlue;
     swAliasStep := 5;
-    swHaveBlink := SW_SIG_LIGHT_BLINK <> "";
-    IF swHaveBlink AliasIO SW_SIG_LIGHT_BLINK, swDoBlink;
+    swHavePeriod := SW_SIG_LED_PERIOD <> "";
+    IF swHavePeriod AliasIO SW_SIG_LED_PERIOD, swGoPeriod;
   ERROR
     TEST swAliasStep
     CASE 1:
@@ -321,7 +367,7 @@ MODULE SmartWeldStream
     CASE 4:
       swHaveLight := FALSE;
     CASE 5:
-      swHaveBlink := FALSE;
+      swHavePeriod := FALSE;
     ENDTEST
     TPWrite "SmartWeld: signal missing, step " \Num:=swAliasStep;
     SkipWarn;

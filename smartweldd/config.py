@@ -183,7 +183,9 @@ class LinkConfig(_Section):
     connect_timeout_s: float = Field(3.0, gt=0)
     backoff_initial_s: float = Field(0.2, gt=0)
     backoff_max_s: float = Field(5.0, gt=0)
-    stream_rate_hz: float = Field(250.0, ge=100, le=250)
+    #: the socket joint stream's rate: 100 Hz (a 10 ms timed RAPID loop) at most, as public RAPID state servers
+    #: keep; both controllers clamp STREAM's period to protocol.constants.STREAM_PERIOD_MIN_MS..MAX_MS
+    stream_rate_hz: float = Field(100.0, ge=10, le=100)
     #: how long a command waits for its ACK, and an upload for the ACK of UPLOAD_END
     command_timeout_s: float = Field(2.0, gt=0)
     upload_timeout_s: float = Field(10.0, gt=0)

@@ -378,14 +378,20 @@ def test_upload_transition_table_every_pair() -> None:
                 assert d.next_send_seq == seq
 
 
-def test_controller_rejects_a_bad_upload_count_and_checksum() -> None:
-    for end, match in [(UploadEnd(2, 0), "says 2 moves"), (UploadEnd(1, 1), "checksum 1")]:
+def test_controller_codec_passes_a_bad_upload_to_the_controller() -> None:
+    """A bad count or checksum is the daemon's data, not a broken link: RAPID answers it with ERROR + ACK
+    BAD_UPLOAD and keeps serving, so the controller's codec delivers the frames (the sim refuses them,
+    tests/test_controller_behaviour.py). The daemon's own codec still refuses to send such an upload."""
+    for end in (UploadEnd(2, 0), UploadEnd(1, 1)):
         d, c = _open_pair(Channel.COMMAND)
         raw = d.send(UploadBegin(1)) + d.send(UploadMove(0, MoveCode.MOVEL, 5.0, T1))
         c.receive_data(raw + _frame(0x13, struct.pack("<HH", end.n_moves, end.checksum), d.next_send_seq))
-        with pytest.raises(ProtocolError, match=match):
-            while c.next_event() is not None:
-                pass
+        got = []
+        while (ev := c.next_event()) is not None:
+            got.append(ev)
+        assert got[-1] == end and c.last_received_payload == struct.pack("<HH", end.n_moves, end.checksum)
+        with pytest.raises(LocalProtocolError):
+            d.send(end)
 
 
 def test_every_payload_fits_a_rapid_rawbytes() -> None:

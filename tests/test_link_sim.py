@@ -192,7 +192,7 @@ async def test_a_slow_consumer_loses_joint_samples_but_no_other_event() -> None:
     async with cell(event_queue_size=16) as (sim, link):
         await link.connected(3.0)
         await link.start_stream()
-        await asyncio.sleep(0.3)  # not consuming: ~75 samples arrive, 16 fit
+        await asyncio.sleep(0.6)  # not consuming: ~60 samples arrive at 100 Hz, 16 fit
         await link.set_light(Colour.BLUE)
         sim.drop_connections()
         await link.disconnected(2.0)
@@ -233,12 +233,14 @@ async def test_scenario_presses_up_down_down_up_and_streams_the_demo() -> None:
             (Button.DOWN, True), (Button.DOWN, False), (Button.UP, True), (Button.UP, False)]
         assert [e.edge_no for e in edges] == list(range(8))
         lt = [e.lead_through for e in seen if isinstance(e, ControllerState)]
-        assert True in lt and lt[-1] is False  # Up turned lead-through on, the second Up off
+        # the controller only reports the presses: lead-through has one owner, the daemon (issue 9: v1
+        # toggled it here too, while the daemon sent LEADTHROUGH on the same press)
+        assert True not in lt and not sim.lead_through
         # between the Down presses, the stream follows the demonstration
         i0 = next(i for i, e in enumerate(seen) if e is edges[2])
         i1 = next(i for i, e in enumerate(seen) if e is edges[4])
         j = [e for e in seen[i0:i1] if isinstance(e, Joints)]
-        assert len(j) >= 200  # 1 s of demo at 250 Hz
+        assert len(j) >= 80  # 1 s of demo at 100 Hz
         rec = _short_demo()
         assert abs(j[len(j) // 2].joints_deg[0] - 2.5) < 0.3  # J1 ramps 0 -> 5 deg over the demo
         assert np.allclose(sim.q_deg, rec.q_deg[-1], atol=1e-6)
@@ -313,8 +315,10 @@ async def test_command_channel_is_quiet_during_motion_without_losing_the_link() 
         assert phases == [(0, s), (0, d), (1, s), (1, d)]
 
 
-async def test_reconnect_while_the_controller_is_still_moving() -> None:
-    """Link lost mid-list: motion goes on; the new session must not time out the busy command channel."""
+async def test_link_lost_mid_list_stops_the_motion() -> None:
+    """Guards issue 9 "a lost link does not stop the robot": in v1 the list ran on unsupervised after the
+    link dropped (the old version of this test asserted so). Now the controller stops where it is, sends no
+    EXEC_DONE (nobody to send it to), and the next session sees a controller that is not executing."""
     async with cell() as (sim, link):
         await link.connected(3.0)
         await link.upload(_line_list(length_mm=30.0, speed=30.0))  # 1 s + 1 s
@@ -324,16 +328,10 @@ async def test_reconnect_while_the_controller_is_still_moving() -> None:
         with pytest.raises(LinkError, match="link lost"):
             await link.wait_exec_done(2.0)
         await wait_for(link, LinkUp, 3.0)
-        seen: list[LinkEvent] = []
-        async with asyncio.timeout(6.0):
-            while True:
-                st = await wait_for(link, ControllerState, 6.0, seen)
-                assert isinstance(st, ControllerState)
-                if not st.executing:
-                    break
-        assert not any(isinstance(e, LinkDown) for e in seen)
-        assert sim.log.exec_done[-1].status == ExecStatus.OK and sim.log.exec_done[-1].n_done == 2
-        assert any(isinstance(e, Progress) and e.move_index == 1 for e in seen)  # reported on the new session
+        st = await wait_for(link, ControllerState, 3.0)
+        assert isinstance(st, ControllerState) and not st.executing and not sim.executing
+        assert sim.log.link_stops == 1 and sim.log.exec_done == [] and sim.log.moves_done == []
+        assert not sim.lead_through and sim.light == (int(Colour.RED), True)
 
 
 async def test_a_command_sent_during_motion_is_answered_when_the_list_ends() -> None:

@@ -74,6 +74,9 @@ def test_checker_catches_a_broken_module() -> None:
 def test_generated_module_is_current() -> None:
     assert text(PROTOCOL) == rapid_gen.generate(), (
         "rapid/SmartWeldProtocol.sys is stale: run python -m smartweldd.protocol.rapid_gen --write")
+    for path, want in rapid_gen.generate_all().items():  # and the dispatch blocks of the task modules
+        assert text(path) == want, f"{path.name} is stale: run python -m smartweldd.protocol.rapid_gen --write"
+    assert rapid_gen.main(["--check"]) == 0
 
 
 def test_check_mode_detects_stale_file(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
@@ -187,8 +190,8 @@ def test_udint_fields_are_dnum() -> None:
 
 # ----------------------------------------------------------------- every message handled where it must be
 #: messages whose sending goes through a Link helper rather than a SwPack call in the task module
-_SEND_HELPER = {C.MsgType.ACK: "SwSendAck", C.MsgType.ERROR: "SwSendError",
-                C.MsgType.HEARTBEAT: "SwBeatIfDue", C.MsgType.HELLO: "SwLinkAccept"}
+_SEND_HELPER = {C.MsgType.ACK: ("SwSendAck",), C.MsgType.ERROR: ("SwSendError", "SwRefuse"),
+                C.MsgType.HEARTBEAT: ("SwBeatIfDue",), C.MsgType.HELLO: ("SwLinkAccept",)}
 
 
 @pytest.mark.parametrize("t", list(C.MsgType), ids=lambda t: t.name)
@@ -207,7 +210,8 @@ def test_message_handled_by_its_channels(t: C.MsgType) -> None:
             if helper is None:
                 assert f"SwPack{rec} " in task, f"{TASK_OF[ch].name} never sends {t.name}"
             else:
-                assert f"SwPack{rec} " in link and helper in task, f"{TASK_OF[ch].name} never sends {t.name}"
+                assert f"SwPack{rec} " in link and any(h in task for h in helper), (
+                    f"{TASK_OF[ch].name} never sends {t.name}")
 
 
 #: enumeration members the RAPID program must produce or act on, and where
@@ -220,11 +224,14 @@ _HANDLED = {
     "MoveCode": [MOTION],
     "Role": [LINK],
     "Channel": [MOTION, STREAM],
-    "ErrorCode": [MOTION, STREAM],
+    "ErrorCode": [MOTION, STREAM, PROTOCOL],
+    "AbortReason": [MOTION, STREAM],
+    "Colour": [PROTOCOL, STREAM],
 }
 #: codes RAPID cannot produce: there is no ERRNO a handler could catch for them (the controller stops with an
 #: event log message instead); the simulator produces them. Colour and AbortReason pass through as numbers.
-_NOT_FROM_RAPID = {"ErrorCode": {"SINGULARITY", "COLLISION"}}
+_NOT_FROM_RAPID = {"ErrorCode": {"SINGULARITY", "COLLISION"},
+                   "AbortReason": {"OPERATOR", "DAEMON"}}  # the daemon's reasons pass through as numbers
 
 
 @pytest.mark.parametrize("enum_name", list(_HANDLED))
@@ -269,7 +276,7 @@ def test_names_fit_rapid() -> None:
 
 
 def test_each_frame_fits_rawbytes() -> None:
-    assert max(C.PAYLOAD_SIZE.values()) + C.HEADER_SIZE <= C.MAX_FRAME_BYTES
+    assert max(C.PAYLOAD_SIZE.values()) + C.HEADER_SIZE + C.TRAILER_SIZE <= C.MAX_FRAME_BYTES
     assert "VAR robtarget swTgt{SW_MAX_MOVES};" in text(MOTION)
 
 
@@ -290,7 +297,8 @@ def test_config_matches_daemon_defaults() -> None:
     assert int(_const("SW_STREAM_PORT")) == cfg.link.stream_port
     assert float(_const("SW_HEARTBEAT_MS")) == pytest.approx(cfg.link.heartbeat_s * 1000)
     assert float(_const("SW_PEER_TIMEOUT_MS")) == pytest.approx(cfg.link.peer_timeout_s * 1000)
-    assert float(_const("SW_STREAM_PERIOD_MIN_MS")) == pytest.approx(1000 / cfg.link.stream_rate_hz)
+    # the default socket stream is the fastest the controllers allow: 100 Hz (EGM does 250 Hz)
+    assert pytest.approx(1000 / cfg.link.stream_rate_hz) == C.STREAM_PERIOD_MIN_MS
     tool = _nums(_const("tSmartWeldTorch"))
     assert tool[0:3] == pytest.approx(list(cfg.robot.tool_mm))  # TCP 32.7 / 0 / 165.54 (thesis Table 2.1)
     assert tool[3:7] == [1, 0, 0, 0]
@@ -316,12 +324,104 @@ def test_lead_through_switched_in_one_place() -> None:
     assert body and "SetLeadThrough \\On;" in body.group(1)
 
 
-def test_abort_path() -> None:
+def _body(src: str, head: str, end: str = "ENDPROC") -> str:
+    m = re.search(rf"{re.escape(head)}\n(.*?){end}", src, re.S)
+    assert m, head
+    return m.group(1)
+
+
+def test_abort_leaves_the_move() -> None:
+    """Issue 9: v1's TRAP did StopMove; ClearPath; StartMove and RETURNED, into the interrupted MoveL. Now it
+    leaves the move with ExitCycle (ROS-Industrial ROS_motion.mod), and main reports the abort."""
     stream, motion = code_only(STREAM), code_only(MOTION)
     assert "swAbortCount := swAbortCount + 1;" in stream
     assert "IPers swAbortCount, swIntAbort;" in motion
-    trap = re.search(r"TRAP SwTrapAbort\n(.*?)ENDTRAP", motion, re.S)
-    assert trap and re.search(r"StopMove;\s+ClearPath;\s+StartMove;", trap.group(1))
+    trap = _body(motion, "TRAP SwTrapAbort", "ENDTRAP")
+    assert "SwExit swAbortReason;" in trap and "StartMove" not in trap
+    ex = _body(motion, "PROC SwExit(num reason)")
+    assert re.search(r"StopMove;\s+ClearPath;\s+StartMove;\s+swExitPending := TRUE;.*ExitCycle;", ex, re.S)
+    assert "IF swExitPending SwAfterExit;" in _body(motion, "PROC main()")
+    after = _body(motion, "PROC SwAfterExit()")
+    assert "SwSendExecDone SW_EXEC_ABORTED;" in after and "SwSendHomeDone SW_EXEC_ABORTED;" in after
+
+
+def test_link_loss_stops_motion() -> None:
+    """Issue 9: v1's stream handler only closed its socket and the list ran on unsupervised. Now the stream
+    task's session handler (peer silent, socket closed, bad frame) aborts a running motion, reason LINK_LOST,
+    and a PROGRESS that cannot be written stops it too."""
+    stream, motion = code_only(STREAM), code_only(MOTION)
+    handler = _body(stream, "PROC SwStreamSession()").split("ERROR\n", 1)[1]
+    assert "SwLinkLostInMotion;" in handler
+    lost = _body(stream, "PROC SwLinkLostInMotion()")
+    assert "swAbortReason := SW_ABORT_LINK_LOST;" in lost and "swAbortCount := swAbortCount + 1;" in lost
+    assert 'IF SwPeerSilent() SwLinkFail "";' in stream
+    prog = _body(motion, "PROC SwTrapProgress(num k, num phase)")
+    assert "SwExit SW_ABORT_LINK_LOST;" in prog.split("ERROR\n", 1)[1]
+    assert "IF swExitReason = SW_ABORT_LINK_LOST OR NOT swUp THEN" in _body(motion, "PROC SwAfterExit()")
+
+
+def test_progress_when_the_robot_gets_there() -> None:
+    """Issue 9: PROGRESS came when the program pointer passed. Now trigger TRAPs on TriggL/C/J send it."""
+    motion = code_only(MOTION)
+    run = _body(motion, "PROC SwRunList(num from_index)")
+    assert not re.search(r"\bMove[LCJ]\b", run) and "SwSendProgress" not in run
+    for instr in ("TriggL", "TriggC", "TriggJ"):
+        assert f"{instr} " in run and "swTgStarted \\T2:=swTgDone" in run
+    assert "TriggInt swTgStarted, 0 \\Start, swIntStarted;" in motion
+    assert "TriggInt swTgDone, 0, swIntDone;" in motion
+    assert "SwTrapProgress swDoneIdx, SW_PHASE_DONE;" in _body(motion, "TRAP SwTrapDone", "ENDTRAP")
+    assert "SwSendFrom swTxTrap;" in _body(motion, "PROC SwTrapProgress(num k, num phase)")
+
+
+def test_heartbeat_on_every_turn_and_wrist_singarea() -> None:
+    """Issue 9: the heartbeat starved during long uploads (it ran only when no frame was waiting)."""
+    motion = code_only(MOTION)
+    loop = _body(motion, "PROC SwCommandSession()")
+    assert loop.index("SwBeatIfDue;") < loop.index("IF SwTryRecv() THEN")
+    assert "SingArea \\Wrist;" in _body(motion, "PROC SwMotionInit()")
+
+
+def test_torch_active_before_lead_through_and_one_owner() -> None:
+    """Issue 9: the active tool at SetLeadThrough \\On was tool0, and the arm button toggled lead-through
+    while the daemon sent LEADTHROUGH on the same press. Now the torch is made active first, and only the
+    daemon's LEADTHROUGH (or a lost link, to off) switches it."""
+    motion = code_only(MOTION)
+    sw = _body(motion, "PROC SwSetLeadThrough(bool on)")
+    assert sw.index("SwActivateTorch;") < sw.index("SetLeadThrough \\On;")
+    act = _body(motion, "PROC SwActivateTorch()")
+    assert "CRobT(\\Tool:=tSmartWeldTorch" in act and "fine, tSmartWeldTorch" in act
+    callers = [line.strip() for p in FILES for line in code_only(p).splitlines()
+               if re.search(r"\bSwSetLeadThrough\b", line) and "PROC" not in line]
+    assert sorted(callers) == ["IF IsLeadThrough() SwSetLeadThrough FALSE;", "SwSetLeadThrough m.on = 1;"]
+    assert "swUpPressCount" not in "".join(code_only(p) for p in FILES)
+
+
+def test_motion_refusals_are_generated() -> None:
+    """EXECUTE / HOME during lead-through or with the motors off: ERROR + ACK REFUSED, from behaviour.py."""
+    motion, proto = code_only(MOTION), code_only(PROTOCOL)
+    assert "SwRefusal(SW_MSG_EXECUTE, IsLeadThrough(), swMotorsOn, swNMoves, m.from_index)" in motion
+    assert "SwRefusal(SW_MSG_HOME, IsLeadThrough(), swMotorsOn, swNMoves, 0)" in motion
+    assert "RETURN SW_ERR_LEADTHROUGH_ON;" in proto and "RETURN SW_ERR_MOTORS_OFF;" in proto
+    refuse = _body(code_only(LINK), "PROC SwRefuse(num code)")
+    assert "SwSendError code, 0, -1, 0, 0;" in refuse and "SwSendAck SW_ACK_REFUSED, 0;" in refuse
+
+
+def test_signal_names_in_one_place() -> None:
+    """Every I/O signal name is in SmartWeldConfig.sys, the ASI ones as RobotWare 7 names them."""
+    for name in ("Asi1Button1", "Asi1Button2", "Asi1LedRed", "Asi1LedGreen", "Asi1LedBlue"):
+        assert f'"{name}"' in text(CONFIG)
+    for p in FILES:
+        if p != CONFIG:
+            assert not re.search(r"AliasIO\s+\"", text(p)) and "Asi1" not in code_only(p), p.name
+
+
+def test_crc_on_every_frame_sent_and_received() -> None:
+    link = code_only(LINK)
+    send = _body(link, "PROC SwSendFrom(VAR rawbytes raw)")
+    assert "PackRawBytes SwCrc(SW_CRC_INIT, raw, 1, n), raw, n + 1 \\IntX:=UINT;" in send
+    recv = re.search(r"FUNC bool SwTryRecv\(\)\n(.*?)ENDFUNC", link, re.S)
+    assert recv and "SwCrc(SwCrc(SW_CRC_INIT, swRxHdr, 1, SW_HDR_LEN), swRxPay, 1, len)" in recv.group(1)
+    assert recv.group(1).index("SwCrc(SwCrc(") < recv.group(1).index("swLastRxMs := SwNowMs();")
 
 
 def test_socket_errors_close_and_reopen() -> None:

@@ -30,7 +30,7 @@ from smartweldd.adapters.link import ControllerLink
 from smartweldd.adapters.pattern_io import load_pattern
 from smartweldd.adapters.recording_io import load_csv
 from smartweldd.config import Config
-from smartweldd.errors import LinkError
+from smartweldd.errors import LinkError, MotionStoppedError
 from smartweldd.kinematics import fk, fk_pose, ik, quat_from_matrix, rot_z
 from smartweldd.movelist import Move, MoveList, RobTarget
 from smartweldd.pipeline.interpolate import circle_through
@@ -165,33 +165,33 @@ def _rotating_list(step_deg: float, n: int) -> tuple[MoveList, np.ndarray]:
     return MoveList(10.0, None, tuple(home), tuple(moves)), home
 
 
-async def test_sim_reports_a_joint_limit_error_naming_the_move() -> None:
+async def test_a_joint_limit_on_the_path_stops_the_program_and_the_link_says_so() -> None:
+    """Issue 9, "stops RAPID cannot catch": every target passes CalcJointT (its confdata picks a J6 in
+    range), but the linear path winds J6 past -270. The real controller stops the program with an event log
+    message, no ERRNO, no EXEC_DONE; v1's sim sent an ERROR naming the joint RAPID never could. The daemon's
+    link learns it from STATE.program_running and fails the wait at once (not after execute_timeout_s)."""
     cfg = Config()
-    # which way of turning the torch decreases J6 (towards its -270 deg limit)? one IK solve tells
     home = np.array([0.0, 0.0, 30.0, 0.0, 60.0, -180.0])
     T = fk(home)
     T[:3, :3] = T[:3, :3] @ rot_z(math.radians(10.0))
     sign = -1.0 if ik(T, home).q_deg[5] > -180.0 else 1.0
-    ml, _ = _rotating_list(40.0 * sign, 5)  # J6: -220, -260, -300 (out of range), ...
+    ml, _ = _rotating_list(40.0 * sign, 5)  # J6 on the path: -220, -260, -300 (out of range), ...
     sim = SimController(cfg, ports=(0, 0), speed_factor=200.0)
     async with sim, ControllerLink(sim.link_config()) as link:
         await link.connected(3.0)
         await link.upload(ml)
         await link.execute()
-        done = await link.wait_exec_done(20.0)
-        err = link.last_controller_error
-    assert done.status == ExecStatus.ERROR and done.n_done == 2
-    assert isinstance(err, ControllerError)
-    assert err.code == ErrorCode.JOINT_LIMIT and err.move_index == 2 and err.joint == 6
-    assert -275.0 < err.value < -270.0  # the first 1-deg step past the limit
-    assert "JOINT_LIMIT at move 2 on J6" in err.describe()
-    # stopped at the end of move 1, before moving into the error (J6 near -260: the tool's 32.7 mm x offset
-    # makes the other joints share a little of the turn)
-    assert np.array_equal(sim.q_deg, sim.log.move_end_q[1]) and -270.0 < sim.q_deg[5] < -250.0
-    assert sim.log.moves_done == [0, 1]
+        with pytest.raises(MotionStoppedError) as ei:
+            await link.wait_exec_done(20.0)
+        assert ei.value.reason == "program_stopped"
+    assert not sim.program_running and sim.executing and sim.log.exec_done == []
+    assert len(sim.log.program_stops) == 1 and "JOINT_LIMIT" in sim.log.program_stops[0]
+    assert sim.log.moves_done == [0, 1] and -270.0 < sim.q_deg[5] < -250.0  # stopped where it was
 
 
-async def test_sim_reports_an_unreachable_target_naming_the_move() -> None:
+async def test_sim_reports_an_unreachable_target_before_moving() -> None:
+    """RAPID checks every target with CalcJointT before the list moves (SwRunList): an unreachable one is
+    ERROR(OUT_OF_REACH, its index, joint 0) and EXEC_DONE(ERROR, 0), and nothing has moved."""
     cfg = Config()
     home = np.array(cfg.robot.home_deg)
     p, q = fk_pose(home)
@@ -207,6 +207,9 @@ async def test_sim_reports_an_unreachable_target_naming_the_move() -> None:
         err = link.last_controller_error
         with pytest.raises(LinkError, match="controller refused EXECUTE"):
             await link.execute(from_index=7)  # beyond the list: refused, the link stays up
-    assert done.status == ExecStatus.ERROR and done.n_done == 1
+    assert done.status == ExecStatus.ERROR and done.n_done == 0
     assert err is not None and err.code == ErrorCode.OUT_OF_REACH and err.move_index == 1
-    assert sim.log.moves_done == [0]
+    assert sim.log.errors_sent[-1].code == ErrorCode.NO_PROGRAM  # the refusal's ERROR
+    first = sim.log.errors_sent[0]
+    assert (first.code, first.move_index, first.joint, first.value) == (ErrorCode.OUT_OF_REACH, 1, 0, 0.0)
+    assert sim.log.moves_done == [] and np.allclose(sim.q_deg, home)

@@ -181,13 +181,14 @@ class Connection:
         self._recv_seq = 0
         #: header seq of the last frame returned by next_event / produced by send
         self.last_received_seq: int | None = None
+        #: payload bytes of the last frame returned by next_event (the controller's upload CRC runs over them)
+        self.last_received_payload = b""
         self.last_sent_seq: int | None = None
         self.bytes_received = 0
         #: whole valid frames received (liveness counts these, never bytes)
         self.frames_received = 0
         # the upload sub-protocol runs in the daemon -> controller direction only
         self._upload_out = _Upload()
-        self._upload_in = _Upload()
 
     # ----------------------------------------------------------------------------------------------- receive
     def receive_data(self, data: bytes) -> None:
@@ -260,14 +261,13 @@ class Connection:
             self._check_hello(msg, at)
             self.their_hello = msg
             self.their_state = ConnState.OPEN
-        if self.our_role == Role.CONTROLLER:
-            problem = self._upload_in.step(msg, payload)
-            if problem is not None:
-                self._fail(f"{at}: {problem}")
+        # the controller side does not police the upload: RAPID answers a bad upload (ERROR + ACK BAD_UPLOAD)
+        # and keeps serving, so the controller (sim or RAPID) checks order, count and checksum itself
         del self._buf[:end + TRAILER_SIZE]
         self.bytes_received += end + TRAILER_SIZE
         self.frames_received += 1
         self.last_received_seq = seq
+        self.last_received_payload = payload
         self._recv_seq = (seq + 1) % SEQ_MODULO
         return msg
 

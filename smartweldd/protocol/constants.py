@@ -33,6 +33,13 @@ MAX_MOVES = 500
 EXTAX_UNUSED = 8999999488.0
 #: Sequence numbers are ``UINT`` and wrap at this value (``num`` holds them exactly).
 SEQ_MODULO = 65536
+#: The socket stream's sample period range (STREAM.period_ms is clamped to it by both controllers): 10 ms =
+#: 100 Hz is what public RAPID state servers keep (10 to 100 ms); 250 Hz is EGM's (docs/protocol.md).
+STREAM_PERIOD_MIN_MS = 10
+STREAM_PERIOD_MAX_MS = 100
+#: The TCP speed range a MOVE may ask for (mm/s); outside it the controller refuses the move as BAD_MOVE.
+MOVE_SPEED_MIN_MM_S = 0.5
+MOVE_SPEED_MAX_MM_S = 250.0
 
 # ----------------------------------------------------------------------------------------- RAPID field types
 #: RAPID PackRawBytes type name -> (python struct code, size in bytes). ``FLOAT4`` is ``\\Float4``, the rest
@@ -185,7 +192,7 @@ MESSAGES: dict[MsgType, MessageSpec] = {
         )),
         MessageSpec(MsgType.STREAM, Direction.TO_CONTROLLER, (Channel.STREAM,), (
             ("on", "USINT"),  # 0 stop, 1 start
-            ("period_ms", "USINT"),  # requested sample period, 4 (250 Hz) .. 10 (100 Hz)
+            ("period_ms", "USINT"),  # requested sample period, clamped to STREAM_PERIOD_MIN_MS..MAX_MS
         )),
         MessageSpec(MsgType.ACK, Direction.TO_DAEMON, _BOTH_CHANNELS, (
             ("acked_type", "USINT"),  # MsgType of the command answered
@@ -258,6 +265,7 @@ class MoveRole(IntEnum):
 class AbortReason(IntEnum):
     OPERATOR = 1  #: HMI / operator abort
     DAEMON = 2  #: the daemon lost something it needs (e.g. shutting down)
+    LINK_LOST = 3  #: never on the wire: the controller's own reason when the daemon's link drops in motion
 
 
 class Button(IntEnum):
@@ -283,6 +291,17 @@ class Colour(IntEnum):
     RED = 3
     BLUE = 4
     WHITE = 5
+
+
+#: Each Colour as the ASI light ring's red, green and blue channels (0 off, 1 full), RAPID SwColourRgb.
+COLOUR_RGB: dict[Colour, tuple[int, int, int]] = {
+    Colour.OFF: (0, 0, 0),
+    Colour.GREEN: (0, 1, 0),
+    Colour.YELLOW: (1, 1, 0),
+    Colour.RED: (1, 0, 0),
+    Colour.BLUE: (0, 0, 1),
+    Colour.WHITE: (1, 1, 1),
+}
 
 
 class AckStatus(IntEnum):
@@ -311,12 +330,13 @@ class ErrorCode(IntEnum):
     OUT_OF_REACH = 2  #: the target is outside the work area (50050 Position outside reach)
     SINGULARITY = 3  #: close to a singular point
     MOTORS_OFF = 4  #: a motion command while the motors are off
-    BUSY = 5  #: a command while a list runs or homing is in progress
+    BUSY = 5  #: a command that does not belong on this channel (RAPID: a stream message on the command one)
     NO_PROGRAM = 6  #: EXECUTE without a complete upload
     BAD_MOVE = 7  #: the controller refuses a move (bad data)
     UPLOAD = 8  #: the upload was inconsistent (count, checksum, order)
     COLLISION = 9  #: motion supervision / collision detection tripped
     LEADTHROUGH = 10  #: the lead-through switch failed
+    LEADTHROUGH_ON = 11  #: EXECUTE or HOME while the arm is in lead-through (it must be switched off first)
     INTERNAL = 99  #: anything else; errno holds the RAPID ERRNO
 
 

@@ -25,10 +25,19 @@ import sys
 from enum import IntEnum
 from pathlib import Path
 
+from smartweldd.protocol import behaviour as B
 from smartweldd.protocol import constants as C
 
 #: the generated file, relative to the repository root
-TARGET = Path(__file__).resolve().parents[2] / "rapid" / "SmartWeldProtocol.sys"
+RAPID_DIR = Path(__file__).resolve().parents[2] / "rapid"
+TARGET = RAPID_DIR / "SmartWeldProtocol.sys"
+#: the hand-written task modules and the channel whose dispatch block is generated into each
+TASK_MODULES: dict[C.Channel, Path] = {C.Channel.COMMAND: RAPID_DIR / "SmartWeldMotion.mod",
+                                       C.Channel.STREAM: RAPID_DIR / "SmartWeldStream.mod"}
+#: the dispatch routine's name per channel
+DISPATCH_PROC: dict[C.Channel, str] = {C.Channel.COMMAND: "SwDispatch", C.Channel.STREAM: "SwStreamDispatch"}
+BEGIN_MARK = "  ! BEGIN GENERATED dispatch"
+END_MARK = "  ! END GENERATED dispatch"
 MODULE_NAME = "SmartWeldProtocol"
 
 #: RAPID constant prefix of every enumeration in constants.py. A new IntEnum there without an entry here makes
@@ -108,6 +117,10 @@ def _consts() -> list[str]:
         f"  CONST num SW_MAX_MOVES := {C.MAX_MOVES};",
         f"  CONST num SW_SEQ_MODULO := {C.SEQ_MODULO};",
         f"  CONST num SW_JOINTS_HAS_POSE := {C.JOINTS_HAS_POSE};",
+        f"  CONST num SW_STREAM_PERIOD_MIN_MS := {C.STREAM_PERIOD_MIN_MS};",
+        f"  CONST num SW_STREAM_PERIOD_MAX_MS := {C.STREAM_PERIOD_MAX_MS};",
+        f"  CONST num SW_SPEED_MIN_MM_S := {C.MOVE_SPEED_MIN_MM_S:g};",
+        f"  CONST num SW_SPEED_MAX_MM_S := {C.MOVE_SPEED_MAX_MM_S:g};",
     ]
     for enum in _enums():
         out.append(f"  ! -- {enum.__name__}")
@@ -220,6 +233,62 @@ def _routines() -> list[str]:
     return out
 
 
+def _refusal_routine() -> list[str]:
+    out = ["", "  ! The ERROR code a motion command is refused with, 0 if it is accepted (protocol/behaviour.py",
+           "  ! REFUSALS, checked in this order). The sim calls behaviour.refusal with the same rules.",
+           "  FUNC num SwRefusal(num msgtype, bool lead_through, bool motors_on, num moves_loaded, "
+           "num from_index)"]
+    for r in B.REFUSALS:
+        which = " OR ".join(f"msgtype = SW_MSG_{t.name}" for t in r.commands)
+        out.append(f"    ! {r.why}")
+        out.append(f"    IF ({which}) AND ({r.rapid}) RETURN SW_ERR_{r.code.name};")
+    out += ["    RETURN 0;", "  ENDFUNC"]
+    return out
+
+
+def _colour_routine() -> list[str]:
+    out = ["", "  ! The light ring's red, green and blue channel (0 off, 1 full) of a Colour (constants.COLOUR_RGB).",
+           "  PROC SwColourRgb(num colour, INOUT num r, INOUT num g, INOUT num b)", "    r := 0;", "    g := 0;",
+           "    b := 0;", "    TEST colour"]
+    for colour, (r, g, b) in C.COLOUR_RGB.items():
+        out.append(f"    CASE SW_COLOUR_{colour.name}:")
+        out += [f"      {n} := {v};" for n, v in (("r", r), ("g", g), ("b", b)) if v]
+        if not (r or g or b):
+            out.append("      ! all off")
+    out += ["    ENDTEST", "  ENDPROC"]
+    return out
+
+
+def dispatch_block(channel: C.Channel) -> str:
+    """The generated dispatch routine of one channel's task, from behaviour.DISPATCH (markers included)."""
+    out = [BEGIN_MARK + " (rapid_gen, from protocol/behaviour.py DISPATCH): do not edit by hand",
+           f"  PROC {DISPATCH_PROC[channel]}()", "    TEST swHdr.type"]
+    for t, name in B.DISPATCH[channel].items():
+        out.append(f"    CASE SW_MSG_{t.name}:")
+        out.append(f"      Sw{name};" if name else "      ! a sign of life only: SwTryRecv noted the time")
+    out += ["    CASE SW_MSG_HELLO:", '      SwLinkFail "a second HELLO";', "    DEFAULT:",
+            "      ! a message of the other channel (the daemon's codec never sends one)",
+            "      SwRefuse SW_ERR_BUSY;", "    ENDTEST", "  ENDPROC", END_MARK]
+    return "\n".join(out)
+
+
+def splice_dispatch(text: str, channel: C.Channel) -> str:
+    """``text`` (a task module) with its generated dispatch block replaced by the current one."""
+    a = text.find(BEGIN_MARK)
+    b = text.find(END_MARK)
+    if a < 0 or b < a:
+        raise ValueError(f"{TASK_MODULES[channel].name}: no '{BEGIN_MARK.strip()}' ... '{END_MARK.strip()}' block")
+    return text[:a] + dispatch_block(channel) + text[b + len(END_MARK):]
+
+
+def generate_all() -> dict[Path, str]:
+    """Every generated text: SmartWeldProtocol.sys, and each task module with its dispatch block spliced."""
+    out = {TARGET: generate()}
+    for ch, path in TASK_MODULES.items():
+        out[path] = splice_dispatch(path.read_text(encoding="ascii"), ch)
+    return out
+
+
 def generate() -> str:
     """The text of SmartWeldProtocol.sys for the current constants.py (deterministic)."""
     _check_rapid_limits()
@@ -243,6 +312,8 @@ def generate() -> str:
     lines.append("")
     lines += _routines()
     lines += _crc_routine()
+    lines += _refusal_routine()
+    lines += _colour_routine()
     lines.append("ENDMODULE")
     return "\n".join(lines) + "\n"
 
@@ -251,26 +322,32 @@ def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(prog="python -m smartweldd.protocol.rapid_gen",
                                      description=__doc__.splitlines()[0])
     mode = parser.add_mutually_exclusive_group(required=True)
-    mode.add_argument("--check", action="store_true", help="exit 1 (with a diff) if the file is stale")
-    mode.add_argument("--write", action="store_true", help="regenerate the file")
-    mode.add_argument("--stdout", action="store_true", help="print the generated text")
-    parser.add_argument("--path", type=Path, default=TARGET, help=f"the .sys file (default {TARGET})")
+    mode.add_argument("--check", action="store_true", help="exit 1 (with a diff) if a file is stale")
+    mode.add_argument("--write", action="store_true", help="regenerate the files")
+    mode.add_argument("--stdout", action="store_true", help="print the generated SmartWeldProtocol.sys")
+    parser.add_argument("--path", type=Path, default=None,
+                        help=f"only this SmartWeldProtocol.sys (default {TARGET} and the task modules' "
+                             "dispatch blocks)")
     args = parser.parse_args(argv)
-    text = generate()
     if args.stdout:
-        sys.stdout.write(text)
+        sys.stdout.write(generate())
         return 0
+    texts = {args.path: generate()} if args.path is not None else generate_all()
     if args.write:
-        args.path.write_text(text, encoding="ascii", newline="\n")
-        print(f"wrote {args.path}", file=sys.stderr)
+        for path, text in texts.items():
+            path.write_text(text, encoding="ascii", newline="\n")
+            print(f"wrote {path}", file=sys.stderr)
         return 0
-    current = args.path.read_text(encoding="ascii") if args.path.exists() else ""
-    if current == text:
-        return 0
-    diff = difflib.unified_diff(current.splitlines(True), text.splitlines(True), str(args.path), "generated")
-    sys.stdout.writelines(list(diff)[:200])
-    print(f"{args.path} is stale: run python -m smartweldd.protocol.rapid_gen --write", file=sys.stderr)
-    return 1
+    stale = 0
+    for path, text in texts.items():
+        current = path.read_text(encoding="ascii") if path.exists() else ""
+        if current == text:
+            continue
+        stale += 1
+        diff = difflib.unified_diff(current.splitlines(True), text.splitlines(True), str(path), "generated")
+        sys.stdout.writelines(list(diff)[:200])
+        print(f"{path} is stale: run python -m smartweldd.protocol.rapid_gen --write", file=sys.stderr)
+    return 1 if stale else 0
 
 
 if __name__ == "__main__":

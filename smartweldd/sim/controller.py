@@ -39,16 +39,32 @@ import numpy as np
 from numpy.typing import NDArray
 
 from smartweldd.config import Config, LinkConfig
-from smartweldd.errors import ProtocolError
+from smartweldd.errors import InfeasibleError, ProtocolError
 from smartweldd.kinematics import fk_pose
 from smartweldd.movelist import KINDS, Move, RobTarget
+from smartweldd.pipeline.interpolate import solve_target
+from smartweldd.protocol.behaviour import (
+    DISPATCH,
+    ControllerView,
+    handler_name,
+    motion_error,
+    refusal,
+    refusal_frames,
+)
 from smartweldd.protocol.codec import Connection
 from smartweldd.protocol.constants import (
+    CRC_INIT,
     MAGIC,
     MAX_MOVES,
+    MOVE_SPEED_MAX_MM_S,
+    MOVE_SPEED_MIN_MM_S,
+    STREAM_PERIOD_MAX_MS,
+    STREAM_PERIOD_MIN_MS,
+    AbortReason,
     AckStatus,
     Button,
     Channel,
+    Colour,
     ErrorCode,
     ExecStatus,
     MoveRole,
@@ -56,6 +72,7 @@ from smartweldd.protocol.constants import (
     OpMode,
     ProgressPhase,
     Role,
+    crc16,
 )
 from smartweldd.protocol.messages import (
     Abort,
@@ -88,6 +105,9 @@ Array = NDArray[np.float64]
 _READ_CHUNK = 65536
 #: STATE is sent on every change and at least this often (wall seconds)
 STATE_PERIOD_S = 1.0
+#: the servo loop's tick (wall seconds); JOINTS go out at the stream period of SIMULATED time, at most one
+#: per tick, so a sped-up sim streams the controller's rate in its own clock without a flood of frames
+SERVO_TICK_S = 0.004
 
 
 class _Peer:
@@ -124,6 +144,15 @@ class _Motion:
 
 
 @dataclass
+class _Upload:
+    """An upload in progress (RAPID swUploading, swUpN, swUpSum)."""
+
+    n: int
+    moves: list[UploadMove]
+    crc: int
+
+
+@dataclass
 class SimLog:
     """What the simulator did, for tests and the CLI."""
 
@@ -137,6 +166,10 @@ class SimLog:
     paths: dict[int, Trajectory] = field(default_factory=dict)
     connections: int = 0
     samples_sent: int = 0
+    #: motions stopped because the daemon's link was lost (RAPID: abort with reason LINK_LOST)
+    link_stops: int = 0
+    #: stops the controller cannot report (the program stopped): why
+    program_stops: list[str] = field(default_factory=list)
 
 
 class SimController:
@@ -158,21 +191,32 @@ class SimController:
         self.record_paths = record_paths
         self.log = SimLog()
         self.lead_through = False
-        self.light: tuple[int, bool] = (0, False)
+        #: the ring blinks red until a daemon says otherwise (RAPID main: SwSetLight SW_COLOUR_RED, 1)
+        self.light: tuple[int, bool] = (int(Colour.RED), True)
+        #: the controller's motors (FlexPendant / safety); set_motors() switches them in tests
+        self.motors_on = True
+        #: the motion task runs (False after a stop it cannot catch: protective_stop(), an error on the path)
+        self.program_running = True
+        #: the active tool whose load the controller compensates ("tool0" until a move or lead-through)
+        self.active_tool = "tool0"
         self.t_sim = 0.0
         self._peers: dict[Channel, _Peer] = {}
         self._servers: list[asyncio.Server] = []
         self._tg: asyncio.TaskGroup | None = None
-        self._period_s = 0.004
+        self._period_s = STREAM_PERIOD_MIN_MS / 1000.0
+        self._next_sample_t = 0.0
         self._stream_on = False
         self._sample = 0
         self._edge_no = 0
         self._stalled_until = 0.0
         self._program: list[UploadMove] = []
-        self._upload: list[UploadMove] | None = None
-        self._upload_refused = False
+        self._upload: _Upload | None = None
         self._motion: _Motion | None = None
-        self._abort = False
+        self._abort: AbortReason | None = None
+        #: RAPID serves one session per channel at a time: a second connection waits in the listen backlog
+        self._sessions = {Channel.COMMAND: asyncio.Lock(), Channel.STREAM: asyncio.Lock()}
+        self._running = asyncio.Event()
+        self._running.set()
         self._deferred: list[tuple[Message, int]] = []
         self._scenario_t0: float | None = None
         self._scenario_next = 0
@@ -233,8 +277,7 @@ class SimController:
     def drop_connections(self) -> None:
         """Close both sockets at once, as a controller restart or a pulled cable would (RST, no goodbye)."""
         for p in list(self._peers.values()):
-            p.abort()
-        self._peers.clear()
+            p.abort()  # each session's handler then does what RAPID's does (a running motion stops)
         self._stream_on = False
         self.connected.clear()
 
@@ -267,18 +310,50 @@ class SimController:
         p = self._peers.get(channel)
         if p is None or self._stalled:
             return
-        if channel == Channel.COMMAND and self._motion is not None and not isinstance(
-                msg, Progress | ExecDone | HomeDone | ControllerError | Ack):
-            return  # the motion task is inside a move: only what RAPID writes between moves goes out
+        if channel == Channel.COMMAND:
+            if not self.program_running:
+                return  # the motion task is stopped: it writes nothing
+            if self._motion is not None and not isinstance(msg, Progress | ExecDone | HomeDone | ControllerError):
+                return  # inside a move RAPID writes only from its trigger TRAPs (PROGRESS), then the end
         p.write(msg)
+
+    # ------------------------------------------------------------------------------------- fault injection
+    def protective_stop(self, why: str = "protective stop") -> None:
+        """A stop RAPID cannot catch (a collision, a protective stop): see _program_stop."""
+        self._program_stop(why)
+
+    def set_motors(self, on: bool) -> None:
+        """Motors on or off (the enabling device, an emergency stop). Off during motion stops the program."""
+        self.motors_on = bool(on)
+        if not on and self._motion is not None:
+            self._program_stop("motors off")
+        self._send_state()
+
+    def restart_program(self) -> None:
+        """The operator moves the program pointer to main and starts it (FlexPendant): the motion task's
+        variables are reset (the list is gone), its socket is closed, and it serves again."""
+        self.program_running = True
+        self._running.set()
+        self._motion = None
+        self._abort = None
+        self._program, self._upload = [], None
+        self._deferred.clear()
+        cmd = self._peers.pop(Channel.COMMAND, None)
+        if cmd is not None:
+            cmd.abort()
+        self._send_state()
 
     # --------------------------------------------------------------------------------------- connections
     async def _serve(self, channel: Channel, reader: asyncio.StreamReader,
                      writer: asyncio.StreamWriter) -> None:
-        old = self._peers.pop(channel, None)
-        if old is not None:
-            old.abort()
-        peer = _Peer(channel, reader, writer)
+        # RAPID accepts the next connection only when the current session has ended (SocketAccept is called
+        # again from main): until then a new client is connected by the OS but gets no HELLO
+        async with self._sessions[channel]:
+            if channel == Channel.COMMAND:
+                await self._running.wait()  # a stopped motion task accepts nothing
+            await self._session(channel, _Peer(channel, reader, writer))
+
+    async def _session(self, channel: Channel, peer: _Peer) -> None:
         self.log.connections += 1
         try:
             if not await self._handshake(peer):
@@ -301,12 +376,17 @@ class SimController:
         except* (OSError, TimeoutError):
             pass
         finally:
+            peer.abort()
             if self._peers.get(channel) is peer:
                 del self._peers[channel]
                 self.connected.clear()
                 if channel == Channel.STREAM:
                     self._stream_on = False
-            peer.abort()
+                    # RAPID SwStreamSession's handler: stop a running motion, the ring blinks red
+                    self._stop_for_link_loss()
+                    self.light = (int(Colour.RED), True)
+                elif self._motion is None and self.program_running:
+                    self._link_lost_duties()  # RAPID SwCommandSession's handler: SwLinkLost
 
     async def _handshake(self, peer: _Peer) -> bool:
         async with asyncio.timeout(self.cfg.link.connect_timeout_s):
@@ -333,7 +413,9 @@ class SimController:
         assert peer.hello is not None
         period = max(peer.hello.heartbeat_ms, 50) / 1000.0
         while peer.open:
-            self._send_to(peer, Heartbeat(self._wire_ms()))  # one time base on the wire: the servo clock
+            if peer.channel == Channel.STREAM or (self._motion is None and self.program_running):
+                # (the motion task beats only between commands: not inside a move, not when stopped)
+                self._send_to(peer, Heartbeat(self._wire_ms()))  # one time base: the controller clock
             await asyncio.sleep(period)
 
     def _send_to(self, peer: _Peer, msg: Message) -> None:
@@ -351,7 +433,7 @@ class SimController:
                 async with asyncio.timeout_at(deadline):
                     data = await peer.reader.read(_READ_CHUNK)
             except TimeoutError:
-                if peer.channel == Channel.COMMAND and self._motion is not None:
+                if peer.channel == Channel.COMMAND and (self._motion is not None or not self.program_running):
                     deadline = loop.time() + timeout
                     continue  # RAPID's motion task is not reading either
                 return  # the daemon is silent: drop it and wait for the next connection
@@ -362,103 +444,172 @@ class SimController:
                 deadline = loop.time() + timeout
                 seq = peer.conn.last_received_seq
                 assert seq is not None
-                if peer.channel == Channel.COMMAND:
-                    if self._motion is not None and not isinstance(ev, Heartbeat):
-                        self._deferred.append((ev, seq))
-                    else:
-                        self._on_command(ev, seq)
+                if peer.channel == Channel.COMMAND and (self._motion is not None or not self.program_running):
+                    if not isinstance(ev, Heartbeat):
+                        self._deferred.append((ev, seq))  # read by RAPID once the move is over
                 else:
-                    self._on_stream(ev, seq)
+                    self._dispatch(peer.channel, ev, seq)
 
     # ------------------------------------------------------------------------------------------ commands
     def _ack(self, channel: Channel, t: MsgType, seq: int, status: AckStatus = AckStatus.OK,
              value: int = 0) -> None:
         self._send(channel, Ack(t, status, seq, value))
 
-    def _error(self, code: ErrorCode, move_index: int = -1, joint: int = 0, value: float = 0.0,
-               channel: Channel = Channel.COMMAND) -> None:
-        err = ControllerError(code, move_index, joint, value, _ERRNO.get(code, 0))
+    def _error(self, err: ControllerError, channel: Channel = Channel.COMMAND) -> None:
         self.log.errors_sent.append(err)
         self._send(channel, err)
 
-    def _on_stream(self, msg: Message, seq: int) -> None:
-        if isinstance(msg, StreamControl):
-            self._stream_on = msg.on
-            if msg.on:
-                self._sample = 0
-                self._period_s = min(max(msg.period_ms, 4), 10) / 1000.0
-                if self.autostart_scenario:
-                    self.start_scenario()
-            self._ack(Channel.STREAM, msg.TYPE, seq)
-        elif isinstance(msg, Light):
-            self.light = (int(msg.colour), msg.blink)
-            self._ack(Channel.STREAM, msg.TYPE, seq)
-        elif isinstance(msg, Abort):
-            self._ack(Channel.STREAM, msg.TYPE, seq)
-            if self._motion is not None:
-                self._abort = True
+    def _refuse(self, channel: Channel, code: ErrorCode, t: MsgType, seq: int) -> None:
+        """ERROR + ACK REFUSED, the frames RAPID's SwRefuse sends (behaviour.refusal_frames)."""
+        err, ack = refusal_frames(code, t, seq)
+        self._error(err, channel)
+        self._send(channel, ack)
 
-    def _on_command(self, msg: Message, seq: int) -> None:
-        t = msg.TYPE
-        if isinstance(msg, Heartbeat):
+    def _dispatch(self, channel: Channel, msg: Message, seq: int) -> None:
+        """The generated RAPID dispatch, in Python: the handler behaviour.DISPATCH names for this channel."""
+        table = DISPATCH[channel]
+        if msg.TYPE not in table:
+            self._refuse(channel, ErrorCode.BUSY, msg.TYPE, seq)
             return
-        if isinstance(msg, LeadThrough):
-            self.lead_through = msg.on
-            self._ack(Channel.COMMAND, t, seq)
-            self._send_state()
-        elif isinstance(msg, UploadBegin):
-            if msg.n_moves > MAX_MOVES:
-                self._upload, self._upload_refused = [], True
-                self._ack(Channel.COMMAND, t, seq, AckStatus.TOO_MANY, MAX_MOVES)
-            else:
-                self._upload, self._upload_refused = [], False
-        elif isinstance(msg, UploadMove):
-            assert self._upload is not None  # the codec enforces UPLOAD_BEGIN first
-            problem = self._refuse_reason(msg)
-            if problem is not None and not self._upload_refused:
-                self._upload_refused = True
-                self._error(ErrorCode.BAD_MOVE, msg.index)
-                self._ack(Channel.COMMAND, t, seq, AckStatus.BAD_MOVE, msg.index)
-            self._upload.append(msg)
-        elif isinstance(msg, UploadEnd):
-            if self._upload_refused or self._upload is None:
-                self._ack(Channel.COMMAND, t, seq, AckStatus.BAD_UPLOAD, 0)
-            else:
-                self._program = self._upload
-                self._ack(Channel.COMMAND, t, seq, AckStatus.OK, len(self._program))
-            self._upload = None
-            self._send_state()
-        elif isinstance(msg, Execute):
-            if not self._program or msg.from_index >= len(self._program):
-                self._error(ErrorCode.NO_PROGRAM)
-                self._ack(Channel.COMMAND, t, seq, AckStatus.REFUSED)
-                return
-            self._ack(Channel.COMMAND, t, seq)
-            self.log.move_end_q.clear()
-            self.log.paths.clear()
-            self._start_motion(_Motion("list", list(self._program), msg.from_index))
-        elif isinstance(msg, Home):
-            home = np.asarray(self.cfg.robot.home_deg, dtype=float).copy()
-            home[5] = 180.0 * msg.j6_sign
-            self._ack(Channel.COMMAND, t, seq)
-            self._start_motion(_Motion("home", [], 0, target_deg=home))
-        elif isinstance(msg, Abort):
-            self._ack(Channel.COMMAND, t, seq)  # nothing runs: the command channel is read only when idle
+        name = table[msg.TYPE]
+        if name is not None:
+            getattr(self, handler_name(name))(msg, seq)
 
-    def _refuse_reason(self, m: UploadMove) -> str | None:
+    # stream channel (the background task)
+    def _stm_stream(self, msg: StreamControl, seq: int) -> None:
+        self._stream_on = msg.on
+        if msg.on:
+            self._sample = 0
+            self._period_s = min(max(msg.period_ms, STREAM_PERIOD_MIN_MS), STREAM_PERIOD_MAX_MS) / 1000.0
+            self._next_sample_t = self.t_sim
+            if self.autostart_scenario:
+                self.start_scenario()
+        self._ack(Channel.STREAM, msg.TYPE, seq)
+
+    def _stm_light(self, msg: Light, seq: int) -> None:
+        self.light = (int(msg.colour), msg.blink)
+        self._ack(Channel.STREAM, msg.TYPE, seq)
+
+    def _stm_abort(self, msg: Abort, seq: int) -> None:
+        self._ack(Channel.STREAM, msg.TYPE, seq)
+        if self._motion is not None and self.program_running:
+            self._abort = AbortReason(msg.reason)  # RAPID: swAbortCount + 1, the motion task's IPers TRAP
+
+    # command channel (the motion task)
+    def _cmd_lead_through(self, msg: LeadThrough, seq: int) -> None:
+        if msg.on and not self.lead_through:
+            self.active_tool = "torch"  # RAPID SwActivateTorch: the torch's load is what lead-through carries
+        self.lead_through = msg.on
+        self._ack(Channel.COMMAND, msg.TYPE, seq)
+        self._send_state()
+
+    def _cmd_upload_begin(self, msg: UploadBegin, seq: int) -> None:
+        # RAPID SwCmdUploadBegin: a new upload replaces the stored list
+        self._program, self._upload = [], None
+        if msg.n_moves > MAX_MOVES:
+            self._error(ControllerError(ErrorCode.UPLOAD, -1, 0, float(msg.n_moves)))
+            self._ack(Channel.COMMAND, msg.TYPE, seq, AckStatus.TOO_MANY, MAX_MOVES)
+        elif msg.n_moves < 1:
+            self._error(ControllerError(ErrorCode.UPLOAD))
+            self._ack(Channel.COMMAND, msg.TYPE, seq, AckStatus.BAD_UPLOAD, 0)
+        else:
+            self._upload = _Upload(msg.n_moves, [], CRC_INIT)
+        self._send_state()
+
+    def _cmd_move(self, msg: UploadMove, seq: int) -> None:
+        up = self._upload
+        if up is None:
+            return  # after a refusal the rest of that upload is ignored (RAPID SwCmdMove)
+        if msg.index != len(up.moves) or msg.index >= up.n:
+            self._upload_refused(AckStatus.BAD_UPLOAD, ErrorCode.UPLOAD, msg, seq)
+        elif not self._move_valid(msg):
+            self._upload_refused(AckStatus.BAD_MOVE, ErrorCode.BAD_MOVE, msg, seq)
+        else:
+            up.moves.append(msg)
+            up.crc = crc16(self._peers[Channel.COMMAND].conn.last_received_payload, up.crc)
+
+    def _upload_refused(self, status: AckStatus, code: ErrorCode, msg: UploadMove, seq: int) -> None:
+        self._upload, self._program = None, []
+        self._error(ControllerError(code, msg.index))
+        self._ack(Channel.COMMAND, msg.TYPE, seq, status, msg.index)
+
+    def _cmd_upload_end(self, msg: UploadEnd, seq: int) -> None:
+        up, self._upload = self._upload, None
+        if up is None:
+            self._ack(Channel.COMMAND, msg.TYPE, seq, AckStatus.BAD_UPLOAD, 0)
+        elif msg.n_moves != up.n or len(up.moves) != up.n or msg.checksum != up.crc:
+            self._error(ControllerError(ErrorCode.UPLOAD, -1, 0, float(len(up.moves))))
+            self._ack(Channel.COMMAND, msg.TYPE, seq, AckStatus.BAD_UPLOAD, 0)
+        else:
+            self._program = up.moves
+            self._ack(Channel.COMMAND, msg.TYPE, seq, AckStatus.OK, len(self._program))
+        self._send_state()
+
+    def _view(self, from_index: int = 0) -> ControllerView:
+        return ControllerView(self.lead_through, self.motors_on, len(self._program), from_index)
+
+    def _cmd_execute(self, msg: Execute, seq: int) -> None:
+        code = refusal(msg.TYPE, self._view(msg.from_index))
+        if code is not None:
+            self._refuse(Channel.COMMAND, code, msg.TYPE, seq)
+            return
+        self._ack(Channel.COMMAND, msg.TYPE, seq)
+        self.active_tool = "torch"
+        self.log.move_end_q.clear()
+        self.log.paths.clear()
+        problem = self._precheck(msg.from_index)
+        if problem is not None:  # RAPID: CalcJointT on every target raised before anything moved
+            self._error(problem)
+            done = ExecDone(ExecStatus.ERROR, 0)
+            self.log.exec_done.append(done)
+            self._send(Channel.COMMAND, done)
+            return
+        self._start_motion(_Motion("list", list(self._program), msg.from_index))
+
+    def _cmd_home(self, msg: Home, seq: int) -> None:
+        code = refusal(msg.TYPE, self._view())
+        if code is not None:
+            self._refuse(Channel.COMMAND, code, msg.TYPE, seq)
+            return
+        home = np.asarray(self.cfg.robot.home_deg, dtype=float).copy()
+        home[5] = 180.0 * msg.j6_sign
+        self._ack(Channel.COMMAND, msg.TYPE, seq)
+        self.active_tool = "torch"
+        self._start_motion(_Motion("home", [], 0, target_deg=home))
+
+    def _cmd_abort_idle(self, msg: Abort, seq: int) -> None:
+        self._ack(Channel.COMMAND, msg.TYPE, seq)  # read only when idle: nothing to stop
+
+    def _move_valid(self, m: UploadMove) -> bool:
+        """RAPID SwMoveValid: a speed in range and unit quaternions (1e-3); plus the injected refusal."""
         if self.faults.refuse_move is not None and m.index == self.faults.refuse_move:
-            return "refused by fault injection"
-        if not m.speed_mm_s > 0:
-            return f"speed {m.speed_mm_s}"
-        for rt in (m.target, m.via):
-            if rt is not None and abs(float(np.linalg.norm(rt.quat_wxyz)) - 1.0) > 1e-3:
-                return "quaternion not normalised"
+            return False
+        if not MOVE_SPEED_MIN_MM_S <= m.speed_mm_s <= MOVE_SPEED_MAX_MM_S:
+            return False
+        return all(rt is None or abs(float(np.linalg.norm(rt.quat_wxyz)) - 1.0) <= 1e-3
+                   for rt in (m.target, m.via))
+
+    def _precheck(self, from_index: int) -> ControllerError | None:
+        """What RAPID's CalcJointT loop over every target finds before the list moves (SwRunList)."""
+        for k in range(from_index, len(self._program)):
+            um = self._program[k]
+            for rt in (um.target, um.via):
+                if rt is None:
+                    continue
+                try:
+                    q = solve_target(RobTarget(rt.pos_mm, rt.quat_wxyz, rt.conf), self.q_deg, self.model,
+                                     move_index=k, check_cfx=False)
+                except InfeasibleError:
+                    return motion_error(ErrorCode.OUT_OF_REACH, k)
+                lo, hi = np.asarray(self.model.lower_deg), np.asarray(self.model.upper_deg)
+                if np.any((q < lo) | (q > hi)):
+                    return motion_error(ErrorCode.JOINT_LIMIT, k)
         return None
 
     def _start_motion(self, motion: _Motion) -> None:
         motion.t0 = self.t_sim
         self._motion = motion
-        self._abort = False
+        self._abort = None
         self._scenario_t0 = None  # the operator lets go: the program moves the arm now
         self._send_state()
 
@@ -473,35 +624,72 @@ class SimController:
             self.log.exec_done.append(done)
             self._send(Channel.COMMAND, done)
         self._send_state()
+        self._run_deferred()
+
+    def _run_deferred(self) -> None:
         deferred, self._deferred = self._deferred, []
         for msg, seq in deferred:  # what the daemon sent while the motion task was busy, in order
-            if self._motion is None:
-                self._on_command(msg, seq)
-            else:
+            if self._motion is None and Channel.COMMAND in self._peers:
+                self._dispatch(Channel.COMMAND, msg, seq)
+            elif self._motion is not None:
                 self._deferred.append((msg, seq))
+
+    def _stop_for_link_loss(self) -> None:
+        """RAPID: the background task saw the daemon's link go (SwLinkLostInMotion); the motion task stops on
+        its path, leaves the move and closes its socket (SwAfterExit, reason LINK_LOST): no EXEC_DONE."""
+        if self._motion is None or not self.program_running:
+            return
+        self.log.link_stops += 1
+        self._motion = None
+        self._abort = None
+        self._deferred.clear()
+        cmd = self._peers.pop(Channel.COMMAND, None)
+        if cmd is not None:
+            cmd.abort()
+        self._link_lost_duties()
+        self._send_state()
+
+    def _link_lost_duties(self) -> None:
+        """RAPID SwLinkLost / the stream handler: lead-through loses its owner (off), the ring blinks red."""
+        self.lead_through = False
+        self.light = (int(Colour.RED), True)
+
+    def _program_stop(self, why: str) -> None:
+        """A stop RAPID cannot catch (protective stop, collision, a joint limit or singularity on the path):
+        the robot stops, the motion task stops (no ERROR, no EXEC_DONE, the command channel goes silent), and
+        only STATE.program_running 0 tells."""
+        self.log.program_stops.append(why)
+        self.program_running = False
+        self._running.clear()
+        self._send_state()
 
     # ----------------------------------------------------------------------------------------- servo loop
     async def _servo_loop(self) -> None:
         loop = asyncio.get_running_loop()
         deadline = loop.time()
         while True:
-            deadline += self._period_s
+            deadline += SERVO_TICK_S
             delay = deadline - loop.time()
             if delay > 0:
                 await asyncio.sleep(delay)
-            elif -delay > 25 * self._period_s:
+            elif -delay > 25 * SERVO_TICK_S:
                 # more than 100 ms behind (a blocked loop): resume the rhythm rather than burst; shorter
                 # delays are caught up, so the mean rate stays the configured one
                 deadline = loop.time()
-            self._tick(self._period_s * self.speed_factor)
+            self._tick(SERVO_TICK_S * self.speed_factor)
 
     def _tick(self, dt_sim: float) -> None:
         self.t_sim += dt_sim
         if self._motion is not None:
-            self._advance_motion()
+            if self.program_running:
+                self._advance_motion()  # else the robot stands where the stop caught it
         elif self._scenario_t0 is not None and self.scenario is not None:
             self._advance_scenario()
-        if self._stream_on and Channel.STREAM in self._peers and not self._stalled:
+        due = self.t_sim >= self._next_sample_t
+        if due:
+            # the next sample one stream period (simulated time) later, never a burst to catch up
+            self._next_sample_t = max(self._next_sample_t + self._period_s, self.t_sim)
+        if due and self._stream_on and Channel.STREAM in self._peers and not self._stalled:
             pos, quat = fk_pose(self.q_deg, self.model)
             self._send(Channel.STREAM, Joints(self._sample, self._wire_ms(),
                                               tuple(float(x) for x in self.q_deg),  # type: ignore[arg-type]
@@ -519,8 +707,9 @@ class SimController:
 
     def _send_state(self) -> None:
         self._state_due = asyncio.get_running_loop().time() + STATE_PERIOD_S
-        self._send(Channel.STREAM, ControllerState(True, self.lead_through, OpMode.AUTO, True,
-                                                   self._motion is not None, len(self._program),
+        self._send(Channel.STREAM, ControllerState(self.motors_on, self.lead_through, OpMode.AUTO,
+                                                   self.program_running, self._motion is not None,
+                                                   len(self._program),
                                                    self._wire_ms()))
 
     def _plan(self, m: _Motion) -> Trajectory:
@@ -538,17 +727,20 @@ class SimController:
     def _advance_motion(self) -> None:
         m = self._motion
         assert m is not None
-        if self._abort:
-            self._abort = False
-            self._finish_motion(ExecStatus.ABORTED)  # StopMove + ClearPath: the arm stays where it is
+        if self._abort is not None:
+            # RAPID SwTrapAbort -> SwExit: StopMove, ClearPath, ExitCycle (the move is left, never resumed);
+            # the arm stays where it is and main reports EXEC_DONE / HOME_DONE (ABORTED)
+            self._abort = None
+            self._finish_motion(ExecStatus.ABORTED)
             return
         while True:
             if m.traj is None:
                 try:
                     m.traj = self._plan(m)
                 except MotionError as exc:
-                    self._error(exc.code, exc.move_index, exc.joint, exc.value_deg)
-                    self._finish_motion(ExecStatus.ERROR)
+                    # on the path between targets that passed CalcJointT: nothing RAPID can catch, the
+                    # controller stops the program with an event log message (50027, 50050, 50026)
+                    self._program_stop(str(exc))
                     return
                 if m.kind == "list":
                     self._send(Channel.COMMAND, Progress(m.index, ProgressPhase.STARTED, int(m.t0 * 1000) % (1 << 32)))
@@ -591,9 +783,7 @@ class SimController:
     def _button(self, button: Button, pressed: bool) -> None:
         edge = ButtonEdge(button, pressed, self._edge_no, self._wire_ms())
         self._edge_no = (self._edge_no + 1) % 65536
-        if pressed and button == Button.UP:
-            # RAPID: the motion task toggles SetLeadThrough on the Up button (thesis 3.1)
-            self.lead_through = not self.lead_through
+        # the controller only reports the edge: lead-through has one owner, the daemon (LEADTHROUGH)
         if self.faults.reorder_buttons:
             if pressed:
                 self._held_press = edge
@@ -612,10 +802,3 @@ class SimController:
 class _PeerGone(Exception):
     """The daemon closed or went silent: end this connection's tasks."""
 
-
-#: RAPID ERRNO / event log numbers the real controller reports for these codes (0: none specific)
-_ERRNO: dict[ErrorCode, int] = {
-    ErrorCode.JOINT_LIMIT: 50027,  # "Joint Out of Range"
-    ErrorCode.OUT_OF_REACH: 50050,  # "Position outside reach"
-    ErrorCode.SINGULARITY: 50026,  # "Close to singularity"
-}
