@@ -39,7 +39,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from smartweldd.config import Config, LinkConfig
-from smartweldd.errors import InfeasibleError, ProtocolError
+from smartweldd.errors import InfeasibleError, ProtocolError, VersionMismatchError
 from smartweldd.kinematics import fk_pose
 from smartweldd.movelist import KINDS, Move, RobTarget
 from smartweldd.pipeline.interpolate import solve_target
@@ -105,8 +105,9 @@ Array = NDArray[np.float64]
 _READ_CHUNK = 65536
 #: STATE is sent on every change and at least this often (wall seconds)
 STATE_PERIOD_S = 1.0
-#: the servo loop's tick (wall seconds); JOINTS go out at the stream period of SIMULATED time, at most one
-#: per tick, so a sped-up sim streams the controller's rate in its own clock without a flood of frames
+#: the shortest servo tick (wall seconds). A tick is one stream period of simulated time (as the RAPID loop's
+#: 10 ms), but never shorter than this in wall time: a sped-up sim then sends one sample per tick, further
+#: apart in its own clock, instead of a flood of frames
 SERVO_TICK_S = 0.004
 
 
@@ -204,7 +205,6 @@ class SimController:
         self._servers: list[asyncio.Server] = []
         self._tg: asyncio.TaskGroup | None = None
         self._period_s = STREAM_PERIOD_MIN_MS / 1000.0
-        self._next_sample_t = 0.0
         self._stream_on = False
         self._sample = 0
         self._edge_no = 0
@@ -300,7 +300,7 @@ class SimController:
     def _wire_ms(self) -> int:
         """THE clock on the wire (every t_ms, both channels): the simulated controller clock, as RAPID's
         background-task clock is the only one it puts on the wire."""
-        return int(self.t_sim * 1000) % (1 << 32)
+        return round(self.t_sim * 1000) % (1 << 32)
 
     @property
     def _stalled(self) -> bool:
@@ -391,7 +391,13 @@ class SimController:
     async def _handshake(self, peer: _Peer) -> bool:
         async with asyncio.timeout(self.cfg.link.connect_timeout_s):
             while True:
-                ev = peer.conn.next_event()
+                try:
+                    ev = peer.conn.next_event()
+                except VersionMismatchError:
+                    # RAPID SwLinkAccept answers even a wrong version, so the daemon can say which differ
+                    peer.write(Hello(Role.CONTROLLER, peer.channel, MAX_MOVES, 0, 0))
+                    await peer.writer.drain()
+                    raise
                 if ev is None:
                     peer.conn.receive_data(await peer.reader.read(_READ_CHUNK))
                     continue
@@ -481,7 +487,6 @@ class SimController:
         if msg.on:
             self._sample = 0
             self._period_s = min(max(msg.period_ms, STREAM_PERIOD_MIN_MS), STREAM_PERIOD_MAX_MS) / 1000.0
-            self._next_sample_t = self.t_sim
             if self.autostart_scenario:
                 self.start_scenario()
         self._ack(Channel.STREAM, msg.TYPE, seq)
@@ -668,15 +673,16 @@ class SimController:
         loop = asyncio.get_running_loop()
         deadline = loop.time()
         while True:
-            deadline += SERVO_TICK_S
+            tick_s = max(SERVO_TICK_S, self._period_s / self.speed_factor)
+            deadline += tick_s
             delay = deadline - loop.time()
             if delay > 0:
                 await asyncio.sleep(delay)
-            elif -delay > 25 * SERVO_TICK_S:
+            elif -delay > 0.1:
                 # more than 100 ms behind (a blocked loop): resume the rhythm rather than burst; shorter
                 # delays are caught up, so the mean rate stays the configured one
                 deadline = loop.time()
-            self._tick(SERVO_TICK_S * self.speed_factor)
+            self._tick(tick_s * self.speed_factor)
 
     def _tick(self, dt_sim: float) -> None:
         self.t_sim += dt_sim
@@ -685,11 +691,7 @@ class SimController:
                 self._advance_motion()  # else the robot stands where the stop caught it
         elif self._scenario_t0 is not None and self.scenario is not None:
             self._advance_scenario()
-        due = self.t_sim >= self._next_sample_t
-        if due:
-            # the next sample one stream period (simulated time) later, never a burst to catch up
-            self._next_sample_t = max(self._next_sample_t + self._period_s, self.t_sim)
-        if due and self._stream_on and Channel.STREAM in self._peers and not self._stalled:
+        if self._stream_on and Channel.STREAM in self._peers and not self._stalled:
             pos, quat = fk_pose(self.q_deg, self.model)
             self._send(Channel.STREAM, Joints(self._sample, self._wire_ms(),
                                               tuple(float(x) for x in self.q_deg),  # type: ignore[arg-type]
