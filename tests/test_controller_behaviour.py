@@ -9,9 +9,12 @@ Rows marked "v1" failed on the simulator before issue 9.
 from __future__ import annotations
 
 import asyncio
+import contextlib
+import re
 import struct
 from collections.abc import AsyncIterator
 from contextlib import asynccontextmanager
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -95,7 +98,7 @@ class Peer:
             if isinstance(ev, Message):
                 self.got.append(ev)
 
-    async def expect(self, kind: type, timeout_s: float = 3.0, where=lambda m: True) -> Message:  # noqa: ANN001
+    async def expect(self, kind: type, timeout_s: float = 3.0, where=lambda m: True) -> Message:
         """The first unconsumed frame of ``kind`` matching ``where``; frames before it are consumed too."""
         async with asyncio.timeout(timeout_s):
             while True:
@@ -392,7 +395,7 @@ async def test_m6_motors_off_in_motion_stops_the_program() -> None:
 async def test_k1_one_session_at_a_time() -> None:
     """[K1] v1: a second connection replaced the session. RAPID accepts the next client only after the
     session ends: the newcomer gets no HELLO until the first daemon goes (then it is served)."""
-    async with session() as (_sim, cmd, st):
+    async with session() as (_sim, cmd, _st):
         port = cmd.writer.get_extra_info("peername")[1]
         second = await Peer.open(port, Channel.COMMAND, hello=False)
         with pytest.raises(TimeoutError):
@@ -414,10 +417,8 @@ async def test_k2_a_silent_daemon_is_dropped_and_lead_through_switched_off() -> 
         async with asyncio.timeout(3.0):
             while not cmd.closed:  # we send nothing more; the stream channel keeps beating
                 st.send(Heartbeat(0))
-                try:
+                with contextlib.suppress(TimeoutError):
                     await asyncio.wait_for(cmd._pump(), 0.1)
-                except TimeoutError:
-                    pass
         assert not sim.lead_through
 
 
@@ -443,3 +444,37 @@ async def test_k4_hello_of_another_version_is_answered_then_closed() -> None:
         assert data[:4] == struct.pack("<HBB", 0x5753, 2, 1)  # a v2 HELLO
         assert await asyncio.wait_for(r.read(4096), 3.0) == b""
         w.close()
+
+
+# ----------------------------------------------------------------------------------------- the table
+DOC = Path(__file__).resolve().parents[1] / "docs" / "protocol.md"
+RAPID_DIR = Path(__file__).resolve().parents[1] / "rapid"
+#: rows tested elsewhere: M7 through the proxy, M8 in test_link_sim
+ELSEWHERE = {"M7": "tests/test_cable_pull.py", "M8": "tests/test_link_sim.py"}
+
+
+def _rows() -> list[str]:
+    table = DOC.read_text(encoding="utf-8").split("### Controller behaviour", 1)[1]
+    return [line for line in table.splitlines() if re.match(r"\| [CSMK]\d+ \|", line)]
+
+
+def test_the_table_points_at_the_routines() -> None:
+    """Every `file:line (Routine)` in the behaviour table names the line where that routine starts."""
+    refs = 0
+    for row in _rows():
+        for f, line, name in re.findall(r"`(Smart\w+\.(?:mod|sys)):(\d+)` \((\w+)\)", row):
+            src = (RAPID_DIR / f).read_text(encoding="ascii").splitlines()
+            assert re.match(rf"\s*(PROC|FUNC \w+|TRAP) {name}\b", src[int(line) - 1]), f"{f}:{line} is not {name}"
+            refs += 1
+    assert refs >= 30
+
+
+def test_every_row_has_its_test() -> None:
+    tests = Path(__file__).read_text(encoding="utf-8")
+    ids = [row.split("|")[1].strip() for row in _rows()]
+    assert len(ids) == len(set(ids)) >= 20
+    for rid in ids:
+        if rid in ELSEWHERE:
+            assert (DOC.parents[1] / ELSEWHERE[rid]).is_file()
+        else:
+            assert f"[{rid}]" in tests, f"row {rid} has no test"

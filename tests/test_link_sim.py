@@ -1,6 +1,6 @@
 """The link client against the simulated controller over real TCP on 127.0.0.1.
 
-Handshake, the 250 Hz stream (one 60 s test, marked slow), reconnects after a drop, a stall and garbage, the
+Handshake, the 100 Hz stream (one 60 s test, marked slow), reconnects after a drop, a stall and garbage, the
 scripted operator's buttons (with duplicated and reordered edges), refusals, and abort during execution.
 """
 
@@ -81,7 +81,8 @@ async def test_connect_to_nothing_times_out_with_the_endpoint() -> None:
 
 
 @pytest.mark.slow
-async def test_stream_250hz_for_60s_no_loss_no_reorder() -> None:
+async def test_stream_100hz_for_60s_no_loss_no_reorder() -> None:
+    """The default socket stream: 100 Hz, as a 10 ms timed RAPID loop keeps (issue 9; v1 streamed 250 Hz)."""
     duration_s = 60.0
     async with cell() as (_sim, link):
         await link.connected(3.0)
@@ -110,7 +111,8 @@ async def test_stream_250hz_for_60s_no_loss_no_reorder() -> None:
           f"lost {link.stats.lost}, reordered {link.stats.reordered}, dropped {link.stats.dropped}")
     assert counters == list(range(counters[0], counters[0] + n))  # no sample lost, duplicated or reordered
     assert link.stats.lost == 0 and link.stats.reordered == 0 and link.stats.dropped == 0
-    assert 245.0 < rate < 255.0
+    assert 98.0 < rate < 102.0
+    assert dts.min() >= 10  # the wire clock steps one stream period per sample
     assert float(np.percentile(gaps_ms, 99)) < 40.0  # 2 shared CPU cores: keep the bound loose
 
 

@@ -36,7 +36,7 @@ from smartweldd.movelist import Move, MoveList, RobTarget
 from smartweldd.pipeline.interpolate import circle_through
 from smartweldd.pipeline.process import process
 from smartweldd.protocol.constants import ErrorCode, ExecStatus
-from smartweldd.protocol.messages import ControllerError, Joints
+from smartweldd.protocol.messages import Joints
 from smartweldd.sim.controller import SimController
 from smartweldd.sim.demo import transform_truth_prims
 from smartweldd.sim.seams import sample_prims

@@ -153,6 +153,16 @@ class LinkStats:
         self.last_sample = j.sample
 
 
+async def _already_received(reader: asyncio.StreamReader) -> bytes | None:
+    """Bytes that reached us before a timeout fired: after the event loop was blocked, its timers run before
+    the reads that completed meanwhile, so a peer that did speak in time would be declared silent."""
+    try:
+        async with asyncio.timeout(0.02):
+            return await reader.read(_READ_CHUNK)
+    except TimeoutError:
+        return None
+
+
 class _Chan:
     """One connected socket with its codec."""
 
@@ -550,12 +560,17 @@ class ControllerLink:
                 async with asyncio.timeout_at(deadline):
                     data = await ch.reader.read(_READ_CHUNK)
             except TimeoutError as exc:
-                if ch.channel == Channel.COMMAND and (self._motion_busy or self._controller_executing):
+                late = await _already_received(ch.reader)
+                if late is not None:
+                    data = late  # it came in time; our own loop was late (a blocked event loop wakes timers first)
+                elif ch.channel == Channel.COMMAND and (self._motion_busy or self._controller_executing):
                     deadline = loop.time() + self.cfg.peer_timeout_s
                     continue  # the motion task is inside a move and cannot write (module docstring)
-                raise PeerSilentError(f"controller silent for {self.cfg.peer_timeout_s:.1f} s on the {ch.name} "
-                                      f"channel ({ch.endpoint}): no whole frame", timeout_s=self.cfg.peer_timeout_s,
-                                      endpoint=ch.endpoint, channel=ch.name) from exc
+                else:
+                    raise PeerSilentError(
+                        f"controller silent for {self.cfg.peer_timeout_s:.1f} s on the {ch.name} channel "
+                        f"({ch.endpoint}): no whole frame", timeout_s=self.cfg.peer_timeout_s,
+                        endpoint=ch.endpoint, channel=ch.name) from exc
             ch.conn.receive_data(data)
             while (ev := ch.conn.next_event()) is not None:
                 if isinstance(ev, ConnectionClosed):

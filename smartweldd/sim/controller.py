@@ -439,10 +439,14 @@ class SimController:
                 async with asyncio.timeout_at(deadline):
                     data = await peer.reader.read(_READ_CHUNK)
             except TimeoutError:
-                if peer.channel == Channel.COMMAND and (self._motion is not None or not self.program_running):
+                late = await _already_received(peer.reader)
+                if late is not None:
+                    data = late  # it came in time; this loop was late (timers run first after a stall)
+                elif peer.channel == Channel.COMMAND and (self._motion is not None or not self.program_running):
                     deadline = loop.time() + timeout
                     continue  # RAPID's motion task is not reading either
-                return  # the daemon is silent: drop it and wait for the next connection
+                else:
+                    return  # the daemon is silent: drop it and wait for the next connection
             peer.conn.receive_data(data)
             while (ev := peer.conn.next_event()) is not None:
                 if isinstance(ev, ConnectionClosed):
@@ -799,6 +803,15 @@ class SimController:
             if self.faults.duplicate_buttons:
                 self._send(Channel.STREAM, edge)
         self._send_state()
+
+
+async def _already_received(reader: asyncio.StreamReader) -> bytes | None:
+    """Bytes that arrived before a timeout fired (see adapters.link._already_received)."""
+    try:
+        async with asyncio.timeout(0.02):
+            return await reader.read(_READ_CHUNK)
+    except TimeoutError:
+        return None
 
 
 class _PeerGone(Exception):
