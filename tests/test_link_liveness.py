@@ -21,8 +21,8 @@ from smartweldd.errors import (
     PeerSilentError,
 )
 from smartweldd.protocol.codec import Connection
-from smartweldd.protocol.constants import AckStatus, Channel, Colour, ErrorCode, Role
-from smartweldd.protocol.messages import Heartbeat, Hello
+from smartweldd.protocol.constants import AckStatus, Channel, Colour, ErrorCode, OpMode, Role
+from smartweldd.protocol.messages import ControllerState, Heartbeat, Hello
 from smartweldd.sim.controller import SimController
 from smartweldd.sim.faults import Faults
 
@@ -38,6 +38,8 @@ async def _dripping_controller(reader: asyncio.StreamReader, writer: asyncio.Str
         conn.receive_data(await reader.read(4096))
     assert isinstance(ev, Hello)
     writer.write(conn.send(Hello(Role.CONTROLLER, channel, 500, ev.heartbeat_ms, ev.timeout_ms)))
+    if channel == Channel.STREAM:  # the first STATE, which the daemon reads before anything else
+        writer.write(conn.send(ControllerState(True, False, OpMode.AUTO, True, False)))
     frames = b"".join(conn.send(Heartbeat(i)) for i in range(100))
     try:
         for b in frames:
@@ -68,7 +70,7 @@ async def test_a_peer_dripping_bytes_is_silent() -> None:
             async with asyncio.timeout(3.0):  # bound: 0.6 s of frame silence, not 12 s
                 while not isinstance(ev := await link.next_event(3.0), LinkDown):
                     evs.append(ev)
-            assert isinstance(evs[0], LinkUp)
+            assert isinstance(evs[0], LinkUp) and evs[0].state is not None and not evs[0].state.executing
             assert "no whole frame" in ev.reason and not ev.fatal
     finally:
         stop.set()

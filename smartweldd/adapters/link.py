@@ -102,11 +102,13 @@ _UPLOAD_TYPES = (MsgType.UPLOAD_BEGIN, MsgType.MOVE, MsgType.UPLOAD_END)
 
 @dataclass(frozen=True)
 class LinkUp:
-    """Both channels are connected and the controller answered HELLO on each."""
+    """Both channels are connected, the controller answered HELLO on each, and ``state`` is its first STATE:
+    read before anything else, so a daemon knows at once whether the robot is moving (issue 9)."""
 
     session: int
     command_hello: Hello
     stream_hello: Hello
+    state: ControllerState | None = None
 
 
 @dataclass(frozen=True)
@@ -497,14 +499,23 @@ class ControllerLink:
         except BaseException:
             await cmd.close()
             raise
+        try:
+            state, early = await self._first_state(st)
+        except BaseException:
+            await cmd.close()
+            await st.close()
+            raise
         self._session += 1
         self.stats.sessions += 1
         self.stats.reset_stream()
         self._chans = {Channel.COMMAND: cmd, Channel.STREAM: st}
         self.controller_hello = cmd_hello
+        self._controller_executing = state.executing
         self._up.set()
         self._down.clear()
-        self._emit(LinkUp(self._session, cmd_hello, st_hello))
+        self._emit(LinkUp(self._session, cmd_hello, st_hello, state))
+        for msg in early:
+            self._dispatch(Channel.STREAM, msg)
         reason = "link closed"
         try:
             async with asyncio.TaskGroup() as tg:
@@ -525,6 +536,26 @@ class ControllerLink:
             await st.close()
             self._down.set()
             self._emit(LinkDown(self._session, reason))
+
+    async def _first_state(self, st: _Chan) -> tuple[ControllerState, list[Message]]:
+        """The controller's first STATE on a new session (both controllers send one at once), and what came
+        before it, bounded by connect_timeout_s."""
+        early: list[Message] = []
+        try:
+            async with asyncio.timeout(self.cfg.connect_timeout_s):
+                while True:
+                    while (ev := st.conn.next_event()) is not None:
+                        if isinstance(ev, ConnectionClosed):
+                            raise ConnectError(f"{st.endpoint} closed the stream channel before its STATE",
+                                               endpoint=st.endpoint, channel=st.name)
+                        if isinstance(ev, ControllerState):
+                            return ev, early
+                        if not isinstance(ev, Heartbeat):
+                            early.append(ev)
+                    st.conn.receive_data(await st.reader.read(_READ_CHUNK))
+        except TimeoutError as exc:
+            raise ConnectError(f"no STATE from {st.endpoint} within {self.cfg.connect_timeout_s:.1f} s",
+                               endpoint=st.endpoint, channel=st.name) from exc
 
     async def _restart_stream(self) -> None:
         try:
@@ -586,7 +617,7 @@ class ControllerLink:
         once instead of waiting execute_timeout_s (issue 9)."""
         if not self._motion_busy or (st.program_running and st.motors_on):
             return
-        reason = "program_stopped" if not st.program_running else "motors_off"
+        reason = "motors_off" if not st.motors_on else "program_stopped"  # motors off stops the program too
         text = ("the controller's motion program stopped during motion (protective stop, collision or an "
                 "error it cannot report)" if reason == "program_stopped" else "the motors went off during motion")
         err = MotionStoppedError(text, reason=reason, endpoint=f"{self.cfg.host}:{self.cfg.command_port}")

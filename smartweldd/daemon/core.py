@@ -189,8 +189,8 @@ class Daemon:
             try:
                 await link.connected(timeout_s=3600.0)
             except LinkError as exc:
-                if "refused" in str(exc):
-                    raise  # a protocol version mismatch: retrying cannot help
+                if exc.fatal:
+                    raise  # e.g. another protocol version (IncompatibleControllerError): retrying cannot help
         if not self._ready_sent:
             self._ready_sent = True
             self.notifier.notify("READY=1", f"STATUS={self.machine.state.value}")

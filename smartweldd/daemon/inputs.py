@@ -18,6 +18,7 @@ from smartweldd.api.models import (
     AbortRequest,
     Command,
     DiscardRequest,
+    ErrorInfo,
     ExecuteRequest,
     GetMovelistRequest,
     GetStatusRequest,
@@ -31,7 +32,7 @@ from smartweldd.cell import machine as m
 from smartweldd.errors import BadInputError, StateError
 from smartweldd.kinematics import fk
 from smartweldd.pipeline.pattern import Pattern, first_off_table
-from smartweldd.protocol.constants import Button, Colour
+from smartweldd.protocol.constants import AbortReason, Button, Colour
 from smartweldd.protocol.messages import ButtonEdge, ControllerError, Joints
 from smartweldd.protocol.messages import Progress as LinkProgress
 
@@ -62,9 +63,12 @@ class LinkInput:
                 d.recorder.on_joints(ev)
             case ButtonEdge():
                 self._on_button(ev)
-            case LinkUp(session=session):
+            case LinkUp(session=session, state=state):
                 log.info("controller_connected", session=session)
                 self._seen_edges.clear()  # a new session numbers its edges afresh
+                if state is not None and state.executing and d.machine.state not in (
+                        m.State.EXECUTING, m.State.HOMING):
+                    self._foreign_motion(link)
                 d.try_dispatch(m.ControllerConnected())
                 d.tasks.spawn(self._after_connect(link), "link-after-connect")
             case LinkDown(reason=reason, fatal=fatal):
@@ -76,6 +80,15 @@ class LinkInput:
                 log.warning("controller_error", error=ev.describe())
                 if d.recorder.writer is not None:
                     d.recorder.writer.add_log("error", f"controller error: {ev.describe()}")
+
+    def _foreign_motion(self, link: ControllerLink) -> None:
+        """The controller's first STATE says it is moving a program this daemon did not start (e.g. one it
+        ran before a restart): abort it, and tell the HMI. Idle is never reported over a moving robot."""
+        reason = "the controller was running a program this daemon did not start: it was aborted"
+        log.warning("foreign_motion_aborted")
+        self.d.board.last_error = ErrorInfo(code="link", reason=reason)
+        self.d.tasks.spawn(link.abort(AbortReason.DAEMON), "link-abort-foreign")
+        self.d.board.publish()
 
     async def _after_connect(self, link: ControllerLink) -> None:
         await link.start_stream()
