@@ -198,6 +198,51 @@ class _Chan:
                 await self.writer.wait_closed()
 
 
+def _refused(what: str, ack: Ack, e: ControllerError | None,
+             chans: dict[Channel, _Chan]) -> CommandRefusedError:
+    """The typed refusal of one ACK, with the ERROR frame that preceded it (the controller sends it first)."""
+    ch = chans.get(Channel.COMMAND)
+    detail = f" ({e.describe()})" if e is not None else ""
+    return CommandRefusedError(f"{what}: {ack.status.name}{detail}", command=ack.acked_type.name,
+                               status=ack.status.name, code=e.code.name if e is not None else None,
+                               move_index=e.move_index if e is not None and e.move_index >= 0 else None,
+                               endpoint=ch.endpoint if ch is not None else None)
+
+
+def _motion_stopped(st: ControllerState, endpoint: str) -> MotionStoppedError | None:
+    """A stop RAPID cannot catch (protective stop, collision, singularity) raises no ERRNO: the motion task
+    just stops, and the command channel goes silent. The controller's STATE says so (program_running 0, or
+    motors_on 0) within its report period; the waiting EXECUTE or HOME fails at once instead of waiting
+    execute_timeout_s (issue 9). None while the program runs with the motors on."""
+    if st.program_running and st.motors_on:
+        return None
+    reason = "motors_off" if not st.motors_on else "program_stopped"  # motors off stops the program too
+    text = ("the controller's motion program stopped during motion (protective stop, collision or an "
+            "error it cannot report)" if reason == "program_stopped" else "the motors went off during motion")
+    return MotionStoppedError(text, reason=reason, endpoint=endpoint)
+
+
+async def _first_state(st: _Chan, timeout_s: float) -> tuple[ControllerState, list[Message]]:
+    """The controller's first STATE on a new session (both controllers send one at once), and what came
+    before it, bounded by ``timeout_s``."""
+    early: list[Message] = []
+    try:
+        async with asyncio.timeout(timeout_s):
+            while True:
+                while (ev := st.conn.next_event()) is not None:
+                    if isinstance(ev, ConnectionClosed):
+                        raise ConnectError(f"{st.endpoint} closed the stream channel before its STATE",
+                                           endpoint=st.endpoint, channel=st.name)
+                    if isinstance(ev, ControllerState):
+                        return ev, early
+                    if not isinstance(ev, Heartbeat):
+                        early.append(ev)
+                st.conn.receive_data(await st.reader.read(_READ_CHUNK))
+    except TimeoutError as exc:
+        raise ConnectError(f"no STATE from {st.endpoint} within {timeout_s:.1f} s", endpoint=st.endpoint,
+                           channel=st.name) from exc
+
+
 class ControllerLink:
     """Async context manager owning the link's loops in a TaskGroup. See the module docstring."""
 
@@ -343,7 +388,7 @@ class ControllerLink:
                 self._upload_fut = None
         if ack.status != AckStatus.OK or ack.acked_type != MsgType.UPLOAD_END:
             what = f"move {ack.value}" if ack.acked_type == MsgType.MOVE else ack.acked_type.name
-            raise self._refused(f"controller refused the upload at {what}", ack)
+            raise _refused(f"controller refused the upload at {what}", ack, self.last_controller_error, self._chans)
         return ack.value
 
     async def execute(self, from_index: int = 0) -> None:
@@ -402,14 +447,6 @@ class ControllerLink:
         e = self.last_controller_error
         return f" ({e.describe()})" if e is not None else ""
 
-    def _refused(self, what: str, ack: Ack) -> CommandRefusedError:
-        """The typed refusal of one ACK, with the ERROR frame that preceded it (the controller sends it first)."""
-        e = self.last_controller_error
-        ch = self._chans.get(Channel.COMMAND)
-        return CommandRefusedError(f"{what}: {ack.status.name}{self._err_detail()}", command=ack.acked_type.name,
-                                   status=ack.status.name, code=e.code.name if e is not None else None,
-                                   move_index=e.move_index if e is not None and e.move_index >= 0 else None,
-                                   endpoint=ch.endpoint if ch is not None else None)
 
     def _chan(self, channel: Channel) -> _Chan:
         ch = self._chans.get(channel)
@@ -437,7 +474,7 @@ class ControllerLink:
         finally:
             self._pending.pop(key, None)
         if ack.status != AckStatus.OK:
-            raise self._refused(f"controller refused {msg.TYPE.name}", ack)
+            raise _refused(f"controller refused {msg.TYPE.name}", ack, self.last_controller_error, self._chans)
         return ack
 
     # ------------------------------------------------------------------------------------- the loops
@@ -500,7 +537,7 @@ class ControllerLink:
             await cmd.close()
             raise
         try:
-            state, early = await self._first_state(st)
+            state, early = await _first_state(st, self.cfg.connect_timeout_s)
         except BaseException:
             await cmd.close()
             await st.close()
@@ -536,26 +573,6 @@ class ControllerLink:
             await st.close()
             self._down.set()
             self._emit(LinkDown(self._session, reason))
-
-    async def _first_state(self, st: _Chan) -> tuple[ControllerState, list[Message]]:
-        """The controller's first STATE on a new session (both controllers send one at once), and what came
-        before it, bounded by connect_timeout_s."""
-        early: list[Message] = []
-        try:
-            async with asyncio.timeout(self.cfg.connect_timeout_s):
-                while True:
-                    while (ev := st.conn.next_event()) is not None:
-                        if isinstance(ev, ConnectionClosed):
-                            raise ConnectError(f"{st.endpoint} closed the stream channel before its STATE",
-                                               endpoint=st.endpoint, channel=st.name)
-                        if isinstance(ev, ControllerState):
-                            return ev, early
-                        if not isinstance(ev, Heartbeat):
-                            early.append(ev)
-                    st.conn.receive_data(await st.reader.read(_READ_CHUNK))
-        except TimeoutError as exc:
-            raise ConnectError(f"no STATE from {st.endpoint} within {self.cfg.connect_timeout_s:.1f} s",
-                               endpoint=st.endpoint, channel=st.name) from exc
 
     async def _restart_stream(self) -> None:
         try:
@@ -610,23 +627,6 @@ class ControllerLink:
                 deadline = loop.time() + self.cfg.peer_timeout_s
                 self._dispatch(ch.channel, ev)
 
-    def _check_motion_alive(self, st: ControllerState) -> None:
-        """A stop RAPID cannot catch (protective stop, collision, singularity) raises no ERRNO: the motion
-        task just stops, and the command channel goes silent. The controller's STATE says so
-        (program_running 0, or motors_on 0) within its report period; fail the waiting EXECUTE or HOME at
-        once instead of waiting execute_timeout_s (issue 9)."""
-        if not self._motion_busy or (st.program_running and st.motors_on):
-            return
-        reason = "motors_off" if not st.motors_on else "program_stopped"  # motors off stops the program too
-        text = ("the controller's motion program stopped during motion (protective stop, collision or an "
-                "error it cannot report)" if reason == "program_stopped" else "the motors went off during motion")
-        err = MotionStoppedError(text, reason=reason, endpoint=f"{self.cfg.host}:{self.cfg.command_port}")
-        for f in (self._exec_fut, self._home_fut):
-            if f is not None and not f.done():
-                f.set_exception(err)
-                f.exception()
-        self._motion_busy = False
-
     def _dispatch(self, channel: Channel, msg: Message) -> None:
         if isinstance(msg, Heartbeat):
             return
@@ -644,7 +644,13 @@ class ControllerLink:
             self.stats.on_sample(msg)
         elif isinstance(msg, ControllerState):
             self._controller_executing = msg.executing
-            self._check_motion_alive(msg)
+            err = _motion_stopped(msg, f"{self.cfg.host}:{self.cfg.command_port}") if self._motion_busy else None
+            if err is not None:
+                for f in (self._exec_fut, self._home_fut):
+                    if f is not None and not f.done():
+                        f.set_exception(err)
+                        f.exception()
+                self._motion_busy = False
         elif isinstance(msg, ControllerError):
             self.last_controller_error = msg
         elif isinstance(msg, ExecDone):

@@ -29,7 +29,6 @@ from __future__ import annotations
 import asyncio
 import contextlib
 import functools
-import os
 import struct
 from collections.abc import Sequence
 from dataclasses import dataclass, field
@@ -39,25 +38,17 @@ import numpy as np
 from numpy.typing import NDArray
 
 from smartweldd.config import Config, LinkConfig
-from smartweldd.errors import InfeasibleError, ProtocolError, VersionMismatchError
+from smartweldd.errors import ProtocolError, VersionMismatchError
 from smartweldd.kinematics import fk_pose
-from smartweldd.movelist import KINDS, Move, RobTarget
-from smartweldd.pipeline.interpolate import solve_target
 from smartweldd.protocol.behaviour import (
     DISPATCH,
-    ControllerView,
     handler_name,
-    motion_error,
-    refusal,
     refusal_frames,
 )
 from smartweldd.protocol.codec import Connection
 from smartweldd.protocol.constants import (
-    CRC_INIT,
     MAGIC,
     MAX_MOVES,
-    MOVE_SPEED_MAX_MM_S,
-    MOVE_SPEED_MIN_MM_S,
     STREAM_PERIOD_MAX_MS,
     STREAM_PERIOD_MIN_MS,
     AbortReason,
@@ -66,13 +57,9 @@ from smartweldd.protocol.constants import (
     Channel,
     Colour,
     ErrorCode,
-    ExecStatus,
-    MoveRole,
     MsgType,
     OpMode,
-    ProgressPhase,
     Role,
-    crc16,
 )
 from smartweldd.protocol.messages import (
     Abort,
@@ -82,23 +69,19 @@ from smartweldd.protocol.messages import (
     ControllerError,
     ControllerState,
     ExecDone,
-    Execute,
     Heartbeat,
     Hello,
-    Home,
     HomeDone,
     Joints,
-    LeadThrough,
     Light,
     Message,
     Progress,
     StreamControl,
-    UploadBegin,
-    UploadEnd,
     UploadMove,
 )
-from smartweldd.sim.faults import Faults
-from smartweldd.sim.motion import MotionError, Trajectory, plan_joint_move, plan_move
+from smartweldd.sim.faults import FaultInjection, Faults
+from smartweldd.sim.motion import Trajectory
+from smartweldd.sim.motion_task import MotionHandlers, UploadHandlers, _Motion, _Upload
 from smartweldd.sim.scenario import Scenario
 
 Array = NDArray[np.float64]
@@ -134,26 +117,6 @@ class _Peer:
 
 
 @dataclass
-class _Motion:
-    kind: str  # "list" | "home"
-    moves: list[UploadMove]
-    index: int
-    traj: Trajectory | None = None
-    t0: float = 0.0
-    n_done: int = 0
-    target_deg: Array | None = None
-
-
-@dataclass
-class _Upload:
-    """An upload in progress (RAPID swUploading, swUpN, swUpSum)."""
-
-    n: int
-    moves: list[UploadMove]
-    crc: int
-
-
-@dataclass
 class SimLog:
     """What the simulator did, for tests and the CLI."""
 
@@ -173,7 +136,7 @@ class SimLog:
     program_stops: list[str] = field(default_factory=list)
 
 
-class SimController:
+class SimController(FaultInjection, UploadHandlers, MotionHandlers):
     """The simulated controller; an async context manager. See the module docstring."""
 
     def __init__(self, cfg: Config, scenario: Scenario | None = None, *, faults: Faults | None = None,
@@ -274,23 +237,6 @@ class SimController:
         return self._motion is not None
 
     # ------------------------------------------------------------------------------------- fault injection
-    def drop_connections(self) -> None:
-        """Close both sockets at once, as a controller restart or a pulled cable would (RST, no goodbye)."""
-        for p in list(self._peers.values()):
-            p.abort()  # each session's handler then does what RAPID's does (a running motion stops)
-        self._stream_on = False
-        self.connected.clear()
-
-    def stall(self, seconds: float) -> None:
-        """Send nothing at all (no JOINTS, no HEARTBEAT, no answers) for ``seconds`` of wall time."""
-        self._stalled_until = asyncio.get_running_loop().time() + seconds
-
-    def send_garbage(self, nbytes: int = 64, channel: Channel = Channel.STREAM) -> None:
-        """Write random bytes into a channel (a corrupted stream)."""
-        p = self._peers.get(channel)
-        if p is not None and p.open:
-            p.writer.write(b"\xff\xfe" + os.urandom(max(0, nbytes - 2)))
-
     def start_scenario(self) -> None:
         """Start the scripted operator now (otherwise it starts when the daemon first starts the stream)."""
         if self.scenario is not None and self._scenario_t0 is None:
@@ -318,31 +264,6 @@ class SimController:
         p.write(msg)
 
     # ------------------------------------------------------------------------------------- fault injection
-    def protective_stop(self, why: str = "protective stop") -> None:
-        """A stop RAPID cannot catch (a collision, a protective stop): see _program_stop."""
-        self._program_stop(why)
-
-    def set_motors(self, on: bool) -> None:
-        """Motors on or off (the enabling device, an emergency stop). Off during motion stops the program."""
-        self.motors_on = bool(on)
-        if not on and self._motion is not None:
-            self._program_stop("motors off")
-        self._send_state()
-
-    def restart_program(self) -> None:
-        """The operator moves the program pointer to main and starts it (FlexPendant): the motion task's
-        variables are reset (the list is gone), its socket is closed, and it serves again."""
-        self.program_running = True
-        self._running.set()
-        self._motion = None
-        self._abort = None
-        self._program, self._upload = [], None
-        self._deferred.clear()
-        cmd = self._peers.pop(Channel.COMMAND, None)
-        if cmd is not None:
-            cmd.abort()
-        self._send_state()
-
     # --------------------------------------------------------------------------------------- connections
     async def _serve(self, channel: Channel, reader: asyncio.StreamReader,
                      writer: asyncio.StreamWriter) -> None:
@@ -505,173 +426,6 @@ class SimController:
             self._abort = AbortReason(msg.reason)  # RAPID: swAbortCount + 1, the motion task's IPers TRAP
 
     # command channel (the motion task)
-    def _cmd_lead_through(self, msg: LeadThrough, seq: int) -> None:
-        if msg.on and not self.lead_through:
-            self.active_tool = "torch"  # RAPID SwActivateTorch: the torch's load is what lead-through carries
-        self.lead_through = msg.on
-        self._ack(Channel.COMMAND, msg.TYPE, seq)
-        self._send_state()
-
-    def _cmd_upload_begin(self, msg: UploadBegin, seq: int) -> None:
-        # RAPID SwCmdUploadBegin: a new upload replaces the stored list
-        self._program, self._upload = [], None
-        if msg.n_moves > MAX_MOVES:
-            self._error(ControllerError(ErrorCode.UPLOAD, -1, 0, float(msg.n_moves)))
-            self._ack(Channel.COMMAND, msg.TYPE, seq, AckStatus.TOO_MANY, MAX_MOVES)
-        elif msg.n_moves < 1:
-            self._error(ControllerError(ErrorCode.UPLOAD))
-            self._ack(Channel.COMMAND, msg.TYPE, seq, AckStatus.BAD_UPLOAD, 0)
-        else:
-            self._upload = _Upload(msg.n_moves, [], CRC_INIT)
-        self._send_state()
-
-    def _cmd_move(self, msg: UploadMove, seq: int) -> None:
-        up = self._upload
-        if up is None:
-            return  # after a refusal the rest of that upload is ignored (RAPID SwCmdMove)
-        if msg.index != len(up.moves) or msg.index >= up.n:
-            self._upload_refused(AckStatus.BAD_UPLOAD, ErrorCode.UPLOAD, msg, seq)
-        elif not self._move_valid(msg):
-            self._upload_refused(AckStatus.BAD_MOVE, ErrorCode.BAD_MOVE, msg, seq)
-        else:
-            up.moves.append(msg)
-            up.crc = crc16(self._peers[Channel.COMMAND].conn.last_received_payload, up.crc)
-
-    def _upload_refused(self, status: AckStatus, code: ErrorCode, msg: UploadMove, seq: int) -> None:
-        self._upload, self._program = None, []
-        self._error(ControllerError(code, msg.index))
-        self._ack(Channel.COMMAND, msg.TYPE, seq, status, msg.index)
-
-    def _cmd_upload_end(self, msg: UploadEnd, seq: int) -> None:
-        up, self._upload = self._upload, None
-        if up is None:
-            self._ack(Channel.COMMAND, msg.TYPE, seq, AckStatus.BAD_UPLOAD, 0)
-        elif msg.n_moves != up.n or len(up.moves) != up.n or msg.checksum != up.crc:
-            self._error(ControllerError(ErrorCode.UPLOAD, -1, 0, float(len(up.moves))))
-            self._ack(Channel.COMMAND, msg.TYPE, seq, AckStatus.BAD_UPLOAD, 0)
-        else:
-            self._program = up.moves
-            self._ack(Channel.COMMAND, msg.TYPE, seq, AckStatus.OK, len(self._program))
-        self._send_state()
-
-    def _view(self, from_index: int = 0) -> ControllerView:
-        return ControllerView(self.lead_through, self.motors_on, len(self._program), from_index)
-
-    def _cmd_execute(self, msg: Execute, seq: int) -> None:
-        code = refusal(msg.TYPE, self._view(msg.from_index))
-        if code is not None:
-            self._refuse(Channel.COMMAND, code, msg.TYPE, seq)
-            return
-        self._ack(Channel.COMMAND, msg.TYPE, seq)
-        self.active_tool = "torch"
-        self.log.move_end_q.clear()
-        self.log.paths.clear()
-        problem = self._precheck(msg.from_index)
-        if problem is not None:  # RAPID: CalcJointT on every target raised before anything moved
-            self._error(problem)
-            done = ExecDone(ExecStatus.ERROR, 0)
-            self.log.exec_done.append(done)
-            self._send(Channel.COMMAND, done)
-            return
-        self._start_motion(_Motion("list", list(self._program), msg.from_index))
-
-    def _cmd_home(self, msg: Home, seq: int) -> None:
-        code = refusal(msg.TYPE, self._view())
-        if code is not None:
-            self._refuse(Channel.COMMAND, code, msg.TYPE, seq)
-            return
-        home = np.asarray(self.cfg.robot.home_deg, dtype=float).copy()
-        home[5] = 180.0 * msg.j6_sign
-        self._ack(Channel.COMMAND, msg.TYPE, seq)
-        self.active_tool = "torch"
-        self._start_motion(_Motion("home", [], 0, target_deg=home))
-
-    def _cmd_abort_idle(self, msg: Abort, seq: int) -> None:
-        self._ack(Channel.COMMAND, msg.TYPE, seq)  # read only when idle: nothing to stop
-
-    def _move_valid(self, m: UploadMove) -> bool:
-        """RAPID SwMoveValid: a speed in range and unit quaternions (1e-3); plus the injected refusal."""
-        if self.faults.refuse_move is not None and m.index == self.faults.refuse_move:
-            return False
-        if not MOVE_SPEED_MIN_MM_S <= m.speed_mm_s <= MOVE_SPEED_MAX_MM_S:
-            return False
-        return all(rt is None or abs(float(np.linalg.norm(rt.quat_wxyz)) - 1.0) <= 1e-3
-                   for rt in (m.target, m.via))
-
-    def _precheck(self, from_index: int) -> ControllerError | None:
-        """What RAPID's CalcJointT loop over every target finds before the list moves (SwRunList)."""
-        for k in range(from_index, len(self._program)):
-            um = self._program[k]
-            for rt in (um.target, um.via):
-                if rt is None:
-                    continue
-                try:
-                    q = solve_target(RobTarget(rt.pos_mm, rt.quat_wxyz, rt.conf), self.q_deg, self.model,
-                                     move_index=k, check_cfx=False)
-                except InfeasibleError:
-                    return motion_error(ErrorCode.OUT_OF_REACH, k)
-                lo, hi = np.asarray(self.model.lower_deg), np.asarray(self.model.upper_deg)
-                if np.any((q < lo) | (q > hi)):
-                    return motion_error(ErrorCode.JOINT_LIMIT, k)
-        return None
-
-    def _start_motion(self, motion: _Motion) -> None:
-        motion.t0 = self.t_sim
-        self._motion = motion
-        self._abort = None
-        self._scenario_t0 = None  # the operator lets go: the program moves the arm now
-        self._send_state()
-
-    def _finish_motion(self, status: ExecStatus) -> None:
-        m = self._motion
-        assert m is not None
-        self._motion = None
-        if m.kind == "home":
-            self._send(Channel.COMMAND, HomeDone(status, float(self.q_deg[5])))
-        else:
-            done = ExecDone(status, m.n_done)
-            self.log.exec_done.append(done)
-            self._send(Channel.COMMAND, done)
-        self._send_state()
-        self._run_deferred()
-
-    def _run_deferred(self) -> None:
-        deferred, self._deferred = self._deferred, []
-        for msg, seq in deferred:  # what the daemon sent while the motion task was busy, in order
-            if self._motion is None and Channel.COMMAND in self._peers:
-                self._dispatch(Channel.COMMAND, msg, seq)
-            elif self._motion is not None:
-                self._deferred.append((msg, seq))
-
-    def _stop_for_link_loss(self) -> None:
-        """RAPID: the background task saw the daemon's link go (SwLinkLostInMotion); the motion task stops on
-        its path, leaves the move and closes its socket (SwAfterExit, reason LINK_LOST): no EXEC_DONE."""
-        if self._motion is None or not self.program_running:
-            return
-        self.log.link_stops += 1
-        self._motion = None
-        self._abort = None
-        self._deferred.clear()
-        cmd = self._peers.pop(Channel.COMMAND, None)
-        if cmd is not None:
-            cmd.abort()
-        self._link_lost_duties()
-        self._send_state()
-
-    def _link_lost_duties(self) -> None:
-        """RAPID SwLinkLost / the stream handler: lead-through loses its owner (off), the ring blinks red."""
-        self.lead_through = False
-        self.light = (int(Colour.RED), True)
-
-    def _program_stop(self, why: str) -> None:
-        """A stop RAPID cannot catch (protective stop, collision, a joint limit or singularity on the path):
-        the robot stops, the motion task stops (no ERROR, no EXEC_DONE, the command channel goes silent), and
-        only STATE.program_running 0 tells."""
-        self.log.program_stops.append(why)
-        self.program_running = False
-        self._running.clear()
-        self._send_state()
-
     # ----------------------------------------------------------------------------------------- servo loop
     async def _servo_loop(self) -> None:
         loop = asyncio.get_running_loop()
@@ -717,59 +471,6 @@ class SimController:
                                                    self.program_running, self._motion is not None,
                                                    len(self._program),
                                                    self._wire_ms()))
-
-    def _plan(self, m: _Motion) -> Trajectory:
-        if m.kind == "home":
-            assert m.target_deg is not None
-            return plan_joint_move(self.q_deg, m.target_deg, self.model,
-                                   speed_mm_s=self.cfg.workspace.travel_speed_mm_s,
-                                   joint_speed_deg_s=self.cfg.robot.joint_speed_max_deg_s)
-        um = m.moves[m.index]
-        move = Move(KINDS[int(um.code)], MoveRole(um.role).name.lower(), um.workpiece,  # type: ignore[arg-type]
-                    RobTarget(um.target.pos_mm, um.target.quat_wxyz, um.target.conf), um.via)
-        return plan_move(self.q_deg, move, m.index, self.model, speed_mm_s=um.speed_mm_s,
-                         joint_speed_deg_s=self.cfg.robot.joint_speed_max_deg_s)
-
-    def _advance_motion(self) -> None:
-        m = self._motion
-        assert m is not None
-        if self._abort is not None:
-            # RAPID SwTrapAbort -> SwExit: StopMove, ClearPath, ExitCycle (the move is left, never resumed);
-            # the arm stays where it is and main reports EXEC_DONE / HOME_DONE (ABORTED)
-            self._abort = None
-            self._finish_motion(ExecStatus.ABORTED)
-            return
-        while True:
-            if m.traj is None:
-                try:
-                    m.traj = self._plan(m)
-                except MotionError as exc:
-                    # on the path between targets that passed CalcJointT: nothing RAPID can catch, the
-                    # controller stops the program with an event log message (50027, 50050, 50026)
-                    self._program_stop(str(exc))
-                    return
-                if m.kind == "list":
-                    self._send(Channel.COMMAND, Progress(m.index, ProgressPhase.STARTED, int(m.t0 * 1000) % (1 << 32)))
-            t = self.t_sim - m.t0
-            if t < m.traj.duration_s:
-                self.q_deg = m.traj.at(t)
-                return
-            self.q_deg = m.traj.q_deg[-1].copy()
-            if m.kind == "home":
-                self._finish_motion(ExecStatus.OK)
-                return
-            m.t0 += m.traj.duration_s
-            self._send(Channel.COMMAND, Progress(m.index, ProgressPhase.DONE, int(m.t0 * 1000) % (1 << 32)))
-            self.log.moves_done.append(m.index)
-            self.log.move_end_q[m.index] = self.q_deg.copy()
-            if self.record_paths:
-                self.log.paths[m.index] = m.traj
-            m.n_done += 1
-            m.index += 1
-            m.traj = None
-            if m.index >= len(m.moves):
-                self._finish_motion(ExecStatus.OK)
-                return
 
     def _advance_scenario(self) -> None:
         sc = self.scenario

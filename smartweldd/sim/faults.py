@@ -6,7 +6,15 @@ Declarative faults are set up front in :class:`Faults`; faults at a moment the t
 
 from __future__ import annotations
 
+import asyncio
+import os
 from dataclasses import dataclass
+from typing import TYPE_CHECKING
+
+from smartweldd.protocol.constants import Channel, Colour
+
+if TYPE_CHECKING:
+    from smartweldd.sim.controller import SimController
 
 
 @dataclass(frozen=True)
@@ -21,3 +29,79 @@ class Faults:
     refuse_move: int | None = None
     #: answer HELLO with this protocol version instead of ours (a controller with other RAPID code)
     hello_version: int | None = None
+
+
+class FaultInjection:
+    """The faults a test triggers at a moment it chooses, and what the controller does on a lost link or a
+    stop it cannot catch (a mixin of SimController; RAPID's behaviour per row of docs/protocol.md)."""
+
+    def drop_connections(self: SimController) -> None:
+        """Close both sockets at once, as a controller restart or a pulled cable would (RST, no goodbye)."""
+        for p in list(self._peers.values()):
+            p.abort()  # each session's handler then does what RAPID's does (a running motion stops)
+        self._stream_on = False
+        self.connected.clear()
+
+    def stall(self: SimController, seconds: float) -> None:
+        """Send nothing at all (no JOINTS, no HEARTBEAT, no answers) for ``seconds`` of wall time."""
+        self._stalled_until = asyncio.get_running_loop().time() + seconds
+
+    def send_garbage(self: SimController, nbytes: int = 64, channel: Channel = Channel.STREAM) -> None:
+        """Write random bytes into a channel (a corrupted stream)."""
+        p = self._peers.get(channel)
+        if p is not None and p.open:
+            p.writer.write(b"\xff\xfe" + os.urandom(max(0, nbytes - 2)))
+
+    def protective_stop(self: SimController, why: str = "protective stop") -> None:
+        """A stop RAPID cannot catch (a collision, a protective stop): see _program_stop."""
+        self._program_stop(why)
+
+    def set_motors(self: SimController, on: bool) -> None:
+        """Motors on or off (the enabling device, an emergency stop). Off during motion stops the program."""
+        self.motors_on = bool(on)
+        if not on and self._motion is not None:
+            self._program_stop("motors off")
+        self._send_state()
+
+    def restart_program(self: SimController) -> None:
+        """The operator moves the program pointer to main and starts it (FlexPendant): the motion task's
+        variables are reset (the list is gone), its socket is closed, and it serves again."""
+        self.program_running = True
+        self._running.set()
+        self._motion = None
+        self._abort = None
+        self._program, self._upload = [], None
+        self._deferred.clear()
+        cmd = self._peers.pop(Channel.COMMAND, None)
+        if cmd is not None:
+            cmd.abort()
+        self._send_state()
+
+    def _stop_for_link_loss(self: SimController) -> None:
+        """RAPID: the background task saw the daemon's link go (SwLinkLostInMotion); the motion task stops on
+        its path, leaves the move and closes its socket (SwAfterExit, reason LINK_LOST): no EXEC_DONE."""
+        if self._motion is None or not self.program_running:
+            return
+        self.log.link_stops += 1
+        self._motion = None
+        self._abort = None
+        self._deferred.clear()
+        cmd = self._peers.pop(Channel.COMMAND, None)
+        if cmd is not None:
+            cmd.abort()
+        self._link_lost_duties()
+        self._send_state()
+
+    def _link_lost_duties(self: SimController) -> None:
+        """RAPID SwLinkLost / the stream handler: lead-through loses its owner (off), the ring blinks red."""
+        self.lead_through = False
+        self.light = (int(Colour.RED), True)
+
+    def _program_stop(self: SimController, why: str) -> None:
+        """A stop RAPID cannot catch (protective stop, collision, a joint limit or singularity on the path):
+        the robot stops, the motion task stops (no ERROR, no EXEC_DONE, the command channel goes silent), and
+        only STATE.program_running 0 tells."""
+        self.log.program_stops.append(why)
+        self.program_running = False
+        self._running.clear()
+        self._send_state()
