@@ -90,12 +90,12 @@ class FaultInjection:
         if cmd is not None:
             cmd.abort()
         self._link_lost_duties()
+        self.light = (int(Colour.RED), True)
         self._send_state()
 
     def _link_lost_duties(self: SimController) -> None:
-        """RAPID SwLinkLost / the stream handler: lead-through loses its owner (off), the ring blinks red."""
+        """RAPID SwLinkLost: lead-through loses its owner (off). (The stream task's handler sets the ring.)"""
         self.lead_through = False
-        self.light = (int(Colour.RED), True)
 
     def _program_stop(self: SimController, why: str) -> None:
         """A stop RAPID cannot catch (protective stop, collision, a joint limit or singularity on the path):
