@@ -1,6 +1,6 @@
 """``python -m smartweldd.bench.soak --minutes N``: repeated full weld cycles against the simulated cell.
 
-The simulated controller (250 Hz joint stream) runs in this process; the daemon is a real ``smartweldd run``
+The simulated controller (100 Hz joint stream, the socket maximum) runs in this process; the daemon is a real ``smartweldd run``
 child process, so what is measured is the daemon alone: its RSS (plus its pipeline worker's), its open file
 descriptors and the size of its ``data_dir``, sampled every ``--every`` seconds and after each cycle. Each
 cycle is what an operator does: lead-through on, record the scripted demonstration, stop, the move list is
@@ -85,13 +85,13 @@ async def soak(minutes: float, every_s: float, data_dir: Path, speed: float, out
     cfg: Config = base.model_copy(update={
         "sim": base.sim.model_copy(update={"speed_factor": speed}),
         # liveness as on a cell PC (the sim file's 1 s is for quick tests; this machine's load is not a fault)
-        "link": base.link.model_copy(update={"stream_rate_hz": 250.0, "heartbeat_s": 0.5, "peer_timeout_s": 3.0}),
+        "link": base.link.model_copy(update={"stream_rate_hz": 100.0, "heartbeat_s": 0.5, "peer_timeout_s": 3.0}),
     })
     async with SimController(cfg, scenario_for(cfg), ports=(0, 0), autostart_scenario=False) as sim:
         cmd, st = sim.ports
         zport = free_port()
         env = {**os.environ, "SMARTWELDD__LINK__COMMAND_PORT": str(cmd), "SMARTWELDD__LINK__STREAM_PORT": str(st),
-               "SMARTWELDD__LINK__STREAM_RATE_HZ": "250.0", "SMARTWELDD__LINK__HEARTBEAT_S": "0.5",
+               "SMARTWELDD__LINK__STREAM_RATE_HZ": "100.0", "SMARTWELDD__LINK__HEARTBEAT_S": "0.5",
                "SMARTWELDD__LINK__PEER_TIMEOUT_S": "3.0",
                "SMARTWELDD__DAEMON__EXECUTE_TIMEOUT_S": "1800", "SMARTWELDD__SIM__SPEED_FACTOR": str(speed),
                "SMARTWELDD__DAEMON__DATA_DIR": f'"{data_dir}"', "SMARTWELDD__DAEMON__LOG_FORMAT": '"json"',
@@ -178,7 +178,7 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--minutes", type=float, default=5.0, help="how long to run cycles (default 5)")
     ap.add_argument("--every", type=float, default=30.0, metavar="S", help="sample every S seconds (default 30)")
     ap.add_argument("--speed", type=float, default=8.0,
-                    help="simulated seconds per real second (default 8); the stream stays 250 frames/s")
+                    help="simulated seconds per real second (default 8); the stream stays 250 frames/s of wall time")
     ap.add_argument("--data-dir", metavar="DIR", help="the daemon's data_dir (default: a temporary folder)")
     ap.add_argument("--csv", metavar="FILE", help="also write the samples here")
     ap.add_argument("--verbose", action="store_true", help="show the daemon's log")
