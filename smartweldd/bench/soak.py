@@ -1,6 +1,6 @@
 """``python -m smartweldd.bench.soak --minutes N``: repeated full weld cycles against the simulated cell.
 
-The simulated controller (100 Hz joint stream, the socket maximum) runs in this process; the daemon is a real ``smartweldd run``
+The simulated controller (100 Hz joint stream) runs in this process; the daemon is a real ``smartweldd run``
 child process, so what is measured is the daemon alone: its RSS (plus its pipeline worker's), its open file
 descriptors and the size of its ``data_dir``, sampled every ``--every`` seconds and after each cycle. Each
 cycle is what an operator does: lead-through on, record the scripted demonstration, stop, the move list is
