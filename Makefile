@@ -39,8 +39,10 @@ browser:
 	@if [ ! -x /usr/bin/chromium ] || [ ! -x /usr/bin/chromedriver ]; then \
 	  apt-get update && apt-get install -y chromium chromium-driver; fi
 
+## lint: ruff, then mypy (with the pydantic plugin; zero errors is the bar)
 lint: $(STAMP)
 	$(BIN)/ruff check smartweldd tests
+	$(BIN)/mypy smartweldd
 
 clean:
 	rm -rf $(VENV) build *.egg-info

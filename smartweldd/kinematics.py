@@ -339,7 +339,7 @@ def ik(T_target: Array, q_seed_deg: Array, model: RobotModel = DEFAULT_MODEL, *,
         J_final[redo] = J
     Jm = J_final
     Jm[:, :3] /= 1000.0
-    sigma = np.linalg.svd(Jm, compute_uv=False)[:, -1]
+    sigma = np.asarray(np.linalg.svd(Jm, compute_uv=False)[:, -1], dtype=np.float64)
     ok = (pos_err < max(tol_mm, 1e-3) * 10) & (rot_err < max(tol_deg, 1e-3) * 10)
     if single:
         return IKResult(q[0], ok[:1], pos_err[:1], rot_err[:1], sigma[:1])

@@ -64,7 +64,7 @@ class RobTarget:
         nq = math.sqrt(sum(x * x for x in quat))
         if abs(nq - 1.0) > 1e-3:
             raise BadInputError(f"{where}: quat_wxyz is not a unit quaternion (norm {nq:.4f})")
-        return RobTarget(pos, quat, conf)  # type: ignore[arg-type]
+        return RobTarget(pos, quat, conf)
 
 
 @dataclass(frozen=True)

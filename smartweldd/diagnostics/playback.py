@@ -118,6 +118,7 @@ class _Player:
         err = ErrorInfo(code="failed", reason=reason) if state == "fault" and reason else None
         if err is None and self.status is not None:
             err = self.status.last_error
+        # a state name read from the recording: pydantic checks it against CellState at run time
         return Status(cell_id=self.cell_id, state=state, since=utc_now(), age_s=0.0,  # type: ignore[arg-type]
                       demo_id=self.demo.demo_id, controller_link="up", last_error=err,
                       has_movelist=self.published_movelist)

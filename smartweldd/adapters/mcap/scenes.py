@@ -29,7 +29,8 @@ _IDENTITY = {
 }
 
 
-def line_strip(points_m: Sequence[Sequence[float]], color: Mapping[str, float], thickness_px: float) -> dict[str, Any]:
+def line_strip(points_m: Sequence[Sequence[float]] | np.ndarray, color: Mapping[str, float],
+               thickness_px: float) -> dict[str, Any]:
     """A foxglove.LinePrimitive strip (type 0) through ``points_m``, ``thickness_px`` wide on screen."""
     return {"type": 0, "pose": _IDENTITY, "thickness": thickness_px, "scale_invariant": True,
             "points": [{"x": float(p[0]), "y": float(p[1]), "z": float(p[2])} for p in points_m],
