@@ -15,12 +15,8 @@ MAX_LINES = 80
 KNOWN: dict[str, int] = {
     "adapters/link.py:ControllerLink": 29,
     "adapters/zenoh_api.py:ZenohApi": 19,
-    "sim/controller.py:SimController": 32,
     "api/docgen.py:render": 118,
-    "bench/runner.py:report_markdown": 83,
-    "bench/scoring.py:score_workpiece": 154,
-    "pipeline/extract.py:extract_seam": 264,
-    "pipeline/fitting.py:refine_jointly": 153,
+    "sim/controller.py:SimController": 32,
 }
 
 

@@ -27,7 +27,7 @@ import math
 import time
 from collections.abc import Awaitable, Callable, Sequence
 from dataclasses import dataclass
-from typing import Any
+from typing import Any, Self
 
 import structlog
 import zenoh
@@ -463,7 +463,7 @@ class ZenohClient:
         self.invalid = 0
         self.dropped = 0
 
-    async def __aenter__(self) -> ZenohClient:
+    async def __aenter__(self) -> Self:
         self._loop = asyncio.get_running_loop()
         self._session = await open_session(self._conf, f"client of {self.keys.base}, connect {self.connect}")
         try:

@@ -82,7 +82,6 @@ async def stop_to_movelist(cfg: Config, name: str, rec: Recording, pattern_file:
     sc = Scenario(rec)
     async with sim_cell(c, scenario=sc, data_dir=str(data_dir), autostart=False) as (sim, daemon), \
             TimedClient([daemon.cfg.zenoh.listen[0]], cell_id=daemon.cell_id) as hmi:
-        assert isinstance(hmi, TimedClient)  # ZenohClient.__aenter__ is typed as returning the base class
         await hmi.wait_for(_link_up, timeout_s=20.0)
         ext = await asyncio.create_subprocess_exec(
             sys.executable, "-m", "smartweldd.bench.latency", daemon.cfg.zenoh.listen[0], daemon.cell_id,

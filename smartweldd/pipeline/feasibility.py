@@ -161,12 +161,9 @@ def simulate(moves: Sequence[Move], home_deg: Sequence[float], model: RobotModel
             j += 1
         poses, counts, vias, T_start = _run_poses(moves, i, j, T_prev, step_mm, step_deg, problems)
         cached = None if cache is None else cache.get(q_prev, T_prev, moves[i:j], model, step_mm, step_deg)
-        if cached is not None:
-            r = cached
-        else:
-            r = ik_path(np.concatenate(poses), q_prev, model, block=_IK_BLOCK)
-            if cache is not None:
-                cache.put(q_prev, T_prev, moves[i:j], model, step_mm, step_deg, r)
+        r = cached if cached is not None else ik_path(np.concatenate(poses), q_prev, model, block=_IK_BLOCK)
+        if cached is None and cache is not None:
+            cache.put(q_prev, T_prev, moves[i:j], model, step_mm, step_deg, r)
         qs.append(r.q_deg)
         idx.append(np.repeat(np.arange(i, j), counts))
         oks.append(r.ok)
