@@ -189,7 +189,7 @@ class PipelineWorker:
             raise WorkerCrashedError("the pipeline worker process died during the job") from None
         if kind == "err":
             raise value
-        return value  # type: ignore[no-any-return]
+        return value
 
     async def _replace(self, child: _Child) -> None:
         """Kill ``child`` and start a fresh one (pre-warmed for the next job)."""

@@ -191,10 +191,10 @@ async def run_cycle(cfg: Config, *, data_dir: str | None = None, timeout_s: floa
         if hmi:
             sim.start_scenario()  # once the HMI is up, so the page shows the whole cycle
         try:
-            async with ZenohClient([endpoint], prefix=cfg.zenoh.prefix, cell_id=daemon.cell_id) as hmi, \
+            async with ZenohClient([endpoint], prefix=cfg.zenoh.prefix, cell_id=daemon.cell_id) as client, \
                     asyncio.timeout(timeout_s):
                 while not report.complete and report.fault is None:
-                    ev = await hmi.next_event(topics=TOPICS, timeout_s=timeout_s)
+                    ev = await client.next_event(topics=TOPICS, timeout_s=timeout_s)
                     if isinstance(ev.payload, Status):
                         report.on_status(ev.payload)
                     elif isinstance(ev.payload, MoveListMsg):
