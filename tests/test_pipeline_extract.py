@@ -402,3 +402,19 @@ def test_a_piece_shorter_than_a_sliver_between_its_junctions_is_folded_into_its_
     mdl2 = SeamModel(mdl.pieces, mdl.dwell_before, False, False, [P[0], np.array([40.0, 0.0]), P[-1]],
                      [False] * 3, [0.0] * 3, set())
     assert not absorb_degenerate(mdl2, st, DEFAULT)  # two real sides: nothing to fold
+
+
+def test_a_seam_without_finite_geometry_is_a_processing_error_naming_the_segment() -> None:
+    import dataclasses
+
+    from program_seams import square
+
+    from smartweldd.errors import ProcessingError
+    from smartweldd.pipeline.extract import check_seam_finite
+
+    s = square()
+    assert check_seam_finite(s, "demo.csv") is s
+    bad = dataclasses.replace(s, segments=(s.segments[0], dataclasses.replace(
+        s.segments[1], end_mm=(math.nan, 0.0, 10.0)), *s.segments[2:]))
+    with pytest.raises(ProcessingError, match="segment 1"):
+        check_seam_finite(bad, "demo.csv")

@@ -251,11 +251,11 @@ class Junctions:
 def _junction_near(tr: ToolTrack, st: list[Stretch], a: Piece, b: Piece, k: int, n: int,
                    dwell: bool) -> tuple[Array, float]:
     """Where the data put junction k, and how far the torch re-oriented there (deg, dwells only)."""
-    if dwell or k == n:
-        i_end = st[a.chunks[-1][0]].sample_range[1] - 1
-        i_beg = st[b.chunks[0][0]].sample_range[0]
-        if k == n:
-            return 0.5 * (tr.start_xy + tr.end_xy), 0.0
+    if k == n:
+        return 0.5 * (tr.start_xy + tr.end_xy), 0.0
+    i_end = st[a.chunks[-1][0]].sample_range[1] - 1
+    i_beg = st[b.chunks[0][0]].sample_range[0]
+    if dwell and i_beg >= i_end:
         near = tr.filtered_mm[i_end:i_beg + 1, :2].mean(axis=0)
         return near, abs(float(np.degrees(tr.heading_rad[i_beg] - tr.heading_rad[i_end])))
     return end_point(a, st, first=False), 0.0
@@ -439,13 +439,13 @@ def absorb_degenerate(mdl: SeamModel, st: list[Stretch], tun: Tuning) -> bool:
         if size[0] >= size[1]:
             pcs[k - 1].chunks = join_chunks(pcs[k - 1].chunks + pcs[k].chunks)
             fit_piece(pcs[k - 1], st)
-            if k + 1 < n:
-                dwell[k + 1] = dwell[k + 1] or dwell[k]
         else:
             pcs[k + 1].chunks = join_chunks(pcs[k].chunks + pcs[k + 1].chunks)
             fit_piece(pcs[k + 1], st)
-            dwell[k + 1] = dwell[k]
         del pcs[k], dwell[k]
+        # a junction is a dwell exactly when the pieces meeting there lie in different stretches
+        for j in range(1, len(pcs)):
+            dwell[j] = pcs[j - 1].chunks[-1][0] != pcs[j].chunks[0][0]
         return True
     return False
 
@@ -583,4 +583,18 @@ def extract_seam(rec: Recording, cfg: PipelineConfig | Tuning, model: RobotModel
     mdl = fit_seam_model(tr, st, seg, tun)
     geo = seam_geometry(st, mdl)
     review = review_seam(_review_inputs(tr, seg, mdl, geo), st, tun)
-    return build_seam(rec, tr, st, seg, mdl, geo, review)
+    return check_seam_finite(build_seam(rec, tr, st, seg, mdl, geo, review), rec.source)
+
+
+def check_seam_finite(seam: Seam, source: str) -> Seam:
+    """The last word before a program is built from the seam: every number finite, else a ProcessingError
+    (exit 2) naming the segment - never a program, nor a crash deeper down."""
+    for k, sg in enumerate(seam.segments):
+        vals = [*sg.start_mm, *sg.end_mm, sg.heading_start_rad, sg.heading_end_rad]
+        vals += [*(sg.center_mm or ()), sg.radius_mm or 0.0, sg.sweep_rad or 0.0]
+        if not np.all(np.isfinite(vals)):
+            raise ProcessingError(f"{source}: segment {k} ({sg.kind}) of the extracted seam has no finite "
+                                  f"geometry; the demonstration cannot be turned into a program")
+    if not (np.isfinite(seam.speed_mm_s) and np.isfinite(seam.z_mm)):
+        raise ProcessingError(f"{source}: the extracted seam has no finite speed or height")
+    return seam
