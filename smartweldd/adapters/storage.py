@@ -12,6 +12,7 @@ import os
 import shutil
 import tempfile
 import time
+from collections.abc import Set as AbstractSet
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -70,7 +71,7 @@ def demos(data_dir: Path) -> list[Demo]:
     return out
 
 
-def apply_retention(data_dir: Path, max_mb: float, max_age_days: float, *, keep: set[str] = frozenset(),
+def apply_retention(data_dir: Path, max_mb: float, max_age_days: float, *, keep: AbstractSet[str] = frozenset(),
                     now: float | None = None) -> list[str]:
     """Delete the oldest demonstrations past the caps (0 = no cap); returns the ids removed, oldest first.
 

@@ -120,7 +120,7 @@ class Recorder:
         self._decimator.reset()
         self.recording = True
         self.log_ctx.update(demo_id=self.demo.demo_id)
-        log.info("recording_started", path=str(self.writer.part_path))
+        log.info("recording_started", path=str(self.writer.part_path) if self.writer is not None else None)
 
     def stop(self) -> None:
         """End the recording: the samples become ``demo.t_s`` / ``demo.q_deg``; the file stays open."""

@@ -116,9 +116,16 @@ def _wire_names(t: MsgType) -> tuple[str, ...]:
     return tuple(name for name, _ in MESSAGES[t].fields)
 
 
-@functools.cache
+_HINTS: dict[type, dict[str, Any]] = {}
+
+
 def _hints(cls: type) -> dict[str, Any]:
-    return typing.get_type_hints(cls)
+    """The resolved field types of a message class, once per class (a dict, not functools.cache: mypy takes
+    a frozen dataclass's class object for unhashable, because its instances define ``__hash__``)."""
+    hints = _HINTS.get(cls)
+    if hints is None:
+        hints = _HINTS[cls] = typing.get_type_hints(cls)
+    return hints
 
 
 def _to_wire(hint: Any, value: Any, name: str) -> Any:
