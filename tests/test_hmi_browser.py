@@ -9,6 +9,7 @@ restarting under the open page. Each test reaches the state it needs from wherev
 from __future__ import annotations
 
 import statistics
+import time
 from collections.abc import Iterator
 from pathlib import Path
 
@@ -74,14 +75,15 @@ def ensure_ready(cell: SimCellThread, page) -> None:  # type: ignore[no-untyped-
     wait_homed_ready(page)
 
 
-def coloured_pixels(page, rgb: tuple[int, int, int]) -> int:  # type: ignore[no-untyped-def]
-    """How many canvas pixels are (nearly) this colour: proof that something was drawn in it."""
+def coloured_pixels_js(rgb: tuple[int, int, int], more_than: int) -> str:
+    """A page expression: more than ``more_than`` canvas pixels are (nearly) this colour (something was drawn
+    in it)."""
     r, g, b = rgb
-    return int(page_js(page, f"""(() => {{
+    return (f"""(() => {{
         const c = document.getElementById('canvas'), d = c.getContext('2d').getImageData(0, 0, c.width, c.height).data;
         let n = 0; for (let i = 0; i < d.length; i += 4)
           if (Math.abs(d[i] - {r}) < 40 && Math.abs(d[i + 1] - {g}) < 40 && Math.abs(d[i + 2] - {b}) < 40) n++;
-        return n; }})()"""))
+        return n > {more_than}; }})()""")
 
 
 def test_a_whole_cycle_by_clicking_the_page(cell: SimCellThread, page) -> None:  # type: ignore[no-untyped-def]
@@ -100,8 +102,9 @@ def test_a_whole_cycle_by_clicking_the_page(cell: SimCellThread, page) -> None: 
     assert page_js(page, "hmi.program.marks.length") == 3
     assert text(page, "p-speed") == f"{ml.speed_mm_s:.1f} mm/s"
     assert "°" in text(page, "p-j6")
-    assert coloured_pixels(page, (0x00, 0x40, 0xFF)) > 100  # the MoveL welds, drawn in their colour
-    assert coloured_pixels(page, (0xE0, 0x00, 0x00)) > 20  # the MoveJ re-orientations / transfers
+    # the MoveL welds and the MoveJ transfers, drawn in their colours (on the next frame)
+    wait_page(page, coloured_pixels_js((0x00, 0x40, 0xFF), 100), 5, "MoveL drawn")
+    wait_page(page, coloured_pixels_js((0xE0, 0x00, 0x00), 20), 5, "MoveJ drawn")
 
     # Execute asks first, naming the workpieces and the speed; Cancel sends nothing
     press(page, "btn-execute")
@@ -151,7 +154,10 @@ def test_abort_during_execution_stops_the_motion(cell: SimCellThread, page) -> N
 
     click(page, "btn-abort")
     wait_state(page, "ready", 10)  # the table: executing + abort -> ready, the move list kept
-    runs = cell.call(lambda: list(cell.sim.log.exec_done))
+    # the controller's EXEC_DONE(aborted) follows the daemon's state change by a few ms
+    deadline = time.monotonic() + 5.0
+    while len(runs := cell.call(lambda: list(cell.sim.log.exec_done))) == runs_before and time.monotonic() < deadline:
+        time.sleep(0.05)
     assert len(runs) == runs_before + 1 and runs[-1].status == ExecStatus.ABORTED
     assert runs[-1].n_done < len(daemon_movelist(cell).moves)
     assert not cell.call(lambda: cell.sim.executing)

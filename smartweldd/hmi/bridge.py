@@ -102,7 +102,9 @@ def hello_message(cfg: Config) -> Message:
 def status_message(st: Status) -> Message:
     """A status and the buttons that apply in it (from the state machine's table)."""
     return {"type": "status", "status": st.model_dump(mode="json"),
-            "buttons": button_states(st.state, link_up=st.controller_link == "up", has_movelist=st.has_movelist)}
+            "buttons": button_states(st.state, link_up=st.controller_link == "up", has_movelist=st.has_movelist),
+            # when the HMI had it (wall clock, ms): splits the page's latency into daemon -> HMI -> screen
+            "hmi_rx_ms": round(time.time() * 1e3, 1)}
 
 
 async def ask(client: ZenohClient, name: str) -> dict[str, Any] | None:

@@ -120,9 +120,11 @@ def take(out: Path) -> list[float]:
         wait_page(page, "[...document.querySelectorAll('#history-plots img')].every(i => i.complete)", 15)
         shot("11-history")
         transitions = page_js(page, "hmi.stats.transitions")
-        print("state latencies (ms):", ", ".join(f"{t['state']} {t['painted_ms'] - t['stamp_ms']:.0f}"
-                                                 for t in transitions[1:] if "painted_ms" in t))
-        return [t["painted_ms"] - t["stamp_ms"] for t in transitions[1:] if "painted_ms" in t]
+        print("state latencies, daemon stamp -> HMI -> page DOM -> painted (ms):", ", ".join(
+            f"{t['state']} {t['hmi_rx_ms'] - t['stamp_ms']:.0f}+{t['shown_ms'] - t['hmi_rx_ms']:.0f}"
+            f"+{t.get('painted_ms', float('nan')) - t['shown_ms']:.0f}" for t in transitions[1:]))
+        # the DOM time: while Chromium takes a screenshot its next frame waits for the capture
+        return [t["shown_ms"] - t["stamp_ms"] for t in transitions[1:]]
     finally:
         browser.close()
         hmi.stop()
@@ -133,8 +135,8 @@ def latency_lines(lat: list[float]) -> str:
     import os
 
     load = os.getloadavg()[0]
-    return (f"State shown on the page after the daemon published it (daemon `stamp` to the next painted frame,"
-            f" same machine clock), over the {len(lat)} state changes of this run: median "
+    return (f"State shown on the page after the daemon published it (daemon `stamp` to the page's DOM showing"
+            f" it, same machine clock), over the {len(lat)} state changes of this run: median "
             f"**{statistics.median(lat):.0f} ms**, max {max(lat):.0f} ms (load average {load:.1f} on 2 cores; "
             f"`make hmi-screens`, {time.strftime('%Y-%m-%d')}).")
 

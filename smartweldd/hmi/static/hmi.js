@@ -52,7 +52,7 @@ function onMessage(m) {
   switch (m.type) {
     case "hello": hmi.hello = m; onHello(); break;
     case "daemon": hmi.daemon = m.state; hmi.stats.daemon_states.push(m.state); hmi.daemonDetail = m.detail; renderHeader(); renderButtons(); break;
-    case "status": onStatus(m.status, m.buttons); break;
+    case "status": onStatus(m.status, m.buttons, m.hmi_rx_ms); break;
     case "program": hmi.program = m.program; hmi.programError = m.error; renderProgram(); draw(); break;
     case "path":
       if (m.reset) { hmi.path = []; hmi.pathDemo = m.demo_id; }
@@ -63,7 +63,7 @@ function onMessage(m) {
   }
 }
 
-function onStatus(st, buttons) {
+function onStatus(st, buttons, hmiRx) {
   const prev = hmi.status;
   hmi.status = st; hmi.buttons = buttons || {};
   if (prev && prev.state === "executing" && st.state !== "executing") {
@@ -73,7 +73,7 @@ function onStatus(st, buttons) {
   if (st.progress) hmi.progress = st.progress;
   renderHeader(); renderButtons(); renderProgress(); draw();
   if (!prev || prev.state !== st.state) {
-    const rec = { state: st.state, stamp_ms: Date.parse(st.stamp), shown_ms: performance.timeOrigin + performance.now() };
+    const rec = { state: st.state, stamp_ms: Date.parse(st.stamp), hmi_rx_ms: hmiRx, shown_ms: performance.timeOrigin + performance.now() };
     hmi.stats.transitions.push(rec);
     requestAnimationFrame(() => { rec.painted_ms = performance.timeOrigin + performance.now(); });
     if (hmi.stats.transitions.length > 200) hmi.stats.transitions.shift();
@@ -238,7 +238,16 @@ function bounds() {
   return { cx, cy, ex, ey };
 }
 
+// at most one redraw per frame: the live path arrives at up to 150 messages/s (sim speed x15), and a full
+// redraw per message falls behind on a slow panel PC (software rendering), delaying everything after it
+let drawPending = false;
 function draw() {
+  if (drawPending) return;
+  drawPending = true;
+  requestAnimationFrame(() => { drawPending = false; drawNow(); });
+}
+
+function drawNow() {
   const cv = $("canvas");
   const dpr = window.devicePixelRatio || 1;
   const W = cv.clientWidth, H = cv.clientHeight;
