@@ -48,6 +48,26 @@ def _type(page: Any, element_id: str, value: str) -> None:
     el.send_keys(value)
 
 
+def _editor_screens(page: Any, shot: Any) -> None:
+    """The pattern editor and the reprocess form with the daemon's errors, then the history."""
+    _tab(page, "pattern")
+    _type(page, "wp-2-y_mm", "900")
+    click(page, "btn-set_pattern")
+    wait_page(page, "document.getElementById('err-wp-2-y_mm').textContent.length > 0", 10)
+    shot("09-pattern-error")
+    _tab(page, "reprocess")
+    _type(page, "param-fit_tol_mm", "-1")
+    click(page, "btn-reprocess")
+    wait_page(page, "document.getElementById('err-param-fit_tol_mm').textContent.length > 0", 10)
+    shot("10-reprocess-error")
+    _tab(page, "history")
+    wait_page(page, "document.querySelectorAll('#history li .show').length > 0", 15)
+    page.find_elements("css selector", "#history li .show")[0].click()
+    wait_page(page, "document.getElementById('history-summary').textContent.includes('moves')", 30)
+    wait_page(page, "[...document.querySelectorAll('#history-plots img')].every(i => i.complete)", 15)
+    shot("11-history")
+
+
 def take(out: Path) -> list[float]:
     """Take every screenshot into ``out``; returns the page's publish-to-paint latencies (ms)."""
     out.mkdir(parents=True, exist_ok=True)
@@ -103,22 +123,7 @@ def take(out: Path) -> list[float]:
             page, "hmi.status.state === 'ready' && document.getElementById('progress').dataset.pct === '100'", 120)
         shot("08-done")
 
-        _tab(page, "pattern")
-        _type(page, "wp-2-y_mm", "900")
-        click(page, "btn-set_pattern")
-        wait_page(page, "document.getElementById('err-wp-2-y_mm').textContent.length > 0", 10)
-        shot("09-pattern-error")
-        _tab(page, "reprocess")
-        _type(page, "param-fit_tol_mm", "-1")
-        click(page, "btn-reprocess")
-        wait_page(page, "document.getElementById('err-param-fit_tol_mm').textContent.length > 0", 10)
-        shot("10-reprocess-error")
-        _tab(page, "history")
-        wait_page(page, "document.querySelectorAll('#history li .show').length > 0", 15)
-        page.find_elements("css selector", "#history li .show")[0].click()
-        wait_page(page, "document.getElementById('history-summary').textContent.includes('moves')", 30)
-        wait_page(page, "[...document.querySelectorAll('#history-plots img')].every(i => i.complete)", 15)
-        shot("11-history")
+        _editor_screens(page, shot)
         transitions = page_js(page, "hmi.stats.transitions")
         print("state latencies, daemon stamp -> HMI -> page DOM -> painted (ms):", ", ".join(
             f"{t['state']} {t['hmi_rx_ms'] - t['stamp_ms']:.0f}+{t['shown_ms'] - t['hmi_rx_ms']:.0f}"
