@@ -52,7 +52,7 @@ def sim_cell_config(data_dir: Path, *, family: str = "open", seed: int = 1, patt
     return cfg.model_copy(update={
         # these runs are about the page, not link liveness: a loaded machine (2 cores, many test processes)
         # must not fault the sim link by a 1 s scheduling stall
-        "link": cfg.link.model_copy(update={"heartbeat_s": 0.5, "peer_timeout_s": 5.0}),
+        "link": cfg.link.model_copy(update={"heartbeat_s": 0.5, "peer_timeout_s": 5.0, "command_timeout_s": 10.0}),
         "sim": cfg.sim.model_copy(update={"family": family, "seed": seed, "speed_factor": speed_factor}),
         "daemon": cfg.daemon.model_copy(update={
             "data_dir": str(data_dir), "auto_confirm": False, "write_plots": True,
