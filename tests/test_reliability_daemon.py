@@ -1,11 +1,14 @@
 """The daemon's ways out (issue 15), over real TCP to the simulated controller and real Zenoh: a processing
-job past ``daemon.processing_timeout_s`` or aborted by the operator ends in fault with the reason; a SIGKILLed
-daemon leaves no pipeline child behind."""
+job past ``daemon.processing_timeout_s`` or aborted by the operator ends in fault with the reason; SIGTERM
+during processing stops the job and the process exits; a SIGKILLed daemon leaves no pipeline child behind."""
 
 from __future__ import annotations
 
 import asyncio
+import json
 import os
+import signal
+import socket
 import sys
 from pathlib import Path
 
@@ -113,3 +116,60 @@ async def test_a_sigkilled_daemon_leaves_no_pipeline_child(tmp_path: Path) -> No
             proc.kill()
             await proc.wait()
     assert all(_gone(k) for k in kids)
+
+
+async def _notify_messages(sock: socket.socket, out: list[str], seen: asyncio.Event) -> None:
+    loop = asyncio.get_running_loop()
+    while True:
+        data = await loop.sock_recv(sock, 4096)
+        out.extend(data.decode().split("\n"))
+        seen.set()
+
+
+async def test_sigterm_while_processing_stops_the_job_and_the_process_exits(tmp_path: Path) -> None:
+    """Issue 15: the job ran on for >= 90 s and the process outlived 'daemon_stopped' by > 20 s."""
+    from smartweldd.commands.demo_cycle import scenario_for
+    from smartweldd.sim.controller import SimController
+
+    cfg = sim_config(tmp_path)
+    pattern = tmp_path / "many.json"  # 60 workpieces: processing takes seconds, SIGTERM lands inside it
+    pattern.write_text(json.dumps({"workpieces": [{"x_mm": 0, "y_mm": 0, "rz_deg": 0}] * 60}))
+    notify_path = str(tmp_path / "notify.sock")
+    rx = socket.socket(socket.AF_UNIX, socket.SOCK_DGRAM)
+    rx.bind(notify_path)
+    rx.setblocking(False)
+    async with SimController(cfg, scenario_for(cfg), ports=(0, 0)) as sim:
+        cmd, st = sim.ports
+        env = {**os.environ, "NOTIFY_SOCKET": notify_path,
+               "SMARTWELDD__LINK__COMMAND_PORT": str(cmd), "SMARTWELDD__LINK__STREAM_PORT": str(st),
+               "SMARTWELDD__DAEMON__DATA_DIR": f'"{tmp_path}"', "SMARTWELDD__DAEMON__WRITE_PLOTS": "false",
+               "SMARTWELDD__DAEMON__PATTERN_FILE": f'"{pattern}"',
+               "SMARTWELDD__ZENOH__LISTEN": f'["tcp/127.0.0.1:{free_port()}"]'}
+        proc = await asyncio.create_subprocess_exec(
+            sys.executable, "-m", "smartweldd", "run", "--config", str(SIM_TOML), cwd=REPO, env=env,
+            stdout=asyncio.subprocess.DEVNULL, stderr=asyncio.subprocess.PIPE)
+        messages: list[str] = []
+        seen = asyncio.Event()
+        reader = asyncio.create_task(_notify_messages(rx, messages, seen))
+        try:
+            async with asyncio.timeout(60):
+                while "STATUS=processing" not in messages:
+                    seen.clear()
+                    await seen.wait()
+            kids = _children(proc.pid)
+            assert kids  # the pipeline worker
+            proc.send_signal(signal.SIGTERM)
+            async with asyncio.timeout(cfg.daemon.shutdown_timeout_s + 5):
+                _, stderr = await proc.communicate()
+        finally:
+            reader.cancel()
+            if proc.returncode is None:
+                proc.kill()
+                await proc.wait()
+            rx.close()
+    assert proc.returncode == 0, stderr.decode()[-2000:]
+    assert "STATUS=ready" not in messages  # the job did not run to its end
+    # the worker (and multiprocessing's resource tracker) end with the daemon; bounded, not timed
+    async with asyncio.timeout(10):
+        while not all(_gone(k) for k in kids):  # noqa: ASYNC110 - /proc offers nothing to await
+            await asyncio.sleep(0.05)
