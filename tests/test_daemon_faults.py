@@ -50,7 +50,7 @@ async def test_controller_lost_while_recording(tmp_path: Path) -> None:
         await hmi.wait_for(_is("idle", "up"))
         sim.start_scenario()
         await hmi.wait_for(_is("recording"))
-        await asyncio.sleep(0.4)
+        await asyncio.sleep(0.4)  # simulated time passing: 0.4 s of demonstration before the cable is pulled
         sim.drop_connections()
         ev = await hmi.wait_for(_is("fault"))
         assert isinstance(ev.payload, Status) and ev.payload.last_error is not None
@@ -186,11 +186,12 @@ async def test_sigterm_stops_a_real_daemon_cleanly(tmp_path: Path) -> None:
         try:
             await _wait_message(messages, seen, lambda m: m == "READY=1", 20.0)
             await _wait_message(messages, seen, lambda m: m == "STATUS=recording", 10.0)
-            await asyncio.sleep(0.3)
+            await asyncio.sleep(0.3)  # simulated time passing: some demonstration is recorded before the stop
             proc.send_signal(signal.SIGTERM)
             async with asyncio.timeout(cfg.daemon.shutdown_timeout_s + 3):
                 _, stderr = await proc.communicate()
-            await asyncio.sleep(0.05)
+            # the daemon's last datagram; once it is read, every earlier one is too
+            await _wait_message(messages, seen, lambda m: m == "STATUS=stopped", 2.0)
         finally:
             reader.cancel()
             if proc.returncode is None:
