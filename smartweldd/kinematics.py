@@ -451,7 +451,3 @@ def confdata(q_deg: Array, model: RobotModel = DEFAULT_MODEL) -> NDArray[np.int6
     return out[0] if np.asarray(q_deg).ndim == 1 else out
 
 
-def within_limits(q_deg: Array, model: RobotModel = DEFAULT_MODEL) -> NDArray[np.bool_]:
-    """(N, 6) bool: each joint inside its configured range."""
-    q = np.atleast_2d(q_deg)
-    return (q >= np.asarray(model.lower_deg)) & (q <= np.asarray(model.upper_deg))

@@ -171,9 +171,6 @@ EVENTS: tuple[type[Event], ...] = (
     UpButton, DownButton, ExecuteCmd, AbortCmd, HomeCmd, DiscardCmd, ReprocessCmd, ProcessingDone,
     ProcessingFailed, ExecutionDone, MotionError, HomingDone, ControllerLost, ControllerConnected,
 )
-EVENTS_BY_NAME: dict[str, type[Event]] = {e.name: e for e in EVENTS}
-
-
 # --------------------------------------------------------------------------------------------------- actions
 @dataclass(frozen=True)
 class Action:

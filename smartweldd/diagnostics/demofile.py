@@ -27,10 +27,6 @@ from smartweldd.pipeline.recording import Recording
 MCAP_MAGIC = b"\x89MCAP0\r\n"
 
 
-def is_partial_name(path: Path) -> bool:
-    return path.name.lower().endswith(".mcap.part")
-
-
 def open_demo(path: str | Path) -> DemoLog:
     """Read a demonstration file, refusing what is not one with an error naming the file (exit 2).
 
