@@ -449,5 +449,3 @@ def confdata(q_deg: Array, model: RobotModel = DEFAULT_MODEL) -> NDArray[np.int6
     cfx = bit0 + 2 * bit1 + 4 * bit2
     out = np.stack([cf1, cf4, cf6, cfx], axis=1).astype(np.int64)
     return out[0] if np.asarray(q_deg).ndim == 1 else out
-
-
