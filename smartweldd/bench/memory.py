@@ -63,7 +63,8 @@ async def bench_recorder(minutes: float, speedup: float) -> dict[str, float]:
         for i0 in range(0, n, burst):
             for i in range(i0, min(n, i0 + burst)):
                 q = q0 + 5.0 * np.sin(i / 2500.0) + rng.normal(0, 0.01, 6)
-                rec.on_joints(Joints(sample=i, t_ms=i * 4, joints_deg=tuple(float(x) for x in q)))
+                j1, j2, j3, j4, j5, j6 = (float(x) for x in q)  # six joints, as Joints types them
+                rec.on_joints(Joints(sample=i, t_ms=i * 4, joints_deg=(j1, j2, j3, j4, j5, j6)))
             await asyncio.sleep(burst / 250.0 / speedup)
         rec_lag = max(lag)
         rec_p99 = float(np.percentile(lag, 99))
