@@ -9,6 +9,7 @@ Each section is owned by one part of the tree; add keys to your own section only
 
 from __future__ import annotations
 
+import ipaddress
 import os
 import tomllib
 from collections.abc import Sequence
@@ -222,11 +223,76 @@ class SimConfig(_Section):
     recording: str | None = None
 
 
+class ZenohTlsConfig(_Section):
+    """TLS for ``tls/`` endpoints (Zenoh's ``transport/link/tls``). PEM files; ``smartweldd certs`` makes them.
+
+    The same keys serve both sides: a listening daemon presents ``certificate``/``private_key`` to HMIs and,
+    with ``enable_mtls``, demands a client certificate signed by ``root_ca_certificate``; a connecting client
+    checks the daemon against ``root_ca_certificate`` and presents its own ``certificate`` (its common name is
+    the identity the access-control rules name)."""
+
+    root_ca_certificate: str | None = None
+    certificate: str | None = None
+    private_key: str | None = None
+    #: listener: refuse clients without a certificate from root_ca_certificate (mutual TLS)
+    enable_mtls: bool = False
+    #: client: the daemon's certificate must name the host it is reached at (DNS or IP subjectAltName)
+    verify_name_on_connect: bool = True
+
+    @model_validator(mode="after")
+    def _pairs(self) -> ZenohTlsConfig:
+        if (self.certificate is None) != (self.private_key is None):
+            raise ValueError("certificate and private_key go together")
+        if self.enable_mtls and (self.root_ca_certificate is None or self.certificate is None):
+            raise ValueError("enable_mtls needs root_ca_certificate, certificate and private_key")
+        return self
+
+
+class ZenohAuthConfig(_Section):
+    """User/password authentication (Zenoh's ``transport/auth/usrpwd``).
+
+    A listening daemon checks HMIs against ``dictionary_file`` (one ``user:password`` per line, readable
+    only by the daemon's user); a client logs in with ``user`` and ``password`` or ``password_file``."""
+
+    user: str | None = Field(None, min_length=1, pattern=r"^[^:\s]+$")
+    password: str | None = Field(None, min_length=1)
+    #: a file holding the password (first line), so the password stays out of the config and the environment
+    password_file: str | None = None
+    dictionary_file: str | None = None
+
+    @model_validator(mode="after")
+    def _one_password(self) -> ZenohAuthConfig:
+        if self.password is not None and self.password_file is not None:
+            raise ValueError("give password or password_file, not both")
+        if (self.password is not None or self.password_file is not None) and self.user is None:
+            raise ValueError("a password needs a user")
+        return self
+
+
+class ZenohAccessConfig(_Section):
+    """Zenoh ``access_control`` by role (smartweldd/api/access.py builds the rules; docs/security.md).
+
+    Each list holds identities: a user name (``zenoh.auth``) or a certificate common name (mTLS). A remote
+    session that matches none is denied everything (default deny)."""
+
+    enabled: bool = False
+    #: may publish on the cell's keys, declare its queryables and hold its liveliness token (a daemon that
+    #: joins a plant router; a daemon that is the router itself is not subject to its own rules)
+    daemons: list[str] = Field(default_factory=lambda: ["smartweldd-daemon"])
+    #: may execute, home, discard, reprocess and set_pattern, and everything a viewer may
+    operators: list[str] = Field(default_factory=list)
+    #: may subscribe to status, movelist, path, progress, alive and call get_status, get_movelist
+    viewers: list[str] = Field(default_factory=list)
+    #: may only abort (e.g. a stop button panel); every identity in the lists above may abort as well
+    stoppers: list[str] = Field(default_factory=list)
+
+
 class ZenohConfig(_Section):
-    """The Zenoh HMI API (owned by smartweldd/adapters/zenoh)."""
+    """The Zenoh HMI API (owned by smartweldd/adapters/zenoh_server.py and zenoh_client.py)."""
 
     mode: Literal["peer", "router", "client"] = "router"
-    listen: list[str] = Field(default_factory=lambda: ["tcp/0.0.0.0:7447"])
+    #: loopback by default: listening on a plant network needs TLS/mTLS or a password (see allow_insecure)
+    listen: list[str] = Field(default_factory=lambda: ["tcp/127.0.0.1:7447"])
     connect: list[str] = Field(default_factory=list)
     multicast_scouting: bool = False
     prefix: str = "smartweld"
@@ -234,6 +300,63 @@ class ZenohConfig(_Section):
     path_decimation_hz: float = Field(10.0, gt=0)
     #: bound on the daemon's handling of one HMI command; past it the HMI gets a "timeout" error reply
     command_timeout_s: float = Field(5.0, gt=0)
+    #: start even though a listener off loopback takes unauthenticated clients (warned at every start)
+    allow_insecure: bool = False
+    #: a command payload larger than this is refused before it is parsed (bytes)
+    max_payload_bytes: int = Field(65536, ge=1024)
+    #: JSON nested deeper than this is refused before it is parsed
+    max_json_depth: int = Field(16, ge=4, le=64)
+    #: per client and command: sustained commands per second, and the burst allowed on top
+    rate_limit_per_s: float = Field(20.0, gt=0)
+    rate_burst: int = Field(40, ge=1)
+    #: commands being handled at once; past it a command is answered "busy" at once (bounded memory)
+    max_inflight: int = Field(32, ge=1)
+    tls: ZenohTlsConfig = ZenohTlsConfig()
+    auth: ZenohAuthConfig = ZenohAuthConfig()
+    access: ZenohAccessConfig = ZenohAccessConfig()
+
+    def authenticated_listener(self) -> bool:
+        """True when a listener can only be used by an authenticated client: mutual TLS on every listen
+        endpoint, or a user/password dictionary (Zenoh refuses a session without valid credentials)."""
+        if self.auth.dictionary_file is not None:
+            return True
+        return bool(self.tls.enable_mtls) and all(
+            endpoint_protocol(e) in ("tls", "quic") for e in self.listen)
+
+    def insecure_listeners(self) -> list[str]:
+        """The listen endpoints off loopback that take unauthenticated clients ([] when none)."""
+        if self.mode == "client" or self.authenticated_listener():
+            return []
+        return [e for e in self.listen if not endpoint_is_local(e)]
+
+
+def endpoint_protocol(endpoint: str) -> str:
+    return endpoint.split("/", 1)[0].lower()
+
+
+def endpoint_host(endpoint: str) -> str:
+    """The host part of a Zenoh locator ``proto/host:port[?cfg][#meta]`` (``[::1]`` without brackets)."""
+    addr = endpoint.split("/", 1)[1] if "/" in endpoint else endpoint
+    addr = addr.split("#", 1)[0].split("?", 1)[0]
+    if addr.startswith("["):
+        return addr[1:addr.find("]")] if "]" in addr else addr
+    return addr.rsplit(":", 1)[0] if ":" in addr else addr
+
+
+def is_loopback_host(host: str) -> bool:
+    if host.lower() == "localhost":
+        return True
+    try:
+        return ipaddress.ip_address(host).is_loopback
+    except ValueError:
+        return False  # a host name other than localhost may resolve anywhere
+
+
+def endpoint_is_local(endpoint: str) -> bool:
+    """True for loopback TCP/UDP/TLS/QUIC/WS endpoints and for unix sockets and pipes (this machine only)."""
+    if endpoint_protocol(endpoint) in ("unixsock-stream", "unixpipe"):
+        return True
+    return is_loopback_host(endpoint_host(endpoint))
 
     @model_validator(mode="after")
     def _check_endpoints(self) -> ZenohConfig:
@@ -298,6 +421,26 @@ class Config(_Section):
     zenoh: ZenohConfig = ZenohConfig()
     daemon: DaemonConfig = DaemonConfig()
     hmi: HmiConfig = HmiConfig()
+
+    @model_validator(mode="after")
+    def _zenoh_listener_is_safe(self) -> Config:
+        # issue 12: an anonymous client on the plant network could move the robot
+        bad = self.zenoh.insecure_listeners()
+        if bad and not self.zenoh.allow_insecure:
+            raise CrossedKeys(["zenoh.listen"], f"{', '.join(bad)} is off loopback and takes unauthenticated "
+                              "clients: use a tls/ endpoint with zenoh.tls.enable_mtls, or "
+                              "zenoh.auth.dictionary_file, or set zenoh.allow_insecure = true")
+        return self
+
+    @model_validator(mode="after")
+    def _auto_confirm_only_on_the_local_sim(self) -> Config:
+        # executing without a person's confirmation is acceptable only when no real robot can be reached
+        if self.daemon.auto_confirm and not (self.sim.enabled and is_loopback_host(self.link.host)):
+            raise CrossedKeys(["daemon.auto_confirm", "sim.enabled", "link.host"], "executes without an operator's confirmation: it is "
+                              "allowed only with sim.enabled = true and link.host on loopback (127.0.0.1), "
+                              f"not with sim.enabled = {str(self.sim.enabled).lower()}, "
+                              f"link.host = {self.link.host!r}")
+        return self
 
 
 ENV_PREFIX = "SMARTWELDD__"

@@ -74,9 +74,9 @@ def test_auto_confirm_only_with_the_sim(tmp_path: Path) -> None:
     from smartweldd.daemon import check_config
 
     check_config(load_config(SIM, environ={}))
-    cfg = parse_config({"daemon": {"auto_confirm": True}}, environ={})
+    # refused when the config is read (exit 2 naming the key); tests/test_security_config.py has the cases
     with pytest.raises(ConfigError, match=r"only with sim\.enabled.*'daemon\.auto_confirm'"):
-        check_config(cfg)
+        parse_config({"daemon": {"auto_confirm": True}}, environ={})
 
 
 def test_run_refuses_an_unknown_key_with_exit_2(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
@@ -93,9 +93,14 @@ def test_every_config_key_is_documented_in_the_cell_file() -> None:
     # a key only in the code is a setting an integrator cannot find; optional (None) keys appear commented out
     text = CELL.read_text(encoding="utf-8")
     missing = []
+    def check(section: str, model: type) -> None:
+        for key, field in model.model_fields.items():  # type: ignore[attr-defined]
+            if isinstance(field.annotation, type) and hasattr(field.annotation, "model_fields"):
+                check(f"{section}.{key}", field.annotation)  # a nested table: [zenoh.tls]
+            elif not re.search(rf"^\[{re.escape(section)}\](?:(?!^\[).)*^#? ?{key}\s*=", text, re.S | re.M):
+                missing.append(f"{section}.{key}")
+
     for section, field in Config.model_fields.items():
         assert field.annotation is not None
-        for key in field.annotation.model_fields:  # type: ignore[union-attr]
-            if not re.search(rf"^\[{section}\](?:(?!^\[).)*^#? ?{key}\s*=", text, re.S | re.M):
-                missing.append(f"{section}.{key}")
+        check(section, field.annotation)
     assert not missing, f"config/smartweldd.toml lacks {missing}"

@@ -326,13 +326,17 @@ async def test_bad_network_config_fails_with_the_endpoint() -> None:
         ZenohApi(ZenohConfig(), "cell/1", FakeCell("x"))
 
 
-async def test_a_second_daemon_for_the_same_cell_is_refused(cell: Cell) -> None:
-    _, _, port = cell
+async def test_a_second_daemon_for_the_same_cell_is_reported_not_fatal(cell: Cell) -> None:
+    # issue 12: a squatter holding the cell's token first made the daemon exit with 4; now it is reported
+    first, _, port = cell
     for mode in ("client", "peer"):
         cfg = ZenohConfig(mode=mode, listen=[], connect=[f"tcp/127.0.0.1:{port}"])  # type: ignore[arg-type]
-        with pytest.raises(ApiError, match="another daemon already serves cell 'cell1'"):
-            async with ZenohApi(cfg, "cell1", FakeCell("twin")):
-                pass
+        async with ZenohApi(cfg, "cell1", FakeCell("twin")) as twin:
+            # each sees the other's queryables (a matching listener); the twin usually also sees the token
+            # (the start-up check can race the network in peer mode, the queryables cannot be missed)
+            await twin.wait_for_alert("another session holds smartweld/cell1/alive",
+                                      "a foreign session answers smartweld/cell1/cmd/")
+            await first.wait_for_alert("a foreign session answers smartweld/cell1/cmd/")
     async with client(port) as c:  # the first daemon is untouched
         assert (await c.command("home"))["ok"] is True
 

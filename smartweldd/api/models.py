@@ -43,7 +43,7 @@ CELL_STATES: tuple[str, ...] = CellState.__args__  # type: ignore[attr-defined]
 
 #: machine-readable error codes of :class:`ErrorInfo`
 ErrorCode = Literal["invalid_request", "rejected", "bad_input", "infeasible", "link", "timeout",
-                    "shutting_down", "failed", "internal"]
+                    "shutting_down", "busy", "rate_limited", "failed", "internal"]
 ERROR_CODES: dict[str, str] = {
     "invalid_request": "the payload is not JSON or does not match the command's model (`field` names it)",
     "rejected": "the command does not apply in the current state (`state` names it); nothing changed",
@@ -52,6 +52,8 @@ ERROR_CODES: dict[str, str] = {
     "link": "the controller link is down or failed",
     "timeout": "the daemon did not finish handling the command within `zenoh.command_timeout_s`",
     "shutting_down": "the daemon is stopping and takes no more commands",
+    "busy": "`zenoh.max_inflight` commands are being handled; nothing was done, try again",
+    "rate_limited": "this client sent this command faster than `zenoh.rate_limit_per_s`; nothing was done",
     "failed": "any other deliberate smartweldd error",
     "internal": "a bug: an unexpected exception in the daemon (logged there)",
 }
@@ -140,7 +142,7 @@ class Status(ApiModel):
         "cell_id": "cell1", "version": __version__, "state": "executing",
         "since": "2026-12-14T05:03:51.120000Z", "age_s": 12.5, "stamp": "2026-12-14T05:04:03.620000Z",
         "demo_id": "20261214T050351Z", "controller_link": "up",
-        "progress": Progress.EXAMPLE, "last_error": None, "has_movelist": True}
+        "progress": Progress.EXAMPLE, "last_error": None, "has_movelist": True, "alerts": []}
 
     cell_id: str = Field(pattern=r"^[A-Za-z0-9_\-]+$", description="the cell, as in the key")
     version: str = Field(default=__version__, description="smartweldd version of the daemon")
@@ -157,6 +159,9 @@ class Status(ApiModel):
                                          description="the last failure (why the cell is in fault), "
                                          "kept until the next cycle starts")
     has_movelist: bool = Field(default=False, description="a move list exists (`get_movelist` returns it)")
+    alerts: list[str] = Field(default_factory=list, max_length=16,
+                              description="what is wrong on the cell's keys, for people: another session "
+                              "holding its liveliness token, a foreign publisher or queryable (docs/security.md)")
 
 
 class PathPoint(ApiModel):
@@ -446,14 +451,47 @@ def validation_reason(exc: ValidationError) -> tuple[str, str | None]:
     return err["msg"].removeprefix("Value error, "), field
 
 
-def parse_command(name: str, payload: bytes | str | None) -> CommandRequest:
-    """Validate a command request. Raises BadInputError naming the field (``key``) on any problem."""
+#: nesting allowed in a command payload (the deepest model, set_pattern, needs 3)
+MAX_JSON_DEPTH = 16
+
+
+def json_depth(raw: str, limit: int) -> int:
+    """The nesting depth of the JSON text ``raw`` (strings skipped), counted only up to ``limit + 1``: a
+    linear scan that never recurses, so a 100 000-deep payload costs one pass and no RecursionError."""
+    depth = deepest = 0
+    in_string = escaped = False
+    for ch in raw:
+        if in_string:
+            if escaped:
+                escaped = False
+            elif ch == "\\":
+                escaped = True
+            elif ch == '"':
+                in_string = False
+        elif ch == '"':
+            in_string = True
+        elif ch in "[{":
+            depth += 1
+            if depth > deepest:
+                deepest = depth
+                if deepest > limit:
+                    return deepest
+        elif ch in "]}":
+            depth -= 1
+    return deepest
+
+
+def parse_command(name: str, payload: bytes | str | None, *, max_depth: int = MAX_JSON_DEPTH) -> CommandRequest:
+    """Validate a command request. Raises BadInputError naming the field (``key``) on any problem.
+    JSON nested deeper than ``max_depth`` is refused before it is parsed."""
     model = COMMANDS.get(name)
     if model is None:
         raise BadInputError(f"unknown command {name!r}; commands are {', '.join(COMMANDS)}")
     raw = payload.decode("utf-8", "replace") if isinstance(payload, bytes) else (payload or "")
     if not raw.strip():
         raw = "{}"
+    if json_depth(raw, max_depth) > max_depth:
+        raise BadInputError(f"{name}: payload is nested deeper than {max_depth} levels (zenoh.max_json_depth)")
     def no_constants(word: str) -> Any:  # Python's json takes NaN/Infinity; JSON (and other HMIs) do not
         raise BadInputError(f"{name}: payload is not valid JSON ({word} is not a JSON value)")
 
