@@ -115,7 +115,8 @@ def role_members(cfg: ZenohConfig) -> RoleMembers:
 
 
 def daemon_session_config(cfg: ZenohConfig, cell_id: str = "*") -> zenoh.Config:
-    access = (access_control(role_members(cfg), prefix=cfg.prefix, cell_id=cell_id)
+    access = (access_control(role_members(cfg), prefix=cfg.prefix, cell_id=cell_id,
+                             abort_anyone=cfg.mode == "router" and cfg.authenticated_listener())
               if cfg.access.enabled else None)
     return session_config(cfg.mode, listen=cfg.listen, connect=cfg.connect,
                           multicast_scouting=cfg.multicast_scouting, tls=cfg.tls, auth=cfg.auth, access=access)

@@ -76,11 +76,16 @@ def _subjects(role: str, names: Sequence[str]) -> list[dict[str, Any]]:
             {"id": f"{role}_user", "usernames": list(names)}]
 
 
-def access_control(members: RoleMembers, *, prefix: str, cell_id: str = "*") -> dict[str, Any]:
+def access_control(members: RoleMembers, *, prefix: str, cell_id: str = "*",
+                   abort_anyone: bool = False) -> dict[str, Any]:
     """Zenoh's ``access_control`` section for one cell (``cell_id``) or every cell under ``prefix`` (``*``).
 
     Default deny; the rules allow, per role, exactly the table above. Ingress is what a remote session
-    sends in; egress is what the router forwards to it (samples to a subscriber, replies to a querier)."""
+    sends in; egress is what the router forwards to it (samples to a subscriber, replies to a querier).
+
+    ``abort_anyone``: the listener admits authenticated sessions only (mutual TLS, or a user/password
+    dictionary), so every session is an authenticated identity and may abort, including one with a valid
+    certificate or password but no role. Otherwise only the listed identities may."""
     check_prefix(prefix)
     base = f"{prefix}/{cell_id}"
     topics = [f"{base}/{t}" for t in TOPICS]
@@ -116,7 +121,13 @@ def access_control(members: RoleMembers, *, prefix: str, cell_id: str = "*") -> 
     grant("operator", members.operators,
           ["watch_subscribe", "watch_receive", "read_commands", "operate_commands", "command_replies"])
     grant("viewer", members.viewers, ["watch_subscribe", "watch_receive", "read_commands", "command_replies"])
-    grant("authenticated", members.everyone(), ["stop_commands", "command_replies"])
+    if abort_anyone:
+        # an empty subject is Zenoh's wildcard: every session that passed authentication
+        subjects.append({"id": "authenticated_any"})
+        policies.append({"id": "authenticated_policy", "rules": ["stop_commands", "command_replies"],
+                         "subjects": ["authenticated_any"]})
+    else:
+        grant("authenticated", members.everyone(), ["stop_commands", "command_replies"])
     return {"enabled": True, "default_permission": "deny", "rules": rules, "subjects": subjects,
             "policies": policies}
 
