@@ -20,7 +20,6 @@ import zenoh
 from smartweldd.adapters.zenoh_api import (
     ApiError,
     ClientEvent,
-    PathDecimator,
     ZenohApi,
     ZenohClient,
     session_config,
@@ -281,11 +280,11 @@ async def test_two_cells_on_one_network_do_not_interfere() -> None:
             api_a.publish_status(status("cellB"))
 
 
-async def test_path_is_decimated_and_numbered(cell: Cell) -> None:
-    api, _, port = cell  # path_decimation_hz = 10
+async def test_path_is_published_as_given_and_numbered(cell: Cell) -> None:
+    api, _, port = cell  # the recorder decimates (test_daemon_parts); the API publishes what it gets
     async with client(port) as c:
         await wait_topic(c, "alive")
-        sent = sum(api.publish_path(i / 250, (500.0 + i * 0.1, 0.0, 200.0), demo_id="d1") for i in range(500))
+        sent = sum(api.publish_path(i / 10, (500.0 + i, 0.0, 200.0), demo_id="d1") for i in range(20))
         points: list[float] = []
         seqs = []
         while len(points) < sent:
@@ -295,20 +294,9 @@ async def test_path_is_decimated_and_numbered(cell: Cell) -> None:
         assert sent == 20 and seqs == list(range(20))
         assert points[:3] == pytest.approx([0.0, 0.1, 0.2])
         # a batch, and a new demo restarts the numbering
-        assert api.publish_path([0.0, 0.05, 0.1, 0.15], [(1, 2, 3)] * 4, demo_id="d2") == 2
+        assert api.publish_path([0.0, 0.05, 0.1, 0.15], [(1, 2, 3)] * 4, demo_id="d2") == 4
         ev = (await wait_topic(c, "path")).payload
-        assert ev.demo_id == "d2" and ev.seq == 0 and len(ev.points) == 2  # type: ignore[union-attr]
-
-
-def test_decimator_keeps_the_rate_despite_jitter_and_restarts_on_time_going_back() -> None:
-    d = PathDecimator(10.0)
-    t = [i * 0.004 + (0.0015 if i % 3 == 0 else 0.0) for i in range(2500)]  # 250 Hz with jitter, 10 s
-    kept = [x for x in t if d.keep(x)]
-    assert 99 <= len(kept) <= 101
-    assert d.keep(0.0)  # a new recording starts at 0
-    assert not d.keep(0.05)
-    with pytest.raises(ValueError):
-        PathDecimator(0.0)
+        assert ev.demo_id == "d2" and ev.seq == 0 and len(ev.points) == 4  # type: ignore[union-attr]
 
 
 async def test_bad_network_config_fails_with_the_endpoint() -> None:

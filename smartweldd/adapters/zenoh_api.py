@@ -7,7 +7,6 @@ from smartweldd.adapters.zenoh_client import ClientEvent, ZenohClient
 from smartweldd.adapters.zenoh_server import (
     TOPIC_MODELS,
     CommandHandler,
-    PathDecimator,
     RateLimiter,
     ZenohApi,
 )
@@ -20,6 +19,6 @@ from smartweldd.adapters.zenoh_session import (
     session_config,
 )
 
-__all__ = ["TOPIC_MODELS", "ApiError", "ClientEvent", "CommandHandler", "PathDecimator", "RateLimiter",
+__all__ = ["TOPIC_MODELS", "ApiError", "ClientEvent", "CommandHandler", "RateLimiter",
            "ZenohApi", "ZenohClient", "close_session", "daemon_session_config", "encoding", "open_session",
            "session_config"]

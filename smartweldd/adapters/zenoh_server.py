@@ -12,7 +12,7 @@ The daemon only needs::
 
     async with ZenohApi(cfg.zenoh, cfg.daemon.cell_id, handler) as api:   # handler(cmd) -> Reply | ErrorReply
         api.publish_status(status)            # on every change (a heartbeat repeats it)
-        api.publish_path(t_s, pos_mm)         # every TCP sample while recording; decimated here
+        api.publish_path(t_s, pos_mm)         # the points the recorder's decimator kept
         api.publish_movelist(movelist, demo_id)
         api.publish_progress(progress)
 
@@ -41,7 +41,6 @@ from __future__ import annotations
 import asyncio
 import collections
 import contextlib
-import math
 import time
 from collections.abc import Awaitable, Callable, Sequence
 from typing import Any
@@ -91,33 +90,6 @@ TOPIC_MODELS: dict[str, type[ApiModel]] = {
 UNLIMITED_COMMANDS = frozenset({"abort"})
 #: distinct alerts kept (a flood of foreign keys must not grow memory or the status message)
 MAX_ALERTS = 8
-
-
-# ------------------------------------------------------------------------------------------ decimation
-
-class PathDecimator:
-    """Keeps at most ``rate_hz`` TCP points per second of *sample* time (not wall time, so a replayed or
-    sped-up recording decimates the same). A time that goes backwards means a new recording: start over."""
-
-    def __init__(self, rate_hz: float) -> None:
-        if not (rate_hz > 0 and math.isfinite(rate_hz)):
-            raise ValueError(f"rate_hz must be positive, got {rate_hz}")
-        self.period_s = 1.0 / rate_hz
-        self._next_t: float | None = None
-
-    def reset(self) -> None:
-        self._next_t = None
-
-    def keep(self, t_s: float) -> bool:
-        """True if the sample at ``t_s`` is to be published."""
-        if self._next_t is not None and t_s < self._next_t - self.period_s:
-            self._next_t = None  # time went back past the last kept point: a new recording
-        if self._next_t is not None and t_s < self._next_t:
-            return False
-        # advance on a fixed grid, so jitter in the sample times does not slow the rate; after a gap, restart
-        nxt = t_s + self.period_s if self._next_t is None else self._next_t + self.period_s
-        self._next_t = nxt if nxt > t_s else t_s + self.period_s
-        return True
 
 
 # ---------------------------------------------------------------------------------------- rate limit
@@ -192,7 +164,6 @@ class ZenohApi:
         self._closing = False
         self._status: Status | None = None
         self._status_since_mono = 0.0
-        self._decimator = PathDecimator(cfg.path_decimation_hz)
         self._path_demo: str | None = None
         self._path_seq = 0
         self._limiter = RateLimiter(cfg.rate_limit_per_s, cfg.rate_burst, clock=clock)
@@ -425,12 +396,11 @@ class ZenohApi:
 
     def publish_path(self, t_s: float | Sequence[float], pos_mm: Sequence[float] | Sequence[Sequence[float]],
                      demo_id: str | None = None) -> int:
-        """Offer TCP samples (one point, or arrays ``t_s[N]``, ``pos_mm[N][3]``); the ones the decimator keeps
-        go out in one LivePath message. A new ``demo_id`` restarts decimation and ``seq``. Returns the
-        number of points published."""
+        """Publish TCP samples (one point, or arrays ``t_s[N]``, ``pos_mm[N][3]``) in one LivePath message, as
+        given: the caller decimates (the daemon's recorder owns the one PathDecimator). A new ``demo_id``
+        restarts ``seq``. Returns the number of points published."""
         if demo_id != self._path_demo:
             self._path_demo, self._path_seq = demo_id, 0
-            self._decimator.reset()
         times: list[float]
         positions: list[Any]
         if isinstance(t_s, int | float):
@@ -438,7 +408,7 @@ class ZenohApi:
         else:
             times, positions = [float(t) for t in t_s], list(pos_mm)
         kept = [PathPoint(t_s=t, pos_mm=(float(p[0]), float(p[1]), float(p[2])))
-                for t, p in zip(times, positions, strict=True) if self._decimator.keep(t)]
+                for t, p in zip(times, positions, strict=True)]
         if not kept:
             return 0
         msg = LivePath(demo_id=demo_id, seq=self._path_seq, points=kept)

@@ -39,7 +39,7 @@ from smartweldd.adapters.storage import room_problem
 from smartweldd.adapters.zenoh_api import ZenohApi
 from smartweldd.api.models import ErrorCode, ErrorInfo, Status
 from smartweldd.cell import machine as m
-from smartweldd.config import Config
+from smartweldd.config import Config, is_loopback_host
 from smartweldd.daemon.commander import RobotCommander
 from smartweldd.daemon.demo import DemoState
 from smartweldd.daemon.inputs import CommandHandler, LinkInput
@@ -55,10 +55,11 @@ log = get_logger("smartweldd.daemon")
 
 
 def check_config(cfg: Config) -> None:
-    """Cross-section rules pydantic cannot see per section."""
-    if cfg.daemon.auto_confirm and not cfg.sim.enabled:
+    """Cross-section rules. The config validators (smartweldd/config.py) already refuse auto_confirm off the
+    local sim and an unauthenticated listener off loopback; this re-checks a Config built in code."""
+    if cfg.daemon.auto_confirm and not (cfg.sim.enabled and is_loopback_host(cfg.link.host)):
         raise ConfigError("daemon.auto_confirm executes without an operator's confirmation: it is allowed "
-                          "only with sim.enabled = true", key="daemon.auto_confirm")
+                          "only with sim.enabled = true and link.host on loopback", key="daemon.auto_confirm")
 
 
 def _leaves(eg: BaseExceptionGroup[BaseException]) -> list[BaseException]:
@@ -90,7 +91,7 @@ class Daemon:
         self.recorder = Recorder(cfg, self.demo, self.metrics, self.tasks, model=cfg.robot.model(),
                                  log_ctx=self.log_ctx)
         self.runner = ProcessingRunner(cfg, self.demo, self.recorder, self.metrics, self.tasks,
-                                       self.try_dispatch)
+                                       self.try_dispatch, refusal=self._result_refusal)
         self.commander = RobotCommander(cfg.daemon, self.demo, self.machine, self.tasks, self.try_dispatch)
         self.link: ControllerLink | None = None
         self.api: ZenohApi | None = None
@@ -209,6 +210,10 @@ class Daemon:
             log.info("event_rejected", cell_event=event.name, reason=exc.reason)
             raise
         after = self.machine.state
+        if after is m.State.FAULT and before is not m.State.FAULT:
+            self.demo.tainted = "faulted"
+        elif isinstance(event, m.AbortCmd) and before is m.State.PROCESSING:
+            self.demo.tainted = "was aborted while processing"
         if isinstance(event, m.AbortCmd) and before is m.State.PROCESSING:
             # the machine has nothing to stop (no motion), but the pipeline must not run on: it ends in
             # ProcessingFailed, hence fault with this reason on the HMI
@@ -274,10 +279,19 @@ class Daemon:
         if robot:
             self.commander.enqueue(robot)
 
+    def _result_refusal(self) -> str | None:
+        """Why a finished processing result may not become the move list (None: it may)."""
+        if self.demo.tainted is not None:
+            return f"its cycle {self.demo.tainted}"
+        if self.machine.state is not m.State.PROCESSING:
+            return f"the cell is {self.machine.state.value}, not processing"
+        return None
+
     def _auto_confirm(self) -> None:
         ctx = self.machine.context
         if self.machine.state is m.State.READY and self.cfg.daemon.auto_confirm and not ctx.lead_through \
-                and ctx.link_up and self.demo.movelist_gen != self._auto_confirmed_gen:
+                and ctx.link_up and self.demo.movelist_gen != self._auto_confirmed_gen \
+                and self.demo.tainted is None:
             # the sim config only (check_config): confirm once per new move list, as an operator would
             self._auto_confirmed_gen = self.demo.movelist_gen
             log.info("auto_confirm", demo_id=self.demo.demo_id)

@@ -25,6 +25,10 @@ class DemoState:
     reprocesses: int = 0
     #: counts accepted move lists, so auto-confirm runs each new list once
     movelist_gen: int = 0
+    #: why the current cycle may not execute (it faulted, or was aborted while processing); cleared when a
+    #: new processing job starts (a new recording or an operator's reprocess). Issue 12: a list made in a
+    #: cycle that failed was executed without a confirmation.
+    tainted: str | None = None
 
     def forget_recording(self) -> None:
         self.t_s = self.q_deg = None

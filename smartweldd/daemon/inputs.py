@@ -29,6 +29,7 @@ from smartweldd.api.models import (
     SetPatternRequest,
 )
 from smartweldd.cell import machine as m
+from smartweldd.config import WorkspaceConfig
 from smartweldd.errors import BadInputError, StateError
 from smartweldd.kinematics import fk
 from smartweldd.pipeline.pattern import Pattern, first_off_table
@@ -117,6 +118,26 @@ class LinkInput:
             d.recorder.writer.add_button(name, True, t_s=0.0)  # the press that started this demonstration
 
 
+#: a workpiece turned by more than this is a typo, not a pattern (deg)
+MAX_RZ_DEG = 360.0
+
+
+def check_pattern_on_table(cmd: SetPatternRequest, ws: WorkspaceConfig) -> None:
+    """Refuse (BadInputError -> ``bad_input``) a pattern that cannot be on the table: a shift larger than the
+    workspace box moves every point of any seam out of it (issue 12: x = 1e300 faulted the cell)."""
+    span_x, span_y = ws.x_mm[1] - ws.x_mm[0], ws.y_mm[1] - ws.y_mm[0]
+    for i, w in enumerate(cmd.workpieces):
+        if abs(w.x_mm) > span_x:
+            raise BadInputError(f"set_pattern: workpiece {i + 1} is off the table: x_mm = {w.x_mm:g} is beyond "
+                                f"the workspace's {span_x:g} mm in x", key=f"workpieces.{i}.x_mm")
+        if abs(w.y_mm) > span_y:
+            raise BadInputError(f"set_pattern: workpiece {i + 1} is off the table: y_mm = {w.y_mm:g} is beyond "
+                                f"the workspace's {span_y:g} mm in y", key=f"workpieces.{i}.y_mm")
+        if abs(w.rz_deg) > MAX_RZ_DEG:
+            raise BadInputError(f"set_pattern: workpiece {i + 1}: rz_deg = {w.rz_deg:g} is more than one turn",
+                                key=f"workpieces.{i}.rz_deg")
+
+
 class CommandHandler:
     """The Zenoh command handler (on the event loop); StateError etc. become error replies in the API."""
 
@@ -149,6 +170,10 @@ class CommandHandler:
     def _event_for(self, cmd: Command) -> m.Event:
         match cmd:
             case ExecuteRequest(confirm=confirm):
+                if self.d.demo.tainted is not None and self.d.machine.state is m.State.READY:
+                    raise StateError(self.d.machine.state.value, cmd.NAME,
+                                     f"the move list comes from a cycle that {self.d.demo.tainted}: reprocess "
+                                     "or record again before executing")
                 return m.ExecuteCmd(confirmed=confirm is True)
             case AbortRequest():
                 return m.AbortCmd()
@@ -167,6 +192,7 @@ class CommandHandler:
         state = d.machine.state
         if state in (m.State.EXECUTING, m.State.PROCESSING, m.State.HOMING):
             raise StateError(state.value, cmd.NAME, f"cannot change the pattern while {state.value}")
+        check_pattern_on_table(cmd, d.cfg.workspace)  # any seam: bad_input, before anything changes
         pattern = Pattern.from_dict({"workpieces": [w.model_dump() for w in cmd.workpieces]},
                                     source="set_pattern")
         if d.demo.q_deg is not None and len(d.demo.q_deg):

@@ -55,9 +55,12 @@ class ProcessingRunner:
     """``start(params)`` runs the pipeline on ``demo``'s recording; the outcome is dispatched to the machine."""
 
     def __init__(self, cfg: Config, demo: DemoState, recorder: Recorder, metrics: Metrics,
-                 tasks: BackgroundTasks, dispatch: TryDispatch) -> None:
+                 tasks: BackgroundTasks, dispatch: TryDispatch,
+                 refusal: Callable[[], str | None] = lambda: None) -> None:
         self.cfg, self.demo, self.recorder, self.metrics = cfg, demo, recorder, metrics
         self.tasks, self.dispatch = tasks, dispatch
+        #: why a finished result may not become the move list now (None: it may)
+        self.refusal = refusal
         self.pattern: Pattern = load_pattern(cfg.daemon.pattern_file)
         #: where the move list goes (set by the daemon while Zenoh is open)
         self.api: ZenohApi | None = None
@@ -82,6 +85,7 @@ class ProcessingRunner:
         return self.cfg.model_copy(update={"pipeline": pipeline})
 
     def start(self, params: dict[str, Any]) -> None:
+        self.demo.tainted = None  # a new job: a new cycle, whatever happened to the last one
         self._job += 1
         self._cancel_reason = None
         self._task = self.tasks.spawn(self._run(self._job, params), f"process-{self._job}")
@@ -172,6 +176,12 @@ class ProcessingRunner:
 
     def _hand_over(self, out: Outcome, demo_id: str | None) -> None:
         """The latest job's outcome: publish the move list and tell the machine."""
+        why_not = self.refusal() if out.result is not None else None
+        if out.result is not None and why_not is not None:
+            # made in a cycle that was aborted or faulted: it must never become something to execute
+            log.warning("processing_result_dropped", reason=why_not, demo_id=demo_id)
+            self.dispatch(m.ProcessingFailed(f"the move list was dropped: {why_not}"), error_code="failed")
+            return
         if out.result is None:
             log.warning("processing_failed", error=out.error)
             code: ErrorCode = "infeasible" if out.infeasible is not None else "bad_input"

@@ -34,6 +34,7 @@ from smartweldd.api.models import (
     utc_now,
 )
 from smartweldd.config import Config, ZenohConfig
+from smartweldd.daemon.recorder import PathDecimator
 from smartweldd.kinematics import fk_pose
 
 log = structlog.get_logger("smartweldd.replay")
@@ -162,6 +163,7 @@ async def play_async(demo: DemoLog, cfg: Config, *, rate: float = 1.0, listen: S
     tcp = _tcp_mm(demo, cfg)
     t_begin = min([s.t_s for s in steps] + ([float(t_s[0])] if len(t_s) else []))
     published = 0
+    decimator = PathDecimator(cfg.zenoh.path_decimation_hz)
     async with ZenohApi(zcfg, cell, player.handle) as api:
         if wait_hmi_s > 0:
             seen = await api.wait_for_subscriber("status", wait_hmi_s)
@@ -181,7 +183,10 @@ async def play_async(demo: DemoLog, cfg: Config, *, rate: float = 1.0, listen: S
                 horizon = min(now, next_step)
                 j = int(np.searchsorted(t_s, horizon, side="right"))
                 if j > i_sample:
-                    api.publish_path(t_s[i_sample:j].tolist(), tcp[i_sample:j].tolist(), demo_id=demo.demo_id)
+                    # decimated as live, by the recorder's decimator (the API publishes what it is given)
+                    keep = [i for i in range(i_sample, j) if decimator.keep(float(t_s[i]))]
+                    if keep:
+                        api.publish_path(t_s[keep].tolist(), tcp[keep].tolist(), demo_id=demo.demo_id)
                     i_sample = j
                 if next_step > now:
                     break
