@@ -32,6 +32,7 @@ COMMANDS = {
     "inspect": "summarise an MCAP recording",
     "watch": "terminal HMI over Zenoh",
     "hmi": "the operator HMI in the browser (HTTP + WebSocket, a Zenoh client of the cell)",
+    "certs": "make the TLS certificates of the Zenoh API",
 }
 
 

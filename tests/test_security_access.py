@@ -238,3 +238,26 @@ async def test_a_viewer_cannot_answer_for_the_cell_nor_hold_its_token(cell: Cell
         token.undeclare()
         q.undeclare()
     assert cell.api.alerts == []
+
+
+@pytest.mark.parametrize("who,can_home", [("op1", True), ("viewer1", False)])
+async def test_smartweldd_watch_logs_in(cell: Cell, certs: Path, tmp_path: Path, who: str, can_home: bool) -> None:
+    """``smartweldd watch`` with the login options (line mode: one command per line on stdin)."""
+    import subprocess
+    import sys
+
+    if cell.endpoint.startswith("tls/"):
+        login = ["--ca", str(certs / "ca.pem"), "--cert", str(certs / f"{who}.pem"), "--key",
+                 str(certs / f"{who}.key")]
+    else:
+        pw = tmp_path / "pw"
+        pw.write_text(PASSWORDS[who] + "\n", encoding="utf-8")
+        login = ["--user", who, "--password-file", str(pw)]
+    argv = [sys.executable, "-m", "smartweldd", "watch", "--connect", cell.endpoint, "--cell", "cell1",
+            "--timeout", "1.0", *login]
+    out = await asyncio.to_thread(subprocess.run, argv, input="status\nhome\nq\n", capture_output=True,
+                                  text=True, timeout=60)
+    assert out.returncode == 0, out.stderr
+    assert "[alive] cell1 up" in out.stdout and "get_status: ok" in out.stdout  # logged in, read the status
+    assert ("home: ok" in out.stdout) is can_home
+    assert ("home" in cell.handler.received) is can_home  # a viewer's home never reached the daemon

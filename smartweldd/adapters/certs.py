@@ -101,6 +101,9 @@ def make_cert(out: Path, ident: Identity, *, days: int = 825) -> tuple[Path, Pat
 
 
 def make_set(out: Path, identities: list[Identity]) -> list[Path]:
-    """The CA and every identity's certificate; returns the certificate paths."""
+    """The CA and every identity's certificate; returns the certificate paths. Every name is checked
+    before anything is written."""
+    for i in identities:
+        _check_cn(i.cn)
     make_ca(out)
     return [make_cert(out, i)[0] for i in identities]

@@ -107,6 +107,25 @@ def watch_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--cell", default="cell1", help="cell id to watch (default cell1)")
     parser.add_argument("--prefix", default="smartweld", help="Zenoh key prefix (default smartweld)")
     parser.add_argument("--timeout", type=float, default=3.0, help="seconds to wait for a command's answer")
+    login = parser.add_argument_group("logging in (docs/security.md)")
+    login.add_argument("--config", metavar="FILE", help="a client profile (config/operator.toml, "
+                       "config/viewer.toml): its [zenoh] connect, certificate and user; options below override it")
+    login.add_argument("--ca", metavar="PEM", help="the CA that signed the daemon's certificate (tls/ endpoints)")
+    login.add_argument("--cert", metavar="PEM", help="our certificate (mutual TLS; its CN is our identity)")
+    login.add_argument("--key", metavar="PEM", help="the private key of --cert")
+    login.add_argument("--user", help="user name (user/password login)")
+    login.add_argument("--password-file", metavar="FILE", help="a file whose first line is the password")
+
+
+def certs_arguments(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("out", metavar="DIR", type=Path, help="where the CA and the certificates go")
+    parser.add_argument("--daemon-host", action="append", default=[], metavar="HOST",
+                        help="a name or address HMIs use to reach the daemon (repeatable; localhost and "
+                             "127.0.0.1 are always included)")
+    parser.add_argument("--operator", action="append", default=[], metavar="NAME", help="an operator identity")
+    parser.add_argument("--viewer", action="append", default=[], metavar="NAME", help="a viewer identity")
+    parser.add_argument("--stopper", action="append", default=[], metavar="NAME",
+                        help="an identity that may only abort")
 
 
 def hmi_arguments(parser: argparse.ArgumentParser) -> None:
@@ -127,4 +146,5 @@ ADD_ARGUMENTS: dict[str, Callable[[argparse.ArgumentParser], None]] = {
     "sim": sim_arguments,
     "watch": watch_arguments,
     "hmi": hmi_arguments,
+    "certs": certs_arguments,
 }

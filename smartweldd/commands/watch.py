@@ -25,9 +25,13 @@ from datetime import UTC, datetime
 from pathlib import Path
 from typing import Any, TextIO
 
+from pydantic import ValidationError
+
 from smartweldd.adapters.zenoh_api import ApiError, ClientEvent, ZenohClient
 from smartweldd.api.models import ErrorReply, LivePath, MoveListMsg, Progress, Reply, Status
 from smartweldd.commands.arguments import watch_arguments as add_arguments  # noqa: F401  (the parser)
+from smartweldd.config import ZenohConfig, load_config
+from smartweldd.errors import ConfigError
 
 HELP = "keys: x execute  a abort  h home  d discard  r reprocess  s status  m move list  q quit"
 KEY_COMMANDS = {"a": "abort", "h": "home", "d": "discard", "r": "reprocess", "s": "get_status",
@@ -387,13 +391,40 @@ async def watch(client: ZenohClient, keys: AsyncIterator[str], out: TextIO, *, s
 
 # ---------------------------------------------------------------------------------------------- CLI
 
+def client_config(args: argparse.Namespace) -> ZenohConfig:
+    """The client's [zenoh] section: the profile given with --config (or the defaults) with the command line's
+    login options over it. BadInputError/ConfigError name what is wrong (exit 2)."""
+    base = load_config(args.config).zenoh if getattr(args, "config", None) else ZenohConfig(mode="client")
+    tls = base.tls.model_dump()
+    for opt, key in (("ca", "root_ca_certificate"), ("cert", "certificate"), ("key", "private_key")):
+        if getattr(args, opt, None):
+            tls[key] = getattr(args, opt)
+    if getattr(args, "cert", None):
+        tls["enable_mtls"] = True
+    auth = base.auth.model_dump()
+    if getattr(args, "user", None):
+        auth["user"] = args.user
+    if getattr(args, "password_file", None):
+        auth.update(password_file=args.password_file, password=None)
+    update: dict[str, Any] = {"mode": "client", "prefix": args.prefix}
+    if args.connect:
+        update["connect"] = list(args.connect)
+    try:
+        return ZenohConfig.model_validate({**base.model_dump(), **update, "tls": tls, "auth": auth})
+    except ValidationError as exc:
+        err = exc.errors()[0]
+        raise ConfigError(f"login options: {err['msg']}", key="zenoh." + ".".join(str(x) for x in err["loc"])) \
+            from exc
+
 
 def run(args: argparse.Namespace, *, stdin_is_tty: Callable[[], bool] | None = None) -> int:
-    connect = args.connect or ["tcp/127.0.0.1:7447"]
+    zcfg = client_config(args)
+    connect = list(zcfg.connect) or ["tcp/127.0.0.1:7447"]
     is_tty = (stdin_is_tty or (lambda: sys.stdin.isatty() and sys.stdout.isatty()))()
 
     async def main(keys: AsyncIterator[str]) -> int:
-        async with ZenohClient(connect, prefix=args.prefix, cell_id=args.cell, timeout_s=args.timeout) as c:
+        async with ZenohClient.from_config(zcfg, connect=connect, cell_id=args.cell,
+                                           timeout_s=args.timeout) as c:
             await watch(c, keys, sys.stdout, screen=is_tty, cell_id=args.cell, prefix=args.prefix)
         return 0
 
