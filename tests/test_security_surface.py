@@ -145,7 +145,7 @@ async def test_a_flood_gets_errors_while_status_and_abort_keep_flowing(
             for _ in range(n):  # fire and forget: nothing waits for an answer before the next query
                 flooder.get(KEYS.cmd("get_movelist"), zenoh.handlers.Callback(on_reply, indirect=False),
                             payload=b"{}", timeout=10.0)
-            inflight_max = len(api._tasks)
+            inflight_max = len(api.commands.tasks)
             # meanwhile the watcher still sees heartbeats and may abort
             beats = [await watcher.next_event(topics=["status"], timeout_s=5.0) for _ in range(3)]
             assert all(isinstance(b.payload, Status) for b in beats)

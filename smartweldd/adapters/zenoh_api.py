@@ -4,12 +4,8 @@ control), :mod:`.zenoh_server` (the daemon's :class:`ZenohApi`) and :mod:`.zenoh
 """
 
 from smartweldd.adapters.zenoh_client import ClientEvent, ZenohClient
-from smartweldd.adapters.zenoh_server import (
-    TOPIC_MODELS,
-    CommandHandler,
-    RateLimiter,
-    ZenohApi,
-)
+from smartweldd.adapters.zenoh_commands import CommandHandler, RateLimiter
+from smartweldd.adapters.zenoh_server import TOPIC_MODELS, ZenohApi
 from smartweldd.adapters.zenoh_session import (
     ApiError,
     close_session,

@@ -89,6 +89,28 @@ def _model_section(model: type[ApiModel]) -> list[str]:
         json.dumps(model.model_json_schema(), indent=1), "```", "", "</details>", ""]
 
 
+def _access_section() -> list[str]:
+    """Who may call what (smartweldd/api/access.py) and the guards before the handler."""
+    return [
+        "### Who may call what",
+        "",
+        "With `zenoh.access.enabled` the daemon's Zenoh session enforces these roles (smartweldd/api/access.py; "
+        "how to log in: docs/security.md). A message a role may not send is dropped by Zenoh before it reaches "
+        "the daemon: a denied command gets no answer at all, so a client's get ends at its timeout.",
+        "",
+        "| who | may | on |",
+        "|---|---|---|",
+        *[f"| {who} | {verb} | {keys} |" for who, verb, keys in PERMISSIONS],
+        "",
+        "Before a command reaches the handler the daemon also refuses, each with an error reply and without "
+        "changing anything: a payload over `zenoh.max_payload_bytes`, JSON nested deeper than "
+        "`zenoh.max_json_depth` (`invalid_request`), more than `zenoh.max_inflight` commands at once (`busy`) "
+        "and a client over `zenoh.rate_limit_per_s` for one command (`rate_limited`; `abort` is never "
+        "limited).",
+        "",
+    ]
+
+
 def render() -> str:
     k = CellKeys("smartweld", "cell1")
     out = [
@@ -163,28 +185,11 @@ def render() -> str:
         "|---|---|",
         *[f"| `{c}` | {d} |" for c, d in ERROR_CODES.items()],
         "",
-        "### Who may call what",
-        "",
-        "With `zenoh.access.enabled` the daemon's Zenoh session enforces these roles (smartweldd/api/access.py; "
-        "how to log in: docs/security.md). A message a role may not send is dropped by Zenoh before it reaches "
-        "the daemon: a denied command gets no answer at all, so a client's get ends at its timeout.",
-        "",
-        "| who | may | on |",
-        "|---|---|---|",
-        *[f"| {who} | {verb} | {keys} |" for who, verb, keys in PERMISSIONS],
-        "",
-        "Before a command reaches the handler the daemon also refuses, each with an error reply and without "
-        "changing anything: a payload over `zenoh.max_payload_bytes`, JSON nested deeper than "
-        "`zenoh.max_json_depth` (`invalid_request`), more than `zenoh.max_inflight` commands at once (`busy`) "
-        "and a client over `zenoh.rate_limit_per_s` for one command (`rate_limited`; `abort` is never "
-        "limited).",
-        "",
+        *_access_section(),
         "## Cell states",
         "",
         "`Status.state` is one of " + ", ".join(f"`{s}`" for s in CELL_STATES) + ".",
-        "",
-        "## Payloads",
-        "",
+        "", "## Payloads", "",
     ]
     for model in PAYLOADS:
         out += _model_section(model)
@@ -197,11 +202,10 @@ def render() -> str:
         "From Python, with smartweldd installed:",
         "",
         "```python",
-        "from smartweldd.adapters.zenoh_client import ZenohClient",
-        "from smartweldd.config import load_config",
+        "from smartweldd.adapters.zenoh_client import ZenohClient   # logged in: ZenohClient.from_config("
+        "(load_config(\"config/operator.toml\").zenoh, cell_id=...), docs/security.md",
         "",
-        "async with ZenohClient([\"tcp/127.0.0.1:7447\"], cell_id=\"cell1\") as hmi:   # or, logged in:",
-        "# async with ZenohClient.from_config(load_config(\"config/operator.toml\").zenoh, cell_id=\"cell1\") as hmi:",
+        "async with ZenohClient([\"tcp/127.0.0.1:7447\"], cell_id=\"cell1\") as hmi:",
         "    event = await hmi.next_event(topics=[\"status\"])   # ClientEvent(topic, cell_id, payload)",
         "    answer = await hmi.command(\"execute\", {\"confirm\": True})   # dict: ok true/false",
         "```",
