@@ -38,5 +38,9 @@ def run(args: argparse.Namespace) -> int:
     check_config(cfg)
     check_writable_dir(Path(cfg.daemon.data_dir), key="daemon.data_dir")
     configure_logging(cfg.daemon.log_format, level=getattr(logging, cfg.daemon.log_level.upper()))
+    if cfg.zenoh.access.enabled:
+        # Zenoh reports what its access control denied only in its own log: keep those lines (docs/security.md)
+        from smartweldd.adapters.zenoh_log import start_denial_log
+        start_denial_log()
     asyncio.run(serve(Daemon(cfg)))
     return 0
