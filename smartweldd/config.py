@@ -315,6 +315,15 @@ class ZenohConfig(_Section):
     auth: ZenohAuthConfig = ZenohAuthConfig()
     access: ZenohAccessConfig = ZenohAccessConfig()
 
+    @model_validator(mode="after")
+    def _check_endpoints(self) -> ZenohConfig:
+        for name in ("listen", "connect"):
+            for i, ep in enumerate(getattr(self, name)):
+                problem = zenoh_endpoint_problem(ep)
+                if problem:
+                    raise CrossedKeys([f"{name}[{i}]"], f"{ep!r} is not a Zenoh endpoint: {problem}")
+        return self
+
     def authenticated_listener(self) -> bool:
         """True when a listener can only be used by an authenticated client: mutual TLS on every listen
         endpoint, or a user/password dictionary (Zenoh refuses a session without valid credentials)."""
@@ -358,14 +367,6 @@ def endpoint_is_local(endpoint: str) -> bool:
         return True
     return is_loopback_host(endpoint_host(endpoint))
 
-    @model_validator(mode="after")
-    def _check_endpoints(self) -> ZenohConfig:
-        for name in ("listen", "connect"):
-            for i, ep in enumerate(getattr(self, name)):
-                problem = zenoh_endpoint_problem(ep)
-                if problem:
-                    raise CrossedKeys([f"{name}[{i}]"], f"{ep!r} is not a Zenoh endpoint: {problem}")
-        return self
 
 
 class DaemonConfig(_Section):
@@ -436,8 +437,9 @@ class Config(_Section):
     def _auto_confirm_only_on_the_local_sim(self) -> Config:
         # executing without a person's confirmation is acceptable only when no real robot can be reached
         if self.daemon.auto_confirm and not (self.sim.enabled and is_loopback_host(self.link.host)):
-            raise CrossedKeys(["daemon.auto_confirm", "sim.enabled", "link.host"], "executes without an operator's confirmation: it is "
-                              "allowed only with sim.enabled = true and link.host on loopback (127.0.0.1), "
+            raise CrossedKeys(["daemon.auto_confirm"],
+                              "executes without an operator's confirmation: it is allowed only with "
+                              "sim.enabled = true and link.host on loopback (127.0.0.1), "
                               f"not with sim.enabled = {str(self.sim.enabled).lower()}, "
                               f"link.host = {self.link.host!r}")
         return self

@@ -14,7 +14,6 @@ MAX_LINES = 80
 #: "path:qualified name" -> methods (classes) or lines (functions), as measured when the limit came in
 KNOWN: dict[str, int] = {
     "adapters/link.py:ControllerLink": 29,
-    "adapters/zenoh_api.py:ZenohApi": 19,
     "api/docgen.py:render": 118,
     "sim/controller.py:SimController": 32,
 }

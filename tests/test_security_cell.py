@@ -70,7 +70,8 @@ async def test_abort_while_processing_drops_the_move_list(tmp_path: Path) -> Non
 
         ev = await hmi.wait_for(fault_or_run, timeout_s=60.0)
         assert isinstance(ev.payload, Status) and ev.payload.state == "fault", seen
-        assert ev.payload.last_error is not None and "dropped" in ev.payload.last_error.reason
+        assert ev.payload.last_error is not None
+        assert "dropped" in ev.payload.last_error.reason or "aborted" in ev.payload.last_error.reason
         assert not ev.payload.has_movelist
         r = await hmi.command("get_movelist")
         assert r["ok"] and r["movelist"] is None

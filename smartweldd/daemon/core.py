@@ -69,6 +69,16 @@ def _leaves(eg: BaseExceptionGroup[BaseException]) -> list[BaseException]:
     return out
 
 
+def result_refusal(demo: DemoState, machine: m.CellMachine) -> str | None:
+    """Why a finished processing result may not become the move list (None: it may): its cycle faulted or
+    was aborted, or the cell has left processing (issue 12)."""
+    if demo.tainted is not None:
+        return f"its cycle {demo.tainted}"
+    if machine.state is not m.State.PROCESSING:
+        return f"the cell is {machine.state.value}, not processing"
+    return None
+
+
 class _Shutdown(Exception):
     """Raised inside the TaskGroup to end it when the shutdown trigger fires."""
 
@@ -91,7 +101,7 @@ class Daemon:
         self.recorder = Recorder(cfg, self.demo, self.metrics, self.tasks, model=cfg.robot.model(),
                                  log_ctx=self.log_ctx)
         self.runner = ProcessingRunner(cfg, self.demo, self.recorder, self.metrics, self.tasks,
-                                       self.try_dispatch, refusal=self._result_refusal)
+                                       self.try_dispatch, refusal=lambda: result_refusal(self.demo, self.machine))
         self.commander = RobotCommander(cfg.daemon, self.demo, self.machine, self.tasks, self.try_dispatch)
         self.link: ControllerLink | None = None
         self.api: ZenohApi | None = None
@@ -278,14 +288,6 @@ class Daemon:
             self.tasks.spawn(self.recorder.close(), "mcap-finish")  # not processed (e.g. link lost): finish now
         if robot:
             self.commander.enqueue(robot)
-
-    def _result_refusal(self) -> str | None:
-        """Why a finished processing result may not become the move list (None: it may)."""
-        if self.demo.tainted is not None:
-            return f"its cycle {self.demo.tainted}"
-        if self.machine.state is not m.State.PROCESSING:
-            return f"the cell is {self.machine.state.value}, not processing"
-        return None
 
     def _auto_confirm(self) -> None:
         ctx = self.machine.context

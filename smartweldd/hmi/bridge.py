@@ -197,8 +197,11 @@ class CellBridge:
         backoff = BACKOFF_INITIAL_S
         while True:
             try:
+                # logged in with the config's [zenoh.tls] / [zenoh.auth]: give the HMI an operator profile
+                # (config/operator.toml), not the daemon's own certificate (docs/security.md)
                 async with ZenohClient(self.connect, prefix=self.cfg.zenoh.prefix, cell_id=self.cell_id,
-                                       timeout_s=self.cfg.zenoh.command_timeout_s + 1.0) as client:
+                                       timeout_s=self.cfg.zenoh.command_timeout_s + 1.0,
+                                       tls=self.cfg.zenoh.tls, auth=self.cfg.zenoh.auth) as client:
                     backoff = BACKOFF_INITIAL_S
                     await self._follow(client)
             except ApiError as exc:
