@@ -54,7 +54,9 @@ def test_the_limits_of_the_checks_accept_sane_neighbours() -> None:
                         "robot": {"joint_min_deg": [*SIX_MIN[:5], -90],
                                   "joint_max_deg": [180, 180, 85, 180, 180, 90]},
                         "zenoh": {"listen": ["tcp/[::1]:7447", "udp/0.0.0.0:7447", "unixsock-stream/tmp/z"],
-                                  "connect": ["tcp/localhost:7447?iface=lo"]}}, environ={})
+                                  "connect": ["tcp/localhost:7447?iface=lo"],
+                                  # udp/0.0.0.0 takes anyone: allowed only when said so (issue 12)
+                                  "allow_insecure": True}}, environ={})
     assert cfg.link.heartbeat_s == 0.5
 
 
