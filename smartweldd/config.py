@@ -173,6 +173,97 @@ class PipelineConfig(_Section):
     plan_j6_margin_deg: float = Field(15.0, ge=0)
 
 
+class TorchConfig(_Section):
+    """How the torch is held along the seam (owned by smartweldd/pipeline/torch.py).
+
+    Angles are in the seam frame (tangent, normal = up x tangent, up), so they replicate with every copy of
+    the workpiece. ``work_angle_deg`` tips the torch body towards the normal (the left of the travel
+    direction) for positive values, towards the right for negative ones, in the plane across the seam;
+    ``travel_angle_deg`` tips it along the seam, behind the tip for ``push`` and ahead of it for ``drag``.
+    """
+
+    #: vertical: the thesis's torch (straight down); fixed: the angles below everywhere; demonstrated: a work
+    #: and travel angle fitted per primitive from the recording, the angles below being the nominal
+    mode: Literal["vertical", "fixed", "demonstrated"] = "vertical"
+    work_angle_deg: float = Field(0.0, ge=-75.0, le=75.0)
+    travel_angle_deg: float = Field(0.0, ge=0.0, le=45.0)
+    travel: Literal["push", "drag"] = "push"
+    #: demonstrated: a fitted angle within this of the nominal is operator wobble and becomes the nominal
+    snap_deg: float = Field(2.5, ge=0.0, le=20.0)
+    #: demonstrated: samples this near a primitive's ends are left out of its fit (the operator changes the
+    #: angle there)
+    blend_mm: float = Field(5.0, ge=0.0)
+
+
+class WeaveSettings(_Section):
+    """Weaving across the seam, executed as generated motion (docs/welding.md says why)."""
+
+    #: none, zigzag (straight across), v (a V: out and back to the centre line) or triangular (a triangle:
+    #: out left, across to the right, back to the centre)
+    pattern: Literal["none", "zigzag", "v", "triangular"] = "none"
+    width_mm: float = Field(0.0, ge=0.0, le=30.0)
+    frequency_hz: float = Field(1.0, gt=0.0, le=10.0)
+    dwell_left_s: float = Field(0.0, ge=0.0, le=2.0)
+    dwell_centre_s: float = Field(0.0, ge=0.0, le=2.0)
+    dwell_right_s: float = Field(0.0, ge=0.0, le=2.0)
+
+
+class SegmentWeld(_Section):
+    """Weld data for one segment (index in travel order of the demonstrated seam), overriding [weld]."""
+
+    segment: int = Field(ge=0)
+    wire_feed_m_min: float | None = Field(None, gt=0.0, le=30.0)
+    voltage_v: float | None = Field(None, gt=0.0, le=50.0)
+    job: int | None = Field(None, ge=0, le=255)
+    speed_mm_s: float | None = Field(None, gt=0.0)
+    stitch_bead_mm: float | None = Field(None, ge=0.0)
+    stitch_gap_mm: float | None = Field(None, ge=0.0)
+    weave: WeaveSettings | None = None
+
+
+class WeldConfig(_Section):
+    """The weld process (owned by smartweldd/pipeline/weld.py): arc on and off, weld data, stitch, weave."""
+
+    #: none: the thesis's torch mock-up, no process in the program; arc: strike the arc on every weld;
+    #: dry_run: the same program with the arc off (a first test on a new part)
+    process: Literal["none", "arc", "dry_run"] = "none"
+    preflow_s: float = Field(0.3, ge=0.0, le=10.0)
+    #: the arc-established input must come this soon after the torch trigger, else the program stops
+    arc_start_timeout_s: float = Field(2.0, gt=0.0, le=30.0)
+    crater_fill_s: float = Field(0.4, ge=0.0, le=10.0)
+    burnback_s: float = Field(0.1, ge=0.0, le=2.0)
+    postflow_s: float = Field(0.5, ge=0.0, le=10.0)
+    wire_feed_m_min: float = Field(8.0, gt=0.0, le=30.0)
+    voltage_v: float = Field(21.0, gt=0.0, le=50.0)
+    #: a synergic job number on the power source; when set it replaces wire feed and voltage
+    job: int | None = Field(None, ge=0, le=255)
+    #: stitch welding: beads this long with gaps between (0 = a continuous weld)
+    stitch_bead_mm: float = Field(0.0, ge=0.0)
+    stitch_gap_mm: float = Field(0.0, ge=0.0)
+    weave: WeaveSettings = WeaveSettings()
+    #: per-segment overrides, e.g. [{segment = 2, weave = {pattern = "zigzag", width_mm = 4}}]
+    segments: tuple[SegmentWeld, ...] = ()
+    #: controller signals driven by the RAPID program
+    do_torch: str = Field("doWeldTorch", pattern=r"^[A-Za-z][A-Za-z0-9_]{0,31}$")
+    do_gas: str = Field("doWeldGas", pattern=r"^[A-Za-z][A-Za-z0-9_]{0,31}$")
+    #: a group output carrying the job number, or an analogue output carrying the wire feed (m/min)
+    go_job: str = Field("goWeldJob", pattern=r"^[A-Za-z][A-Za-z0-9_]{0,31}$")
+    ao_wire_feed: str = Field("aoWireFeed", pattern=r"^[A-Za-z][A-Za-z0-9_]{0,31}$")
+    ao_voltage: str = Field("aoWeldVoltage", pattern=r"^[A-Za-z][A-Za-z0-9_]{0,31}$")
+    di_arc_ok: str = Field("diArcEst", pattern=r"^[A-Za-z][A-Za-z0-9_]{0,31}$")
+
+    @model_validator(mode="after")
+    def _check(self) -> WeldConfig:
+        if (self.stitch_bead_mm > 0) != (self.stitch_gap_mm > 0):
+            raise ValueError("stitch_bead_mm and stitch_gap_mm must both be set (or both 0)")
+        seen = set()
+        for s in self.segments:
+            if s.segment in seen:
+                raise ValueError(f"segment {s.segment} appears twice in weld.segments")
+            seen.add(s.segment)
+        return self
+
+
 class LinkConfig(_Section):
     """The controller link (owned by smartweldd/adapters/link)."""
 
@@ -422,6 +513,8 @@ class Config(_Section):
     zenoh: ZenohConfig = ZenohConfig()
     daemon: DaemonConfig = DaemonConfig()
     hmi: HmiConfig = HmiConfig()
+    torch: TorchConfig = TorchConfig()
+    weld: WeldConfig = WeldConfig()
 
     @model_validator(mode="after")
     def _zenoh_listener_is_safe(self) -> Config:

@@ -177,8 +177,11 @@ def _merge_split_start(seam: Seam) -> Seam | None:
     cos = float(np.dot(da, db) / max(np.linalg.norm(da) * np.linalg.norm(db), 1e-12))
     if cos < math.cos(math.radians(2.0)) or np.linalg.norm(np.subtract(a.end_mm, b.start_mm)) > 0.5:
         return None
+    la, lb = a.length_mm, b.length_mm
     joined = Segment("line", a.start_mm, b.end_mm, b.heading_start_rad, b.heading_end_rad,
-                     source=a.source + b.source)
+                     source=a.source + b.source,
+                     work_rad=(la * a.work_rad + lb * b.work_rad) / max(la + lb, 1e-9),
+                     push_rad=(la * a.push_rad + lb * b.push_rad) / max(la + lb, 1e-9))
     return replace(seam, segments=(joined, *seam.segments[1:-1]), corner_after=seam.corner_after[:-1])
 
 
@@ -192,7 +195,10 @@ def reverse_seam(seam: Seam) -> Seam:
     segs = tuple(
         Segment(kind=s.kind, start_mm=s.end_mm, end_mm=s.start_mm, heading_start_rad=s.heading_end_rad,
                 heading_end_rad=s.heading_start_rad, center_mm=s.center_mm, radius_mm=s.radius_mm,
-                sweep_rad=None if s.sweep_rad is None else -s.sweep_rad, source=s.source)
+                sweep_rad=None if s.sweep_rad is None else -s.sweep_rad, source=s.source,
+                # the torch leans to the same side of the joint (the normal flips with the travel), and a
+                # push stays a push: the travel angle is a property of the process, not of the direction
+                work_rad=-s.work_rad, push_rad=s.push_rad)
         for s in reversed(seam.segments))
     n = len(seam.segments)
     if seam.closed:

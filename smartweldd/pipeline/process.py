@@ -7,7 +7,7 @@ The daemon (off its event loop), ``smartweldd process``, ``replay`` and the benc
 from __future__ import annotations
 
 import time
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 from smartweldd.config import Config
 from smartweldd.errors import InfeasibleError
@@ -20,6 +20,7 @@ from smartweldd.pipeline.planning import plan_program
 from smartweldd.pipeline.program import assemble
 from smartweldd.pipeline.recording import Recording
 from smartweldd.pipeline.seam import Seam
+from smartweldd.pipeline.torch import torch_for_seam, torch_summary
 
 
 @dataclass(frozen=True)
@@ -70,8 +71,13 @@ def process(rec: Recording, pattern: Pattern, cfg: Config) -> ProcessResult:
     model = cfg.robot.model()
     t0 = time.perf_counter()
     seam = extract_seam(rec, cfg.pipeline, model)
+    # the torch angles (vertical: unchanged, the thesis's torch) before planning, so the plan and the
+    # feasibility check see the tilted torch
+    seam, fits = torch_for_seam(seam, rec.q_deg, cfg.torch, model)
     t1 = time.perf_counter()
     ml, report, timings = program_for_seam(seam, pattern, cfg, model)
+    if cfg.torch.mode != "vertical":
+        ml = replace(ml, extras={**ml.extras, "torch": torch_summary(seam, cfg.torch, fits)})
     timings = {"extract_s": t1 - t0, **timings, "total_s": time.perf_counter() - t0}
     result = ProcessResult(seam, ml, report, timings)
     if not report.ok:

@@ -35,7 +35,8 @@ from smartweldd.movelist import Move, MoveList, ReviewEntry, RobTarget
 from smartweldd.pipeline.feasibility import SeedFn, Simulation, WalkCache, simulate
 from smartweldd.pipeline.interpolate import pose_from_robtarget
 from smartweldd.pipeline.pattern import Pattern, WorkpiecePose, reverse_seam, rotate_seam_start, turn_torch
-from smartweldd.pipeline.seam import Seam, tool_matrix_from_heading
+from smartweldd.pipeline.seam import Seam, Segment, tool_matrix_from_heading
+from smartweldd.pipeline.torch import tool_matrix
 
 Array = NDArray[np.float64]
 
@@ -81,8 +82,16 @@ def seam_variant(seam: Seam, plan: WorkpiecePlan) -> Seam:
     return turn_torch(s, math.radians(plan.torch_turn_deg))
 
 
-def _rt(p: Sequence[float] | Array, heading: float) -> RobTarget:
-    q = quat_from_matrix(tool_matrix_from_heading(heading))
+#: the torch tilt at one target: (seam tangent rad, work rad, push rad), smartweldd.pipeline.torch
+Tilt = tuple[float, float, float]
+
+
+def _rt(p: Sequence[float] | Array, heading: float, tilt: Tilt | None = None) -> RobTarget:
+    if tilt is None or (tilt[1] == 0.0 and tilt[2] == 0.0):
+        R = tool_matrix_from_heading(heading)  # the thesis's vertical torch, bit for bit
+    else:
+        R = tool_matrix(heading, *tilt)
+    q = quat_from_matrix(R)
     return RobTarget((float(p[0]), float(p[1]), float(p[2])),
                      (float(q[0]), float(q[1]), float(q[2]), float(q[3])))
 
@@ -106,6 +115,8 @@ class _Step:
     heading: float
     via: tuple[Array, float] | None = None
     extras: dict[str, object] | None = None
+    tilt: Tilt | None = None
+    via_tilt: Tilt | None = None
 
 
 def program_steps(seam: Seam, cfg: Config) -> list[_Step]:
@@ -115,12 +126,13 @@ def program_steps(seam: Seam, cfg: Config) -> list[_Step]:
     segs = seam.segments
     first = np.asarray(segs[0].start_mm, dtype=float)
     h0 = segs[0].heading_start_rad
-    steps = [_Step("MoveJ", "approach", first + up, h0), _Step("MoveL", "approach", first, h0)]
+    t0 = _tilt(segs[0], 0.0)
+    steps = [_Step("MoveJ", "approach", first + up, h0, tilt=t0), _Step("MoveL", "approach", first, h0, tilt=t0)]
     max_sweep = math.radians(pc.max_arc_sweep_deg)
     for i, s in enumerate(segs):
         if s.kind == "line":
             steps.append(_Step("MoveL", "weld", np.asarray(s.end_mm, dtype=float), s.heading_end_rad,
-                               extras={"segment": i}))
+                               extras={"segment": i}, tilt=_tilt(s, 1.0)))
         else:
             assert s.sweep_rad is not None
             n = max(1, math.ceil(abs(s.sweep_rad) / max_sweep - 1e-9))
@@ -129,14 +141,23 @@ def program_steps(seam: Seam, cfg: Config) -> list[_Step]:
             hs = s.heading_at(f)
             for j in range(n):
                 steps.append(_Step("MoveC", "weld", pts[n + j], float(hs[n + j]), via=(pts[j], float(hs[j])),
-                                   extras={"segment": i}))
+                                   extras={"segment": i}, tilt=_tilt(s, float(f[n + j])),
+                                   via_tilt=_tilt(s, float(f[j]))))
         if i < len(segs) - 1 and seam.corner_after[i]:
             # the operator's re-orientation: the corner itself, with the next segment's heading
             steps.append(_Step("MoveJ", "weld", np.asarray(s.end_mm, dtype=float),
-                               segs[i + 1].heading_start_rad, extras={"corner": True, "segment": i}))
+                               segs[i + 1].heading_start_rad, extras={"corner": True, "segment": i},
+                               tilt=_tilt(segs[i + 1], 0.0)))
     last = np.asarray(segs[-1].end_mm, dtype=float)
-    steps.append(_Step("MoveL", "depart", last + up, segs[-1].heading_end_rad))
+    steps.append(_Step("MoveL", "depart", last + up, segs[-1].heading_end_rad, tilt=_tilt(segs[-1], 1.0)))
     return steps
+
+
+def _tilt(s: Segment, f: float) -> Tilt | None:
+    """The torch tilt of segment ``s`` at fraction ``f``; None for the vertical torch (no tangent needed)."""
+    if not s.tilted:
+        return None
+    return (float(s.tangent_at(np.array([f]))[0]), s.work_rad, s.push_rad)
 
 
 def step_points(steps: Sequence[_Step], pose: WorkpiecePose,
@@ -155,9 +176,9 @@ def seam_moves(seam: Seam, cfg: Config, workpiece: int) -> _Built:
     for st in program_steps(seam, cfg):
         v = None
         if st.via is not None:
-            v = _rt(st.via[0], st.via[1])
+            v = _rt(st.via[0], st.via[1], st.via_tilt)
             vias[len(moves)] = st.via[1]
-        moves.append(Move(st.kind, st.role, workpiece, _rt(st.pos, st.heading), v,  # type: ignore[arg-type]
+        moves.append(Move(st.kind, st.role, workpiece, _rt(st.pos, st.heading, st.tilt), v,  # type: ignore[arg-type]
                           dict(st.extras or {})))
         heads.append(st.heading)
     return _Built(moves, heads, vias)

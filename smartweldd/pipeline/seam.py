@@ -28,6 +28,8 @@ class Segment:
     the fitted circle. The program stage splits arcs into MoveC pieces of at most ``max_arc_sweep_deg``.
     ``heading_start_rad``/``heading_end_rad``: unwrapped torch heading at the ends (equal on a line; on an arc
     they differ by ``sweep_rad``, because the torch turns with the arc).
+    ``work_rad``/``push_rad``: the torch's work and travel (push positive) angle in the seam frame of this
+    segment (smartweldd.pipeline.torch); 0 and 0 is the thesis's vertical torch.
     """
 
     kind: Literal["line", "arc"]
@@ -40,6 +42,23 @@ class Segment:
     sweep_rad: float | None = None
     #: the demonstrated seam's segment indices this one draws (a start moved into a side joins two halves)
     source: tuple[int, ...] = ()
+    work_rad: float = 0.0
+    push_rad: float = 0.0
+
+    @property
+    def tilted(self) -> bool:
+        return self.work_rad != 0.0 or self.push_rad != 0.0
+
+    def tangent_at(self, s: NDArray[np.float64]) -> NDArray[np.float64]:
+        """Travel direction in the table plane (rad, not unwrapped) at fractions s in [0, 1]."""
+        s = np.asarray(s, dtype=float)
+        if self.kind == "line":
+            d = np.subtract(self.end_mm, self.start_mm)
+            return np.full(s.shape, float(np.arctan2(d[1], d[0])))
+        assert self.center_mm is not None and self.sweep_rad is not None
+        c = self.center_mm
+        a0 = np.arctan2(self.start_mm[1] - c[1], self.start_mm[0] - c[0])
+        return np.asarray(a0 + s * self.sweep_rad + np.sign(self.sweep_rad) * np.pi / 2)
 
     @property
     def length_mm(self) -> float:
