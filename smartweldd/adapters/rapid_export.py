@@ -134,6 +134,9 @@ def export_module(ml: MoveList, *, module_name: str = "SmartWeldProgram", travel
     moves = list(ml.moves)
     names = target_names(moves)
     zones = zone_names(moves)
+    weld = ml.extras.get("weld") if isinstance(ml.extras.get("weld"), dict) else None
+    if weld is not None:
+        zones = weld_zones(moves, zones)
     speeds = weld_speeds(ml)
     kinds = {k: sum(1 for m in moves if m.kind == k) for k in ("MoveL", "MoveC", "MoveJ")}
 
@@ -151,6 +154,8 @@ def export_module(ml: MoveList, *, module_name: str = "SmartWeldProgram", travel
         out.append(f"  CONST speeddata {sname} := {speeddata_value(v)};")
     out.append(f"  CONST speeddata vTravel := {speeddata_value(travel_speed_mm_s)};")
     out.append(f"  CONST jointtarget jHome := {jointtarget_value(ml.home_joints_deg)};")
+    if weld is not None:
+        out.extend(weld_declarations(weld))
     for (tname, via_name), m in zip(names, moves, strict=True):
         if via_name is not None and m.via is not None:
             out.append(f"  CONST robtarget {via_name} :=")
@@ -165,18 +170,31 @@ def export_module(ml: MoveList, *, module_name: str = "SmartWeldProgram", travel
     out.append("    ConfL \\Off;")
     out.append("    MoveAbsJ jHome\\NoEOffs, vTravel, fine, tWeldTorch;")
     workpiece = None
+    arc = False
     for i, ((tname, vname), m, zone) in enumerate(zip(names, moves, zones, strict=True)):
         if m.workpiece != workpiece:
             out.append(f"    ! workpiece {m.workpiece}")
             workpiece = m.workpiece
+        if weld is not None:
+            out.append(f"    nMove := {i};")
+            want = bool(m.extras.get("arc", False))
+            if want and not arc:
+                out.append(f"    {arc_start_call(weld, m)}")
+            elif arc and not want:
+                out.append("    ArcEnd;")
+            arc = want
         speed = speeds[float(m.extras.get("speed_mm_s", ml.speed_mm_s))] if m.role == "weld" else "vTravel"
         comment = f" ! {i} {m.role}"
         if m.kind == "MoveC":
             out.append(f"    MoveC {vname}, {tname}, {speed}, {zone}, tWeldTorch\\WObj:=wobj0;{comment}")
         else:
             out.append(f"    {m.kind} {tname}, {speed}, {zone}, tWeldTorch\\WObj:=wobj0;{comment}")
+    if arc:
+        out.append("    ArcEnd;")
     out.append("    MoveAbsJ jHome\\NoEOffs, vTravel, fine, tWeldTorch;")
     out.append("  ENDPROC")
+    if weld is not None:
+        out.extend(weld_procs(weld))
     out.append("ENDMODULE")
     return "\n".join(out) + "\n"
 
@@ -185,3 +203,112 @@ def _comment_text(s: str) -> str:
     """Text safe inside a RAPID comment line (one line, printable ASCII)."""
     s = "".join(ch if 32 <= ord(ch) < 127 else "?" for ch in s.replace("\n", " "))
     return s[:100]
+
+
+# ------------------------------------------------------------------------------------------ the weld process
+#: zone of generated weave points: ABB's z0 (0.3 mm) keeps the executed pattern within 0.5 mm of the request
+WEAVE_ZONE = "z0"
+
+
+def weld_zones(moves: Sequence[Move], zones: list[str]) -> list[str]:
+    """Zones with a weld process: ``fine`` before every arc change (the arc starts and ends at rest), ``z0``
+    on weave points."""
+    out = list(zones)
+    for i, m in enumerate(moves):
+        nxt = moves[i + 1] if i + 1 < len(moves) else None
+        if nxt is None or bool(m.extras.get("arc", False)) != bool(nxt.extras.get("arc", False)):
+            out[i] = "fine"
+        elif m.extras.get("weave") and out[i] != "fine":
+            out[i] = WEAVE_ZONE
+    return out
+
+
+def _segment_data(weld: dict[str, object], segment: object) -> dict[str, object]:
+    for d in weld.get("segments", []) or []:  # type: ignore[union-attr]
+        if isinstance(d, dict) and d.get("segment") == segment:
+            return d
+    return {}
+
+
+def arc_start_call(weld: dict[str, object], m: Move) -> str:
+    """``ArcStart job, wire feed, voltage;`` with the weld data of the move's segment (job -1: none)."""
+    d = _segment_data(weld, m.extras.get("segment"))
+    job = float(d.get("job", -1))  # type: ignore[arg-type]
+    wire = float(d.get("wire_feed_m_min", 0.0))  # type: ignore[arg-type]
+    volt = float(d.get("voltage_v", 0.0))  # type: ignore[arg-type]
+    return f"ArcStart {_num(job)}, {_num(wire)}, {_num(volt)};"
+
+
+def _signal(weld: dict[str, object], key: str, default: str) -> str:
+    sig = weld.get("signals", {})
+    name = str(sig.get(key, default)) if isinstance(sig, dict) else default
+    if not _RAPID_NAME.match(name):
+        raise ValueError(f"weld signal {key} = {name!r} is not a RAPID identifier")
+    return name
+
+
+def weld_declarations(weld: dict[str, object]) -> list[str]:
+    dry = weld.get("process") == "dry_run"
+    return [
+        "  ! Weld process (docs/welding.md). Dry run: the same program, no weld output is driven.",
+        f"  CONST bool bDryRun := {'TRUE' if dry else 'FALSE'};",
+        f"  CONST num nPreflow := {_num(float(weld.get('preflow_s', 0.0)))};",  # type: ignore[arg-type]
+        f"  CONST num nArcTimeout := {_num(float(weld.get('arc_start_timeout_s', 2.0)))};",  # type: ignore[arg-type]
+        f"  CONST num nCraterFill := {_num(float(weld.get('crater_fill_s', 0.0)))};",  # type: ignore[arg-type]
+        f"  CONST num nBurnback := {_num(float(weld.get('burnback_s', 0.0)))};",  # type: ignore[arg-type]
+        f"  CONST num nPostflow := {_num(float(weld.get('postflow_s', 0.0)))};",  # type: ignore[arg-type]
+        "  ! the move being executed, for the fault messages (same 0-based index as the move list)",
+        "  VAR num nMove := 0;",
+        "  VAR bool bArcTimeout := FALSE;",
+        "  VAR intnum irArcLost;",
+    ]
+
+
+def weld_procs(weld: dict[str, object]) -> list[str]:
+    """ArcStart (pre-flow, trigger, wait for the arc within the timeout, else stop and report), ArcEnd
+    (crater fill at rest, trigger off, burnback, post-flow) and the arc-lost TRAP (stop, report the move)."""
+    torch, gas = _signal(weld, "do_torch", "doWeldTorch"), _signal(weld, "do_gas", "doWeldGas")
+    job, wire = _signal(weld, "go_job", "goWeldJob"), _signal(weld, "ao_wire_feed", "aoWireFeed")
+    volt, arc_ok = _signal(weld, "ao_voltage", "aoWeldVoltage"), _signal(weld, "di_arc_ok", "diArcEst")
+    return [
+        "",
+        "  PROC ArcStart(num job, num wire, num volt)",
+        "    IF bDryRun RETURN;",
+        "    IF job >= 0 THEN",
+        f"      SetGO {job}, job;",
+        "    ELSE",
+        f"      SetAO {wire}, wire;",
+        f"      SetAO {volt}, volt;",
+        "    ENDIF",
+        f"    SetDO {gas}, 1;",
+        "    WaitTime nPreflow;",
+        f"    SetDO {torch}, 1;",
+        f"    WaitDI {arc_ok}, 1\\MaxTime:=nArcTimeout\\TimeFlag:=bArcTimeout;",
+        "    IF bArcTimeout THEN",
+        f"      SetDO {torch}, 0;",
+        f"      SetDO {gas}, 0;",
+        "      ErrWrite \"smartweld: no arc\", \"no arc-established signal in time at move \" + NumToStr(nMove, 0);",
+        "      EXIT;",
+        "    ENDIF",
+        "    CONNECT irArcLost WITH ArcLost;",
+        f"    ISignalDI {arc_ok}, 0, irArcLost;",
+        "  ENDPROC",
+        "",
+        "  PROC ArcEnd()",
+        "    IF bDryRun RETURN;",
+        "    IDelete irArcLost;",
+        "    WaitTime nCraterFill;",
+        f"    SetDO {torch}, 0;",
+        "    WaitTime nBurnback;",
+        "    WaitTime nPostflow;",
+        f"    SetDO {gas}, 0;",
+        "  ENDPROC",
+        "",
+        "  TRAP ArcLost",
+        "    StopMove;",
+        f"    SetDO {torch}, 0;",
+        f"    SetDO {gas}, 0;",
+        "    ErrWrite \"smartweld: arc lost\", \"the arc went out during move \" + NumToStr(nMove, 0);",
+        "    EXIT;",
+        "  ENDTRAP",
+    ]
