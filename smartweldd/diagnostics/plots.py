@@ -14,6 +14,7 @@ module (and the daemon) works without it. :func:`geometry` and the data classes 
 
 from __future__ import annotations
 
+import math
 from collections.abc import Mapping
 from dataclasses import dataclass
 from pathlib import Path
@@ -24,7 +25,7 @@ from numpy.typing import NDArray
 
 from smartweldd.config import Config
 from smartweldd.errors import MissingDependencyError
-from smartweldd.kinematics import DEFAULT_MODEL, RobotModel
+from smartweldd.kinematics import DEFAULT_MODEL, RobotModel, matrix_from_quat
 from smartweldd.movelist import MoveList
 from smartweldd.pipeline.feasibility import check_program
 from smartweldd.pipeline.interpolate import MovePath, move_paths
@@ -126,9 +127,27 @@ def _xy_axes(ax: Any, title: str) -> None:
     ax.legend(loc="best", fontsize=7)
 
 
-def _draw_moves(ax: Any, paths: list[MovePath], title: str, *, label_workpieces: bool) -> None:
+def _draw_moves(ax: Any, paths: list[MovePath], title: str, *, label_workpieces: bool,
+                movelist: MoveList | None = None) -> None:
     seen: set[str] = set()
+    # a weld process (smartweldd.pipeline.weld): weld moves with the arc off (stitch gaps) drawn dotted, and
+    # every arc start marked; without one, every weld move is drawn as a weld
+    welding = movelist is not None and isinstance(movelist.extras.get("weld"), dict)
+    prev_arc = False
     for p in paths:
+        arc = bool(movelist.moves[p.index].extras.get("arc", False)) if welding and movelist else True
+        if welding and p.kind != "MoveJ" and p.role == "weld" and not arc:
+            xy = p.points_mm[:, :2]
+            lab = "arc off (gap)" if "gap" not in seen else None
+            seen.add("gap")
+            ax.plot(xy[:, 0], xy[:, 1], color="0.55", lw=1.0, ls=":", label=lab)
+            prev_arc = False
+            continue
+        if welding and arc and not prev_arc:
+            lab = "arc start" if "arcstart" not in seen else None
+            seen.add("arcstart")
+            ax.plot(*p.points_mm[0, :2], marker="^", color="tab:red", ms=6, ls="none", zorder=5, label=lab)
+        prev_arc = arc if welding else False
         xy = p.points_mm[:, :2]
         label = p.kind if p.kind not in seen else None
         seen.add(p.kind)
@@ -220,6 +239,23 @@ def _draw_j6(ax: Any, d: PlotData) -> None:
     ax.legend(loc="best", fontsize=7)
 
 
+def _draw_torch(ax: Any, ml: MoveList | None, workpiece: int | None) -> None:
+    """A tipped torch (smartweldd.pipeline.torch): at every weld target, the torch body's lean seen from
+    above, 10 mm per 45 deg of tilt; nothing for the vertical torch."""
+    if ml is None or "torch" not in ml.extras:
+        return
+    label = "torch lean (10 mm = 45 deg)"
+    for m in ml.moves:
+        if m.role != "weld" or m.kind == "MoveJ" or (workpiece is not None and m.workpiece != workpiece):
+            continue
+        a = -matrix_from_quat(np.asarray(m.target.quat_wxyz))[:, 2]  # tip to body
+        lean = a[:2] * (10.0 / math.sin(math.radians(45.0)))
+        x, y = m.target.pos_mm[0], m.target.pos_mm[1]
+        ax.plot([x, x + lean[0]], [y, y + lean[1]], color="tab:purple", lw=1.2, label=label)
+        label = None
+    ax.legend(loc="best", fontsize=7)
+
+
 def _draw(name: str, ax: Any, d: PlotData, paths: list[MovePath] | None) -> None:
     if name == "path":
         _draw_path(ax, d)
@@ -230,9 +266,11 @@ def _draw(name: str, ax: Any, d: PlotData, paths: list[MovePath] | None) -> None
         if name == "trajectory":
             first = paths[0].workpiece if paths else 1
             own = [p for p in paths if p.workpiece == first]
-            _draw_moves(ax, own, PICTURES[name], label_workpieces=False)
+            _draw_moves(ax, own, PICTURES[name], label_workpieces=False, movelist=d.movelist)
+            _draw_torch(ax, d.movelist, first)
         else:
-            _draw_moves(ax, paths, PICTURES[name], label_workpieces=True)
+            _draw_moves(ax, paths, PICTURES[name], label_workpieces=True, movelist=d.movelist)
+            _draw_torch(ax, d.movelist, None)
     elif name == "speed":
         _draw_speed(ax, d)
     elif name == "j6":
