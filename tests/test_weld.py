@@ -161,3 +161,12 @@ async def test_sim_executes_the_weave_within_half_a_millimetre() -> None:
     print(f"\nweave executed by the sim: worst distance from the requested zigzag {worst:.3f} mm")
     assert 0.0 < worst < 0.5
     assert not math.isnan(worst)
+
+
+def test_plots_draw_a_welded_move_list(tmp_path) -> None:  # type: ignore[no-untyped-def]
+    from smartweldd.diagnostics.plots import plot_data_for_movelist, write_plots
+
+    cfg = _cfg(process="arc", stitch_bead_mm=15.0, stitch_gap_mm=10.0, weave={"pattern": "v", "width_mm": 3.0})
+    written = write_plots(plot_data_for_movelist(_program(cfg), cfg, "weld"), tmp_path, "w")
+    assert (tmp_path / "w.trajectory.png") in written
+    assert (tmp_path / "w.trajectory.png").stat().st_size > 10_000
