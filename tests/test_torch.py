@@ -169,3 +169,33 @@ def test_the_check_covers_the_tipped_torch_and_names_move_and_joint() -> None:
     assert all(p.move_index >= 0 for p in bad.problems)
     assert all(p.joint is not None for p in bad.problems if p.kind == "joint_limit")
     print([str(p) for p in bad.problems][:3])
+
+
+def test_the_tipped_operator_holds_the_planned_angles_and_keeps_the_heading() -> None:
+    from smartweldd.sim.seams import prim_tangent, sample_prims
+    from smartweldd.sim.torch_demo import TorchDemo, tipped_poses
+
+    prims = [{"type": "line", "p0": [560.0, -40.0], "p1": [620.0, -40.0]},
+             {"type": "line", "p0": [620.0, -40.0], "p1": [620.0, 30.0]}]
+    xy = sample_prims(prims, 0.1)
+    n = len(xy)
+    tang = np.where(xy[:, 1] > -39.99, math.pi / 2, 0.0)
+    T = np.zeros((n, 4, 4))
+    T[:, :3, :3] = tool_matrix_from_heading(tang - math.pi / 2)
+    T[:, :2, 3] = xy
+    T[:, 2, 3] = 10.0
+    T[:, 3, 3] = 1.0
+    plan = TorchDemo((45.0, -35.0), (10.0, -5.0), 0.0)
+    Tt = tipped_poses(T, 0.01, prims, plan, np.random.default_rng(0))
+    np.testing.assert_allclose(Tt[:, :3, 3], T[:, :3, 3])
+    h0 = np.arctan2(T[:, 1, 0], T[:, 0, 0])
+    h1 = np.arctan2(Tt[:, 1, 0], Tt[:, 0, 0])
+    np.testing.assert_allclose(np.angle(np.exp(1j * (h1 - h0))), 0.0, atol=1e-9)
+    # away from the corner (the operator turns the torch over +-3 mm there) the angles are the plan's
+    for k, (lo, hi) in enumerate(((0.0, 55.0), (65.0, 130.0))):
+        s = np.concatenate([[0.0], np.cumsum(np.linalg.norm(np.diff(xy, axis=0), axis=1))])
+        sel = (s > lo) & (s < hi)
+        t = prim_tangent(prims[k], np.zeros(int(sel.sum())))
+        w, p = angles_from_tool(Tt[sel, :3, :3], t)
+        np.testing.assert_allclose(np.degrees(w), plan.work_deg[k], atol=1e-6)
+        np.testing.assert_allclose(np.degrees(p), plan.push_deg[k], atol=1e-6)

@@ -66,6 +66,7 @@ from smartweldd.sim.seams import (
     split_line_start,
     transform_prims,
 )
+from smartweldd.sim.torch_demo import draw_angles, tipped_poses
 
 Array = NDArray[np.float64]
 
@@ -173,13 +174,17 @@ def _joints(t: Array, T: Array, tremor: Array, q0: Array, model: RobotModel) -> 
 
 def make_case(family: str, seed: int, skill: str = "novice", rate_hz: float = 100.0,
               pattern: list[dict[str, float]] | str | None = None,
-              model: RobotModel = DEFAULT_MODEL, operator: str = "A") -> Case:
+              model: RobotModel = DEFAULT_MODEL, operator: str = "A", torch_angles: bool = False) -> Case:
     """A seeded synthetic demonstration of ``family`` by an operator of ``skill`` sampled at ``rate_hz``.
 
     ``pattern`` is a list of ``{"x_mm", "y_mm", "rz_deg"}`` (first = the demonstrated workpiece), a style name
     for :func:`make_pattern` ("single", "row2", "row3", "rot90", "rot-90", "rot180", "rot_any", "mixed3"), or
     None (one workpiece). ``operator`` picks the operator model (:data:`OPERATORS`). Deterministic in
     (family, seed, skill, rate_hz, operator).
+
+    ``torch_angles``: the operator tips the torch deliberately, work 30-60 deg and travel 0-15 deg per
+    primitive (:mod:`smartweldd.sim.torch_demo`); ``truth["torch"]`` holds the angles. Its draws come from
+    a generator of their own, so the seam and the motion are the same as without it.
     """
     if family not in FAMILIES:
         raise ValueError(f"unknown family {family!r}; known: {', '.join(FAMILIES)}")
@@ -207,7 +212,12 @@ def make_case(family: str, seed: int, skill: str = "novice", rate_hz: float = 10
         for _k in range(12):
             side = -1.0 if rng.random() < 0.7 else 1.0
             phi = 0.0 if rng.random() < 0.7 else float(rng.choice([-1.0, 1.0]) * rng.uniform(10.0, 30.0))
-            T = motion.poses(side, phi)
+            if torch_angles:
+                trng = np.random.default_rng([int(seed) & 0xFFFFFFFF, 7114, _k, _attempt])
+                tplan = draw_angles(trng, len(prims), skill)
+                T = tipped_poses(motion.poses(side, phi), 1.0 / rate_hz, prims, tplan, trng)
+            else:
+                T = motion.poses(side, phi)
             q0 = _seed_joints(T[0], model)
             est = _j6_estimate(T, q0)
             shifts = [k for k in (-360.0, 0.0, 360.0)
@@ -239,6 +249,8 @@ def make_case(family: str, seed: int, skill: str = "novice", rate_hz: float = 10
             }
             if operator != "A":
                 truth["operator"] = operator  # model A's truth keeps exactly the bench-public keys
+            if torch_angles:
+                truth["torch"] = tplan.truth()
             if pattern is not None:
                 truth["pattern"] = (make_pattern(truth, pattern, rng) if isinstance(pattern, str)
                                     else [dict(w) for w in pattern])
