@@ -192,7 +192,7 @@ def test_the_tipped_operator_holds_the_planned_angles_and_keeps_the_heading() ->
     h1 = np.arctan2(Tt[:, 1, 0], Tt[:, 0, 0])
     np.testing.assert_allclose(np.angle(np.exp(1j * (h1 - h0))), 0.0, atol=1e-9)
     # away from the corner (the operator turns the torch over +-3 mm there) the angles are the plan's
-    for k, (lo, hi) in enumerate(((0.0, 55.0), (65.0, 130.0))):
+    for k, (lo, hi) in enumerate(((0.0, 50.0), (70.0, 130.0))):
         s = np.concatenate([[0.0], np.cumsum(np.linalg.norm(np.diff(xy, axis=0), axis=1))])
         sel = (s > lo) & (s < hi)
         t = prim_tangent(prims[k], np.zeros(int(sel.sum())))

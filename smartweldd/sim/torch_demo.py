@@ -36,6 +36,8 @@ Array = NDArray[np.float64]
 WOBBLE_DEG = {"expert": 0.8, "novice": 1.2, "shaky": 1.8}
 #: the operator changes the angle over this many mm either side of a junction
 BLEND_MM = 3.0
+#: and turns the torch with the seam smoothly over this long (s)
+TIME_SMOOTH_S = 0.5
 
 
 @dataclass(frozen=True)
@@ -112,6 +114,12 @@ def tipped_poses(T_upright: Array, dt_s: float, prims: list[Prim], plan: TorchDe
     pad = np.concatenate([np.full(k, tg[0]), tg, np.full(k, tg[-1])])
     tg_s = np.convolve(pad, np.ones(k) / k, mode="same")[k:-k]
     tangent = np.interp(s, S, tg_s)
+    # ... and smoothed over TIME_SMOOTH_S: the projection of a wandering torch on the seam jumps back and forth
+    # near a corner, and the operator's hand does not
+    m = max(1, round(TIME_SMOOTH_S / dt_s))
+    if m > 1 and n > m:
+        padt = np.concatenate([np.full(m, tangent[0]), tangent, np.full(m, tangent[-1])])
+        tangent = np.convolve(padt, np.ones(m) / m, mode="same")[m:-m]
     T = np.zeros((n, 4, 4))
     T[:, :3, :3] = tool_matrix(heading, tangent, np.radians(w_s) + wob[:, 0], np.radians(p_s) + wob[:, 1])
     T[:, :3, 3] = pos
