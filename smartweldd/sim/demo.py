@@ -66,7 +66,7 @@ from smartweldd.sim.seams import (
     split_line_start,
     transform_prims,
 )
-from smartweldd.sim.torch_demo import draw_angles, tipped_poses
+from smartweldd.sim.torch_demo import TorchDemo, draw_angles, tipped_poses
 
 Array = NDArray[np.float64]
 
@@ -172,6 +172,17 @@ def _joints(t: Array, T: Array, tremor: Array, q0: Array, model: RobotModel) -> 
     return np.asarray(q + np.degrees(dq))
 
 
+def _poses(motion: Any, side: float, phi: float, prims: list[Prim], skill: str, rate_hz: float,
+           torch_seed: list[int] | None) -> tuple[Array, TorchDemo | None]:
+    """The operator's tool poses; with ``torch_seed``, tipped to deliberate angles drawn from a generator of
+    their own (so the seam and the motion are those of the same case without them)."""
+    if torch_seed is None:
+        return motion.poses(side, phi), None
+    trng = np.random.default_rng([int(torch_seed[0]) & 0xFFFFFFFF, 7114, *torch_seed[1:]])
+    tplan = draw_angles(trng, len(prims), skill)
+    return tipped_poses(motion.poses(side, phi), 1.0 / rate_hz, prims, tplan, trng), tplan
+
+
 def make_case(family: str, seed: int, skill: str = "novice", rate_hz: float = 100.0,
               pattern: list[dict[str, float]] | str | None = None,
               model: RobotModel = DEFAULT_MODEL, operator: str = "A", torch_angles: bool = False) -> Case:
@@ -212,12 +223,7 @@ def make_case(family: str, seed: int, skill: str = "novice", rate_hz: float = 10
         for _k in range(12):
             side = -1.0 if rng.random() < 0.7 else 1.0
             phi = 0.0 if rng.random() < 0.7 else float(rng.choice([-1.0, 1.0]) * rng.uniform(10.0, 30.0))
-            if torch_angles:
-                trng = np.random.default_rng([int(seed) & 0xFFFFFFFF, 7114, _k, _attempt])
-                tplan = draw_angles(trng, len(prims), skill)
-                T = tipped_poses(motion.poses(side, phi), 1.0 / rate_hz, prims, tplan, trng)
-            else:
-                T = motion.poses(side, phi)
+            T, tplan = _poses(motion, side, phi, prims, skill, rate_hz, [seed, _k, _attempt] if torch_angles else None)
             q0 = _seed_joints(T[0], model)
             est = _j6_estimate(T, q0)
             shifts = [k for k in (-360.0, 0.0, 360.0)
@@ -249,7 +255,7 @@ def make_case(family: str, seed: int, skill: str = "novice", rate_hz: float = 10
             }
             if operator != "A":
                 truth["operator"] = operator  # model A's truth keeps exactly the bench-public keys
-            if torch_angles:
+            if tplan is not None:
                 truth["torch"] = tplan.truth()
             if pattern is not None:
                 truth["pattern"] = (make_pattern(truth, pattern, rng) if isinstance(pattern, str)
