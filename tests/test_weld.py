@@ -135,11 +135,15 @@ async def test_sim_executes_the_weave_within_half_a_millimetre() -> None:
     ml = _program(cfg)
     model = cfg.robot.model()
     sim = SimController(cfg, ports=(0, 0), speed_factor=400.0, record_paths=True, q_start_deg=ml.home_joints_deg)
-    async with sim, ControllerLink(sim.link_config(heartbeat_s=0.2)) as link:
-        await link.connected(3.0)
-        assert await link.upload(ml) == len(ml.moves)
-        await link.execute()
-        done = await link.wait_exec_done(60.0)
+    async with sim:
+        # generous link timeouts: the shared test machine runs at load 10+, and this test is about the path
+        link_cfg = sim.link_config(heartbeat_s=0.2, peer_timeout_s=10.0, command_timeout_s=10.0,
+                                   upload_timeout_s=30.0)
+        async with ControllerLink(link_cfg) as link:
+            await link.connected(10.0)
+            assert await link.upload(ml) == len(ml.moves)
+            await link.execute()
+            done = await link.wait_exec_done(60.0)
     assert done.status == ExecStatus.OK, sim.log.errors_sent
     seam = open_l()
     a, b = np.asarray(seam.segments[0].start_mm), np.asarray(seam.segments[0].end_mm)
