@@ -95,9 +95,12 @@ def test_every_config_key_is_documented_in_the_cell_file() -> None:
     missing = []
     def check(section: str, model: type) -> None:
         for key, field in model.model_fields.items():  # type: ignore[attr-defined]
+            documented = re.search(rf"^\[{re.escape(section)}\](?:(?!^\[).)*^#? ?{key}\s*=", text, re.S | re.M)
+            if documented:
+                continue  # a key, or a nested table written inline (weave = {...})
             if isinstance(field.annotation, type) and hasattr(field.annotation, "model_fields"):
-                check(f"{section}.{key}", field.annotation)  # a nested table: [zenoh.tls]
-            elif not re.search(rf"^\[{re.escape(section)}\](?:(?!^\[).)*^#? ?{key}\s*=", text, re.S | re.M):
+                check(f"{section}.{key}", field.annotation)  # a nested table of its own: [zenoh.tls]
+            else:
                 missing.append(f"{section}.{key}")
 
     for section, field in Config.model_fields.items():
