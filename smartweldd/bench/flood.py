@@ -53,7 +53,10 @@ async def flood(rate: float, seconds: float) -> dict[str, object]:
             inflight = 0
             with zenoh.open(session_config("client", connect=[f"tcp/127.0.0.1:{port}"])) as flooder:
                 def on_reply(reply: zenoh.Reply) -> None:
-                    body = reply.ok.payload.to_bytes() if reply.ok is not None else reply.err.payload.to_bytes()
+                    if reply.ok is not None:
+                        body = reply.ok.payload.to_bytes()
+                    else:
+                        body = reply.err.payload.to_bytes() if reply.err is not None else b""
                     try:
                         a = json.loads(body)
                         kind = "ok" if a["ok"] else a["error"]["code"]
