@@ -176,6 +176,8 @@ class SimController(FaultInjection, UploadHandlers, MotionHandlers):
         self._upload: _Upload | None = None
         self._motion: _Motion | None = None
         self._abort: AbortReason | None = None
+        #: the motion task is in RAPID's CalcJointT loop before a list (busy, not yet executing)
+        self._prechecking = False
         #: RAPID serves one session per channel at a time: a second connection waits in the listen backlog
         self._sessions = {Channel.COMMAND: asyncio.Lock(), Channel.STREAM: asyncio.Lock()}
         self._running = asyncio.Event()
@@ -340,7 +342,8 @@ class SimController(FaultInjection, UploadHandlers, MotionHandlers):
         assert peer.hello is not None
         period = max(peer.hello.heartbeat_ms, 50) / 1000.0
         while peer.open:
-            if peer.channel == Channel.STREAM or (self._motion is None and self.program_running):
+            if peer.channel == Channel.STREAM or (self._motion is None and self.program_running
+                                                  and not self._prechecking):
                 # (the motion task beats only between commands: not inside a move, not when stopped)
                 self._send_to(peer, Heartbeat(self._wire_ms()))  # one time base: the controller clock
             await asyncio.sleep(period)
@@ -363,7 +366,8 @@ class SimController(FaultInjection, UploadHandlers, MotionHandlers):
                 late = await _already_received(peer.reader)
                 if late is not None:
                     data = late  # it came in time; this loop was late (timers run first after a stall)
-                elif peer.channel == Channel.COMMAND and (self._motion is not None or not self.program_running):
+                elif peer.channel == Channel.COMMAND and (self._motion is not None or self._prechecking
+                                                          or not self.program_running):
                     deadline = loop.time() + timeout
                     continue  # RAPID's motion task is not reading either
                 else:
@@ -375,7 +379,8 @@ class SimController(FaultInjection, UploadHandlers, MotionHandlers):
                 deadline = loop.time() + timeout
                 seq = peer.conn.last_received_seq
                 assert seq is not None
-                if peer.channel == Channel.COMMAND and (self._motion is not None or not self.program_running):
+                if peer.channel == Channel.COMMAND and (self._motion is not None or self._prechecking
+                                                        or not self.program_running):
                     if not isinstance(ev, Heartbeat):
                         self._deferred.append((ev, seq))  # read by RAPID once the move is over
                 else:
@@ -422,7 +427,7 @@ class SimController(FaultInjection, UploadHandlers, MotionHandlers):
 
     def _stm_abort(self, msg: Abort, seq: int) -> None:
         self._ack(Channel.STREAM, msg.TYPE, seq)
-        if self._motion is not None and self.program_running:
+        if (self._motion is not None or self._prechecking) and self.program_running:
             self._abort = AbortReason(msg.reason)  # RAPID: swAbortCount + 1, the motion task's IPers TRAP
 
     # command channel (the motion task)

@@ -8,12 +8,15 @@ its CalcJointT pre-check, HOME, and running the list). Their handler names are t
 
 from __future__ import annotations
 
+import asyncio
 from dataclasses import dataclass
 from typing import TYPE_CHECKING
 
 import numpy as np
+from numpy.typing import NDArray
 
 from smartweldd.errors import InfeasibleError
+from smartweldd.kinematics import RobotModel
 from smartweldd.movelist import KINDS, Move, RobTarget
 from smartweldd.pipeline.interpolate import solve_target
 from smartweldd.protocol.behaviour import ControllerView, motion_error, refusal
@@ -46,8 +49,6 @@ from smartweldd.protocol.messages import (
 from smartweldd.sim.motion import MotionError, Trajectory, plan_joint_move, plan_move
 
 if TYPE_CHECKING:
-    from numpy.typing import NDArray
-
     from smartweldd.sim.controller import SimController
 
 
@@ -148,14 +149,31 @@ class MotionHandlers:
         self.active_tool = "torch"
         self.log.move_end_q.clear()
         self.log.paths.clear()
-        problem = self._precheck(msg.from_index)
-        if problem is not None:  # RAPID: CalcJointT on every target raised before anything moved
+        # RAPID runs CalcJointT over every target before the list moves; the motion task is busy (commands
+        # wait, no heartbeat) but not yet executing. It takes a while for a long list: off the event loop.
+        self._prechecking = True
+        assert self._tg is not None
+        self._tg.create_task(self._check_then_run(msg.from_index, list(self._program), self.q_deg.copy()),
+                             name="sim-precheck")
+
+    async def _check_then_run(self: SimController, from_index: int, program: list[UploadMove],
+                              q_deg: NDArray[np.float64]) -> None:
+        try:
+            problem = await asyncio.to_thread(precheck, program, from_index, q_deg, self.model)
+        finally:
+            self._prechecking = False
+        if self._abort is not None:  # an ABORT during the check: SwExit, EXEC_DONE(ABORTED, 0)
+            self._abort = None
+            done = ExecDone(ExecStatus.ABORTED, 0)
+        elif problem is not None:  # CalcJointT raised before anything moved
             self._error(problem)
             done = ExecDone(ExecStatus.ERROR, 0)
-            self.log.exec_done.append(done)
-            self._send(Channel.COMMAND, done)
+        else:
+            self._start_motion(_Motion("list", program, from_index))
             return
-        self._start_motion(_Motion("list", list(self._program), msg.from_index))
+        self.log.exec_done.append(done)
+        self._send(Channel.COMMAND, done)
+        self._run_deferred()
 
     def _cmd_home(self: SimController, msg: Home, seq: int) -> None:
         code = refusal(msg.TYPE, self._view())
@@ -170,23 +188,6 @@ class MotionHandlers:
 
     def _cmd_abort_idle(self: SimController, msg: Abort, seq: int) -> None:
         self._ack(Channel.COMMAND, msg.TYPE, seq)  # read only when idle: nothing to stop
-
-    def _precheck(self: SimController, from_index: int) -> ControllerError | None:
-        """What RAPID's CalcJointT loop over every target finds before the list moves (SwRunList)."""
-        for k in range(from_index, len(self._program)):
-            um = self._program[k]
-            for rt in (um.target, um.via):
-                if rt is None:
-                    continue
-                try:
-                    q = solve_target(RobTarget(rt.pos_mm, rt.quat_wxyz, rt.conf), self.q_deg, self.model,
-                                     move_index=k, check_cfx=False)
-                except InfeasibleError:
-                    return motion_error(ErrorCode.OUT_OF_REACH, k)
-                lo, hi = np.asarray(self.model.lower_deg), np.asarray(self.model.upper_deg)
-                if np.any((q < lo) | (q > hi)):
-                    return motion_error(ErrorCode.JOINT_LIMIT, k)
-        return None
 
     def _start_motion(self: SimController, motion: _Motion) -> None:
         motion.t0 = self.t_sim
@@ -268,3 +269,23 @@ class MotionHandlers:
             if m.index >= len(m.moves):
                 self._finish_motion(ExecStatus.OK)
                 return
+
+
+def precheck(program: list[UploadMove], from_index: int, q_deg: NDArray[np.float64],
+             model: RobotModel) -> ControllerError | None:
+    """What RAPID's CalcJointT loop over every target finds before the list moves (SwRunList): the first
+    target out of reach or beyond a joint limit, as its ERROR frame. Pure (runs in a thread)."""
+    lo, hi = np.asarray(model.lower_deg), np.asarray(model.upper_deg)
+    for k in range(from_index, len(program)):
+        um = program[k]
+        for rt in (um.target, um.via):
+            if rt is None:
+                continue
+            try:
+                q = solve_target(RobTarget(rt.pos_mm, rt.quat_wxyz, rt.conf), q_deg, model, move_index=k,
+                                 check_cfx=False)
+            except InfeasibleError:
+                return motion_error(ErrorCode.OUT_OF_REACH, k)
+            if np.any((q < lo) | (q > hi)):
+                return motion_error(ErrorCode.JOINT_LIMIT, k)
+    return None
