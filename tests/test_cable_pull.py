@@ -107,7 +107,11 @@ class CablePullProxy:
 
 def _cfg(tmp_path: Path, speed: float) -> Config:
     cfg = load_config(REPO / "config" / "sim.toml", environ={})
+    # 3 s of silence, not sim.toml's 1 s: sim, proxy and daemon share one event loop here, and on a loaded
+    # machine (load 15 on 2 cores) a stall of that loop of well over a second was seen; the bounds scale with it
+    link = cfg.link.model_copy(update={"peer_timeout_s": 3.0, "heartbeat_s": 0.25})
     return cfg.model_copy(update={
+        "link": link,
         "sim": cfg.sim.model_copy(update={"family": "open", "seed": 1, "speed_factor": speed}),
         "daemon": cfg.daemon.model_copy(update={"data_dir": str(tmp_path), "pattern_file": None,
                                                 "write_plots": False}),
@@ -164,7 +168,7 @@ async def _pull_and_replug(sim: SimController, proxy: CablePullProxy, daemon: Da
     assert time.monotonic() - proxy.cut_at <= bound + 0.3  # + the Zenoh hop to this HMI
     assert isinstance(ev.payload, Status) and ev.payload.last_error is not None
     reason = ev.payload.last_error.reason
-    assert "lost" in reason
+    assert "lost" in reason or "no ACK" in reason, reason  # the link, whichever wait noticed it first
     await asyncio.sleep(0.5)  # simulated time passing: the cable stays out a little longer
     proxy.restore()
     t_back = time.monotonic()
@@ -191,6 +195,7 @@ async def test_cable_pulled_in_motion(tmp_path: Path, phase: str) -> None:
         async with asyncio.timeout(3.0):
             while not sim.executing:  # noqa: ASYNC110 - HOME follows the state change; the sim has no event
                 await asyncio.sleep(0.01)
+            await asyncio.sleep(0.2)  # simulated time passing: HOME's ACK is through before the cable goes
         await _pull_and_replug(sim, proxy, daemon, hmi, in_motion=True)
 
 

@@ -159,7 +159,7 @@ async def _already_received(reader: asyncio.StreamReader) -> bytes | None:
     """Bytes that reached us before a timeout fired: after the event loop was blocked, its timers run before
     the reads that completed meanwhile, so a peer that did speak in time would be declared silent."""
     try:
-        async with asyncio.timeout(0.02):
+        async with asyncio.timeout(0.1):  # a few loop turns: the peer's task and a proxy may be just as late
             return await reader.read(_READ_CHUNK)
     except TimeoutError:
         return None

@@ -514,7 +514,7 @@ class SimController(FaultInjection, UploadHandlers, MotionHandlers):
 async def _already_received(reader: asyncio.StreamReader) -> bytes | None:
     """Bytes that arrived before a timeout fired (see adapters.link._already_received)."""
     try:
-        async with asyncio.timeout(0.02):
+        async with asyncio.timeout(0.1):  # a few loop turns: the peer's task and a proxy may be just as late
             return await reader.read(_READ_CHUNK)
     except TimeoutError:
         return None
