@@ -195,6 +195,8 @@ async def test_cable_pulled_in_motion(tmp_path: Path, phase: str) -> None:
         async with asyncio.timeout(3.0):
             while not sim.executing:  # noqa: ASYNC110 - HOME follows the state change; the sim has no event
                 await asyncio.sleep(0.01)
+            # homing takes a second or two of this sim: slow its clock so the cut (3 s to notice) comes mid-move
+            sim.speed_factor = 0.1
             await asyncio.sleep(0.2)  # simulated time passing: HOME's ACK is through before the cable goes
         await _pull_and_replug(sim, proxy, daemon, hmi, in_motion=True)
 
