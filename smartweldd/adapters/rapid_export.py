@@ -224,7 +224,8 @@ def weld_zones(moves: Sequence[Move], zones: list[str]) -> list[str]:
 
 
 def _segment_data(weld: dict[str, object], segment: object) -> dict[str, object]:
-    for d in weld.get("segments", []) or []:  # type: ignore[union-attr]
+    segments = weld.get("segments")
+    for d in segments if isinstance(segments, list) else []:
         if isinstance(d, dict) and d.get("segment") == segment:
             return d
     return {}

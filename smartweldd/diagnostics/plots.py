@@ -244,7 +244,7 @@ def _draw_torch(ax: Any, ml: MoveList | None, workpiece: int | None) -> None:
     above, 10 mm per 45 deg of tilt; nothing for the vertical torch."""
     if ml is None or "torch" not in ml.extras:
         return
-    label = "torch lean (10 mm = 45 deg)"
+    label: str | None = "torch lean (10 mm = 45 deg)"  # on the first line only
     for m in ml.moves:
         if m.role != "weld" or m.kind == "MoveJ" or (workpiece is not None and m.workpiece != workpiece):
             continue

@@ -158,7 +158,9 @@ class _Run:
 
 
 def _run(start: RobTarget, moves: Sequence[Move]) -> _Run:
-    ss, ps, qs = [], [], []
+    ss: list[Array] = []
+    ps: list[Array] = []
+    qs: list[Array] = []
     s0 = 0.0
     prev = start
     for m in moves:

@@ -61,7 +61,8 @@ def draw_angles(rng: np.random.Generator, n_prims: int, skill: str,
     push = 1.0 if rng.random() < 0.6 else -1.0
     w = float(rng.uniform(*work_range_deg))
     p = float(rng.uniform(*travel_range_deg))
-    ws, ps = [], []
+    ws: list[float] = []
+    ps: list[float] = []
     for _ in range(n_prims):
         if ws and rng.random() < 0.25:
             w = float(rng.uniform(*work_range_deg))
