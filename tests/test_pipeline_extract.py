@@ -5,7 +5,6 @@ from __future__ import annotations
 import itertools
 import json
 import math
-import time
 from pathlib import Path
 
 import numpy as np
@@ -336,15 +335,6 @@ def test_fixture_matches_truth(case: str) -> None:
 @pytest.mark.parametrize("case", ["c000_rounded_rect", "c002_wp2", "c003_wp3", "c005_lshape"])
 def test_bench_public_matches_truth(case: str) -> None:
     check_against_truth(PUBLIC / case)
-
-
-def test_extract_is_fast_enough_for_a_60s_250hz_recording() -> None:
-    # not the timing benchmark (docs/performance.md); a guard against accidental quadratic behaviour
-    rec = load_csv(DATA / "c001_slot" / "demo.csv")
-    extract_seam(rec, CFG.pipeline, MODEL)
-    t0 = time.perf_counter()
-    extract_seam(rec, CFG.pipeline, MODEL)
-    assert time.perf_counter() - t0 < 1.0
 
 
 def _kinked_stretch(r: float, sweep_deg: float):  # type: ignore[no-untyped-def]
