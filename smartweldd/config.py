@@ -285,6 +285,18 @@ class LinkConfig(_Section):
     home_timeout_s: float = Field(120.0, gt=0)
     #: events buffered for a slow consumer; beyond it the oldest joint samples are dropped (and counted)
     event_queue_size: int = Field(8192, ge=16)
+    #: where the joint samples come from: "socket" (JOINTS on the stream channel at stream_rate_hz) or "egm"
+    #: (ABB EGM position feedback over UDP every egm_period_ms, 250 Hz at 4 ms; needs the controller's EGM
+    #: option, rapid/README.md). Commands, buttons and STATE stay on the TCP channels either way.
+    stream: Literal["socket", "egm"] = "socket"
+    #: the daemon's address for EGM datagrams (the controller's UdpUc device sends to it); only datagrams from
+    #: link.host are used
+    egm_bind: str = "0.0.0.0"
+    #: the UDP port of EGM datagrams: the RemotePortNumber of the controller's UdpUc device (6510 in ABB's
+    #: examples)
+    egm_port: int = Field(6510, ge=1, le=65535)
+    #: EGMStreamStart \SampleRate (ms): 4 ms (250 Hz) or a multiple of it; SW_EGM_SAMPLE_MS in the RAPID
+    egm_period_ms: int = Field(4, ge=4, le=1000)
 
     @model_validator(mode="after")
     def _check_crossed(self) -> LinkConfig:
@@ -301,7 +313,29 @@ class LinkConfig(_Section):
             raise CrossedKeys(["backoff_initial_s", "backoff_max_s"],
                               f"backoff_initial_s = {self.backoff_initial_s:g} is above backoff_max_s = "
                               f"{self.backoff_max_s:g}")
+        self._check_egm()
         return self
+
+    def _check_egm(self) -> None:
+        if self.egm_period_ms % 4:
+            raise CrossedKeys(["egm_period_ms"], f"egm_period_ms = {self.egm_period_ms} is not a multiple of 4: "
+                              "EGMStreamStart \\SampleRate takes 4 ms or a multiple of it")
+        try:
+            bind = ipaddress.ip_address(self.egm_bind)
+        except ValueError:
+            raise CrossedKeys(["egm_bind"], f"egm_bind = {self.egm_bind!r} is not an IP address") from None
+        if self.stream != "egm":
+            return
+        if not self.peer_timeout_s * 1000 >= 2 * self.egm_period_ms:
+            raise CrossedKeys(["peer_timeout_s", "egm_period_ms"],
+                              f"peer_timeout_s = {self.peer_timeout_s:g} is shorter than two EGM periods "
+                              f"({self.egm_period_ms} ms): one late datagram would drop the link")
+        # a controller on loopback (the sim, a virtual controller) sends from and to 127.0.0.1: a socket bound
+        # to another address never sees its datagrams
+        if is_loopback_host(self.host) and not (bind.is_loopback or bind.is_unspecified):
+            raise CrossedKeys(["host", "egm_bind"],
+                              f"host = {self.host!r} is on loopback but egm_bind = {self.egm_bind!r} is not: "
+                              "the controller's datagrams would never arrive")
 
 
 class SimConfig(_Section):
@@ -524,6 +558,19 @@ class Config(_Section):
             raise CrossedKeys(["zenoh.listen"], f"{', '.join(bad)} is off loopback and takes unauthenticated "
                               "clients: use a tls/ endpoint with zenoh.tls.enable_mtls, or "
                               "zenoh.auth.dictionary_file, or set zenoh.allow_insecure = true")
+        return self
+
+    @model_validator(mode="after")
+    def _egm_port_is_free(self) -> Config:
+        # the daemon binds link.egm_port for UDP itself; a Zenoh UDP listener of its own on that port would
+        # take the controller's datagrams, or fail to start
+        if self.link.stream == "egm":
+            for i, ep in enumerate(self.zenoh.listen):
+                proto, _, address = ep.split("#", 1)[0].split("?", 1)[0].partition("/")
+                if proto in ("udp", "quic") and address.rpartition(":")[2] == str(self.link.egm_port):
+                    raise CrossedKeys(["link.egm_port", f"zenoh.listen[{i}]"],
+                                      f"link.egm_port = {self.link.egm_port} is also the UDP port of the Zenoh "
+                                      f"listener {ep!r}: the two would fight over the controller's datagrams")
         return self
 
     @model_validator(mode="after")

@@ -218,3 +218,8 @@ class LocalProtocolError(LinkError):
 
 class VersionMismatchError(ProtocolError):
     """The peer speaks another protocol version: reconnecting will not help, install matching releases."""
+
+
+class EgmDecodeError(ProtocolError):
+    """An EGM datagram that is not usable position feedback (not an EgmRobot, no joints, the wrong count, a
+    non-finite value). One bad datagram is counted and ignored: UDP has no connection to drop."""

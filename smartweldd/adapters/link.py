@@ -52,6 +52,7 @@ from dataclasses import dataclass, field
 from types import TracebackType
 from typing import Any
 
+from smartweldd.adapters.egm import EgmReceiver, EgmStats
 from smartweldd.config import LinkConfig
 from smartweldd.errors import (
     CommandRefusedError,
@@ -249,6 +250,8 @@ class ControllerLink:
     def __init__(self, cfg: LinkConfig, *, rng: random.Random | None = None) -> None:
         self.cfg = cfg
         self.stats = LinkStats()
+        #: the EGM stream's counters (link.stream = "egm"; adapters/egm.py)
+        self.egm_stats = EgmStats()
         self._rng = rng or random.Random()
         self._tg: asyncio.TaskGroup | None = None
         self._events: asyncio.Queue[LinkEvent] = asyncio.Queue()
@@ -349,10 +352,14 @@ class ControllerLink:
         period_ms = max(1, round(1000.0 / self.cfg.stream_rate_hz))
         self.stats.reset_stream()
         self._stream_wanted = True
+        if self.cfg.stream == "egm":
+            return  # the controller's EGM position stream runs from its program's start (rapid/SmartWeldEgm.mod)
         await self._command(Channel.STREAM, StreamControl(True, period_ms))
 
     async def stop_stream(self) -> None:
         self._stream_wanted = False
+        if self.cfg.stream == "egm":
+            return
         await self._command(Channel.STREAM, StreamControl(False, 0))
 
     async def set_light(self, colour: Colour, blink: bool = False) -> None:
@@ -536,8 +543,14 @@ class ControllerLink:
         except BaseException:
             await cmd.close()
             raise
+        # with link.stream = "egm" the samples come as UDP datagrams (adapters/egm.py); the port is bound before
+        # the link is up, so a port in use is a failed connect, not a session that drops at once
+        egm = (EgmReceiver(self.cfg, lambda j: self._dispatch(Channel.STREAM, j), self.egm_stats)
+               if self.cfg.stream == "egm" else None)
         try:
             state, early = await _first_state(st, self.cfg.connect_timeout_s)
+            if egm is not None:
+                await egm.__aenter__()
         except BaseException:
             await cmd.close()
             await st.close()
@@ -561,6 +574,8 @@ class ControllerLink:
                 tg.create_task(self._heartbeat_loop(), name="link-heartbeat")
                 if self._stream_wanted:
                     tg.create_task(self._restart_stream(), name="link-restart-stream")
+                if egm is not None:
+                    tg.create_task(egm.watch(), name="link-receive-egm")  # EGM silence ends the session
         except* (LinkError, OSError) as eg:
             reason = str(eg.exceptions[0])
         finally:
@@ -568,6 +583,8 @@ class ControllerLink:
             self._chans = {}
             self._controller_executing = False
             self.last_down_reason = reason
+            if egm is not None:
+                await egm.__aexit__(None, None, None)
             self._fail_waiters(LinkError(f"controller link lost: {reason}"))
             await cmd.close()
             await st.close()

@@ -35,6 +35,7 @@ from smartweldd.daemon import Daemon
 from smartweldd.errors import SmartweldError
 from smartweldd.sim.controller import SimController
 from smartweldd.sim.demo import demo_for_scenario
+from smartweldd.sim.egm import free_udp_port
 from smartweldd.sim.faults import Faults
 from smartweldd.sim.scenario import Scenario
 
@@ -88,6 +89,8 @@ async def sim_cell(cfg: Config, *, scenario: Scenario | None = None, faults: Fau
     the end-to-end tests use. ``autostart=False``: the scripted operator waits for ``sim.start_scenario()``.
     """
     sc = scenario_for(cfg) if scenario is None else scenario
+    if cfg.link.stream == "egm":  # the EGM port too is chosen free, as the TCP ports are
+        cfg = cfg.model_copy(update={"link": cfg.link.model_copy(update={"egm_port": free_udp_port()})})
     async with SimController(cfg, sc, ports=(0, 0), faults=faults, autostart_scenario=autostart) as sim:
         daemon = Daemon(cell_config(cfg, sim, zenoh_port or free_port(), data_dir), notifier=notifier)
         stop = asyncio.Event()

@@ -79,6 +79,7 @@ from smartweldd.protocol.messages import (
     StreamControl,
     UploadMove,
 )
+from smartweldd.sim.egm import SimEgmStream
 from smartweldd.sim.faults import FaultInjection, Faults
 from smartweldd.sim.motion import Trajectory
 from smartweldd.sim.motion_task import MotionHandlers, UploadHandlers, _Motion, _Upload
@@ -190,12 +191,19 @@ class SimController(FaultInjection, UploadHandlers, MotionHandlers):
         self._dropped_once = False
         self.scenario_done = asyncio.Event()
         self.connected = asyncio.Event()
+        #: the EGM position stream to the daemon (link.stream = "egm"): RAPID's SmartWeldEgm.mod
+        self.egm = (SimEgmStream("127.0.0.1", cfg.link.egm_port, cfg.link.egm_period_ms)
+                    if cfg.link.stream == "egm" else None)
+        if self.egm is not None:
+            self._period_s = self.egm.period_s  # the servo ticks at EGM's rate
 
     # ------------------------------------------------------------------------------------------ lifecycle
     async def __aenter__(self) -> SimController:
         for channel, port in zip((Channel.COMMAND, Channel.STREAM), self._want_ports, strict=True):
             srv = await asyncio.start_server(functools.partial(self._serve, channel), self.host, port)
             self._servers.append(srv)
+        if self.egm is not None:
+            await self.egm.open()  # EGMStreamStart in the motion task's start-up, before any daemon connects
         self._tg = asyncio.TaskGroup()
         await self._tg.__aenter__()
         self._servo_task = self._tg.create_task(self._servo_loop(), name="sim-servo")
@@ -208,6 +216,8 @@ class SimController(FaultInjection, UploadHandlers, MotionHandlers):
             srv.close()
         for p in list(self._peers.values()):
             p.abort()
+        if self.egm is not None:
+            self.egm.close()
         assert self._tg is not None
         await self._tg.__aexit__(exc_type, exc, tb)
         for srv in self._servers:
@@ -288,6 +298,8 @@ class SimController(FaultInjection, UploadHandlers, MotionHandlers):
             if len(self._peers) == 2:
                 self.connected.set()
                 self._send_state()
+                if self.egm is not None and self.autostart_scenario:
+                    self.start_scenario()  # no STREAM comes with EGM: the operator starts with the session
             async with asyncio.TaskGroup() as tg:
                 tg.create_task(self._heartbeat_loop(peer), name=f"sim-{channel.name.lower()}-heartbeat")
                 await self._receive_loop(peer)
@@ -466,6 +478,10 @@ class SimController(FaultInjection, UploadHandlers, MotionHandlers):
             if n is not None and not self._dropped_once and self.log.samples_sent >= n:
                 self._dropped_once = True
                 self.drop_connections()
+        if self.egm is not None:
+            pos, quat = fk_pose(self.q_deg, self.model)
+            self.egm.tick(self.t_sim, self._wire_ms(), self.q_deg, pos[0], quat[0], self.motors_on,
+                          self.program_running)
         now = asyncio.get_running_loop().time()
         if now >= self._state_due:
             self._send_state()
