@@ -90,6 +90,12 @@ MODULE SmartWeldMotion
     CONNECT swIntDone WITH SwTrapDone;
     TriggInt swTgDone, 0, swIntDone;
     swLeadThroughOn := IsLeadThrough();
+    ! the EGM position stream, when configured (SmartWeldEgm.mod); late-bound, so that without the EGM option
+    ! (and without that module) this task still loads and serves the socket stream. TRUE without the module
+    ! stops the task here with ERR_REFUNKPRC naming SwEgmStart: a configuration error, not run around.
+    IF SW_EGM_STREAM THEN
+      %"SwEgmStart"%;
+    ENDIF
   ENDPROC
 
   ! One connection: runs until the link fails; the handler closes the client socket and returns to main,

@@ -450,12 +450,14 @@ async def test_k4_hello_of_another_version_is_answered_then_closed() -> None:
 DOC = Path(__file__).resolve().parents[1] / "docs" / "protocol.md"
 RAPID_DIR = Path(__file__).resolve().parents[1] / "rapid"
 #: rows tested elsewhere: M7 through the proxy, M8 in test_link_sim
-ELSEWHERE = {"M7": "tests/test_cable_pull.py", "M8": "tests/test_link_sim.py"}
+ELSEWHERE = {"M7": "tests/test_cable_pull.py", "M8": "tests/test_link_sim.py",
+             # the EGM position stream over real UDP
+             "E1": "tests/test_egm.py", "E2": "tests/test_egm.py", "E3": "tests/test_egm.py", "E4": "tests/test_egm.py"}
 
 
 def _rows() -> list[str]:
     table = DOC.read_text(encoding="utf-8").split("### Controller behaviour", 1)[1]
-    return [line for line in table.splitlines() if re.match(r"\| [CSMK]\d+ \|", line)]
+    return [line for line in table.splitlines() if re.match(r"\| [CSMKE]\d+ \|", line)]
 
 
 def test_the_table_points_at_the_routines() -> None:
@@ -475,6 +477,7 @@ def test_every_row_has_its_test() -> None:
     assert len(ids) == len(set(ids)) >= 20
     for rid in ids:
         if rid in ELSEWHERE:
-            assert (DOC.parents[1] / ELSEWHERE[rid]).is_file()
+            other = DOC.parents[1] / ELSEWHERE[rid]
+            assert other.is_file() and (not rid.startswith("E") or f"[{rid}]" in other.read_text("utf-8")), rid
         else:
             assert f"[{rid}]" in tests, f"row {rid} has no test"

@@ -103,9 +103,10 @@ def test_garbage_decodes_or_raises_egm_decode_error_only(data: bytes) -> None:
 
 def test_seqno_classification_wraps_and_catches_loss_duplicates_and_reordering() -> None:
     t = SeqTracker()
-    kinds = [(v.kind, v.lost) for v in map(t.classify, [2**32 - 2, 2**32 - 1, 0, 0, 3, 1, 4])]
+    seq = [2**32 - 2, 2**32 - 1, 0, 0, 3, 1, 4, 10_000, 0, 1]
+    kinds = [(v.kind, v.lost) for v in map(t.classify, seq)]
     assert kinds == [("fresh", 0), ("fresh", 0), ("fresh", 0), ("duplicate", 0), ("fresh", 2), ("late", 0),
-                     ("fresh", 0)]
+                     ("fresh", 0), ("restart", 0), ("restart", 0), ("fresh", 0)]
 
 
 def test_config_refuses_crossed_egm_keys() -> None:
@@ -150,6 +151,7 @@ async def _samples(link: ControllerLink, n: int) -> list[Joints]:
 
 
 async def test_link_samples_come_every_4_ms_of_the_controller_clock_without_a_stream_command() -> None:
+    """[E1] EgmRobot datagrams every 4 ms of the controller clock, seqno +1, with the pose; no JOINTS on TCP."""
     async with SimController(_egm_cfg(), None, ports=(0, 0)) as sim, ControllerLink(sim.link_config()) as link:
         await link.connected()
         await link.start_stream()  # sends no STREAM: the EGM position stream runs from the program's start
@@ -163,6 +165,7 @@ async def test_link_samples_come_every_4_ms_of_the_controller_clock_without_a_st
 
 
 async def test_egm_silence_is_a_link_fault_within_the_peer_timeout() -> None:
+    """[E4] EGM stops while TCP runs: the link faults within peer_timeout_s, and is up again with datagrams."""
     async with SimController(_egm_cfg(peer_timeout_s=1.0), None, ports=(0, 0)) as sim, \
             ControllerLink(sim.link_config()) as link:
         await link.connected()
@@ -182,6 +185,46 @@ async def test_egm_silence_is_a_link_fault_within_the_peer_timeout() -> None:
         sim.egm.resume()
         await link.connected(timeout_s=5.0)
         assert len(await _samples(link, 10)) == 10
+
+
+async def test_the_stream_runs_without_a_daemon() -> None:
+    """[E2] No TCP session at all: the controller's datagrams go to the UdpUc address regardless."""
+    cfg = _egm_cfg()
+    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as rx:
+        rx.bind(("127.0.0.1", cfg.link.egm_port))
+        rx.setblocking(False)
+        async with SimController(cfg, None, ports=(0, 0)) as sim:
+            loop = asyncio.get_running_loop()
+            got = [decode_robot(await asyncio.wait_for(loop.sock_recv(rx, 2048), 2.0)) for _ in range(20)]
+            assert sim.log.connections == 0
+    assert [f.seqno for f in got] == list(range(got[0].seqno, got[0].seqno + 20))
+    assert np.all(np.diff([f.tm_ms for f in got]) == 4)
+    assert all(f.motors_on and f.rapid_running for f in got)
+
+
+async def test_a_stopped_program_stops_the_stream_and_a_restart_resumes_it() -> None:
+    """[E3] A protective stop: the STOP event routine ends the stream, the daemon faults the link within
+    peer_timeout_s; the restarted program streams again from seqno 0, which the daemon follows."""
+    async with SimController(_egm_cfg(peer_timeout_s=1.0), None, ports=(0, 0)) as sim, \
+            ControllerLink(sim.link_config()) as link:
+        await link.connected()
+        await _samples(link, 300)  # past the restart window, so seqno 0 is a restart, not a reordering
+        loop = asyncio.get_running_loop()
+        assert sim.egm is not None
+        sim.protective_stop()
+        t_stop, sent = loop.time(), sim.egm.sent
+        async with asyncio.timeout(5.0):
+            while not isinstance(ev := await link.next_event(5.0), LinkDown):
+                pass
+        # the stopped motion task also leaves the command channel silent: whichever the daemon notices first
+        assert "no EGM datagram" in ev.reason or "command channel" in ev.reason, ev.reason
+        assert loop.time() - t_stop <= 1.5
+        assert sim.egm.sent == sent  # not one datagram since the stop
+        sim.restart_program()
+        await link.connected(timeout_s=5.0)
+        again = await _samples(link, 10)
+    assert again[0].sample < 50  # counted from 0 again
+    assert [j.sample for j in again] == list(range(again[0].sample, again[0].sample + 10))
 
 
 async def test_garbage_datagrams_are_counted_and_ignored() -> None:

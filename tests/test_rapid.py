@@ -44,7 +44,7 @@ def code_only(p: Path) -> str:
 def test_all_expected_files_exist() -> None:
     names = {p.name for p in FILES}
     assert {"SmartWeldMotion.mod", "SmartWeldStream.mod", "SmartWeldProtocol.sys", "SmartWeldConfig.sys",
-            "SmartWeldLink.sys"} <= names
+            "SmartWeldLink.sys", "SmartWeldEgm.mod"} <= names
     assert (RAPID / "README.md").is_file()
 
 

@@ -8,7 +8,8 @@ hands the caller the same :class:`~smartweldd.protocol.messages.Joints` the sock
 - ``sample`` is the EgmHeader seqno, ``t_ms`` the controller's send time (EgmHeader.tm), ``joints_deg`` and the
   TCP pose from ``feedBack``.
 - Only *fresh* datagrams become samples (:class:`~smartweldd.protocol.egm.SeqTracker`): a duplicate or a late
-  (reordered) one is counted and dropped, a gap is counted as lost, so the samples keep the controller's order.
+  (reordered) one is counted and dropped, a gap is counted as lost, so the samples keep the controller's order;
+  a stream started again (seqno far off) is counted as a restart and followed.
 - Datagrams from any address but the controller's (``link.host``) are counted as foreign and ignored; so is
   garbage (counted, the last reason kept): one bad datagram never ends the stream.
 - Liveness as on the socket stream: :meth:`EgmReceiver.watch` raises :class:`~smartweldd.errors.PeerSilentError`
@@ -41,6 +42,7 @@ class EgmStats:
     lost: int = 0  #: seqno gaps
     late: int = 0  #: older than the last sample (reordered by the network): dropped
     duplicates: int = 0
+    restarts: int = 0  #: the controller started its stream again (a seqno far from the last)
     garbage: int = 0  #: not usable EgmRobot feedback (EgmDecodeError)
     foreign: int = 0  #: from another address than the controller's
     last_garbage: str | None = None
@@ -124,6 +126,8 @@ class EgmReceiver:
         if verdict.kind == "late":
             s.late += 1
             return
+        if verdict.kind == "restart":
+            s.restarts += 1
         s.lost += verdict.lost
         s.samples += 1
         self.on_sample(joints_from_feedback(fb))

@@ -180,19 +180,26 @@ def encode_robot(fb: EgmFeedback) -> bytes:
         raise ValueError(f"cannot encode EGM feedback: {exc}") from exc
 
 
+#: a datagram further behind than this is not UDP reordering (which displaces a few datagrams) but a stream
+#: started again with a new seqno (EGMReset + EGMStreamStart after ExitCycle or a program restart): 1 s at 4 ms
+RESTART_WINDOW = 250
+
+
 @dataclass(frozen=True)
 class SeqVerdict:
     """What one sequence number means: ``fresh`` (use it; ``lost`` datagrams were skipped before it),
-    ``duplicate`` (the last one again) or ``late`` (older than the last one used: UDP reordered it)."""
+    ``restart`` (use it: the stream started again, far from the last seqno), ``duplicate`` (the last one
+    again) or ``late`` (a little older than the last one used: UDP reordered it)."""
 
     kind: str
     lost: int = 0
 
 
 class SeqTracker:
-    """Wrap-aware classification of EgmHeader.seqno (uint32): a datagram is fresh when it is ahead of the last
-    fresh one by less than half the range. UDP may lose, duplicate and reorder; only fresh datagrams become
-    samples, so the samples' order is the controller's."""
+    """Wrap-aware classification of EgmHeader.seqno (uint32). UDP may lose, duplicate and reorder; only fresh
+    datagrams become samples, so the samples keep the controller's order. A jump of more than
+    :data:`RESTART_WINDOW` either way is a restarted stream, not a loss or a reordering: without this a stream
+    restarted at seqno 0 would be "late" for as long as the old one had run."""
 
     _MOD = 1 << 32
 
@@ -209,7 +216,9 @@ class SeqTracker:
         ahead = (seqno - self.last) % self._MOD
         if ahead == 0:
             return SeqVerdict("duplicate")
-        if ahead >= self._MOD // 2:
+        if self._MOD - ahead <= RESTART_WINDOW:
             return SeqVerdict("late")
         self.last = seqno
+        if ahead > RESTART_WINDOW:
+            return SeqVerdict("restart")
         return SeqVerdict("fresh", lost=ahead - 1)

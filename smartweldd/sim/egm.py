@@ -5,7 +5,8 @@ UdpUc device's remote address, from the moment the motion task starts it until `
 not anyone listens and whatever the TCP channels do: UDP has no session. This class does the same from the
 sim's servo tick: the joints and the TCP pose of the same motion state the socket stream reports, the seqno
 counting every datagram, ``tm`` the controller clock (the sim's one wire clock), and the motors and RAPID
-execution state. Datagrams to a port nobody has bound are lost, as on the wire (the ICMP error is ignored).
+execution state. While the program is stopped (a protective stop) nothing is sent, as the STOP event routine
+stops the stream; a restarted program streams again from seqno 0. Datagrams to a port nobody has bound are lost, as on the wire (the ICMP error is ignored).
 
 Faults for tests: :meth:`silence` (the stream stops, the TCP channels do not: EGM stopped by the controller, a
 UdpUc device pointed elsewhere, a firewall), :meth:`resume`, :meth:`send_raw` (any bytes from the controller's
@@ -37,6 +38,7 @@ class SimEgmStream:
         self.seqno = 0
         self.sent = 0
         self.silenced = False
+        self._stopped = False
         self._transport: asyncio.DatagramTransport | None = None
         self._next_t = 0.0
 
@@ -65,6 +67,14 @@ class SimEgmStream:
     def tick(self, t_sim: float, t_ms: int, q_deg: Sequence[float], pos_mm: Sequence[float],
              quat_wxyz: Sequence[float], motors_on: bool, rapid_running: bool) -> None:
         """One servo tick at simulated time ``t_sim``: send a datagram if one sample period has passed."""
+        if not rapid_running:
+            # the STOP event routine stops the stream (SwEgmStop); the restarted program sets it up anew and
+            # a new EGM identity counts from 0 (SwEgmStart from SwMotionInit)
+            self._stopped = True
+            return
+        if self._stopped:
+            self._stopped = False
+            self.seqno = 0
         if t_sim + 1e-9 < self._next_t or self._transport is None:
             return
         # never more than one per tick: a sped-up sim spaces them further apart on its clock, as JOINTS
