@@ -6,7 +6,8 @@ not anyone listens and whatever the TCP channels do: UDP has no session. This cl
 sim's servo tick: the joints and the TCP pose of the same motion state the socket stream reports, the seqno
 counting every datagram, ``tm`` the controller clock (the sim's one wire clock), and the motors and RAPID
 execution state. While the program is stopped (a protective stop) nothing is sent, as the STOP event routine
-stops the stream; a restarted program streams again from seqno 0. Datagrams to a port nobody has bound are lost, as on the wire (the ICMP error is ignored).
+stops the stream; a restarted program streams again from seqno 0. Datagrams to a port nobody has bound are
+lost, as on the wire (the ICMP error is ignored).
 
 Faults for tests: :meth:`silence` (the stream stops, the TCP channels do not: EGM stopped by the controller, a
 UdpUc device pointed elsewhere, a firewall), :meth:`resume`, :meth:`send_raw` (any bytes from the controller's
