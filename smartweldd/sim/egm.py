@@ -18,7 +18,7 @@ from __future__ import annotations
 
 import asyncio
 import socket
-from collections.abc import Sequence
+from collections.abc import Iterable
 
 from smartweldd.protocol.egm import EgmFeedback, encode_robot
 
@@ -65,8 +65,8 @@ class SimEgmStream:
         if self._transport is not None:
             self._transport.sendto(data)
 
-    def tick(self, t_sim: float, t_ms: int, q_deg: Sequence[float], pos_mm: Sequence[float],
-             quat_wxyz: Sequence[float], motors_on: bool, rapid_running: bool) -> None:
+    def tick(self, t_sim: float, t_ms: int, q_deg: Iterable[float], pos_mm: Iterable[float],
+             quat_wxyz: Iterable[float], motors_on: bool, rapid_running: bool) -> None:
         """One servo tick at simulated time ``t_sim``: send a datagram if one sample period has passed."""
         if not rapid_running:
             # the STOP event routine stops the stream (SwEgmStop); the restarted program sets it up anew and
