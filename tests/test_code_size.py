@@ -1,6 +1,6 @@
 """Size limits that keep the code easy to change (issue 13): no class with more than 15 methods and no function
-longer than 80 lines in ``smartweldd/``. ``KNOWN`` holds the ones that are still over, with their size today:
-they may shrink (then lower or drop the entry), never grow, and nothing new may join them."""
+longer than 80 lines in ``smartweldd/``. ``KNOWN`` would hold one still over, with its size (it may shrink,
+never grow, and nothing new may join it); today it is empty, so the limits hold everywhere."""
 
 from __future__ import annotations
 
@@ -12,11 +12,7 @@ MAX_METHODS = 15
 MAX_LINES = 80
 
 #: "path:qualified name" -> methods (classes) or lines (functions), as measured when the limit came in
-KNOWN: dict[str, int] = {
-    "adapters/link.py:ControllerLink": 29,
-    "api/docgen.py:render": 118,
-    "sim/controller.py:SimController": 32,
-}
+KNOWN: dict[str, int] = {}
 
 
 def measure() -> dict[str, int]:

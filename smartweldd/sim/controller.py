@@ -29,7 +29,6 @@ from __future__ import annotations
 import asyncio
 import contextlib
 import functools
-import struct
 from collections.abc import Sequence
 from dataclasses import dataclass, field
 from types import TracebackType
@@ -38,83 +37,21 @@ import numpy as np
 from numpy.typing import NDArray
 
 from smartweldd.config import Config, LinkConfig
-from smartweldd.errors import ProtocolError, VersionMismatchError
 from smartweldd.kinematics import fk_pose
-from smartweldd.protocol.behaviour import (
-    DISPATCH,
-    handler_name,
-    refusal_frames,
-)
-from smartweldd.protocol.codec import Connection
-from smartweldd.protocol.constants import (
-    MAGIC,
-    MAX_MOVES,
-    STREAM_PERIOD_MAX_MS,
-    STREAM_PERIOD_MIN_MS,
-    AbortReason,
-    AckStatus,
-    Button,
-    Channel,
-    Colour,
-    ErrorCode,
-    MsgType,
-    OpMode,
-    Role,
-)
-from smartweldd.protocol.messages import (
-    Abort,
-    Ack,
-    ButtonEdge,
-    ConnectionClosed,
-    ControllerError,
-    ControllerState,
-    ExecDone,
-    Heartbeat,
-    Hello,
-    HomeDone,
-    Joints,
-    Light,
-    Message,
-    Progress,
-    StreamControl,
-    UploadMove,
-)
+from smartweldd.protocol.constants import STREAM_PERIOD_MIN_MS, AbortReason, Channel, Colour
+from smartweldd.protocol.messages import ButtonEdge, ControllerError, ExecDone, Message, UploadMove
+from smartweldd.sim.channels import ChannelServer, Peer
+from smartweldd.sim.dispatch import Dispatch
 from smartweldd.sim.egm import SimEgmStream
 from smartweldd.sim.faults import FaultInjection, Faults
 from smartweldd.sim.motion import Trajectory
 from smartweldd.sim.motion_task import MotionHandlers, UploadHandlers, _Motion, _Upload
 from smartweldd.sim.scenario import Scenario
+from smartweldd.sim.servo import SERVO_TICK_S, STATE_PERIOD_S, ServoLoop
+
+__all__ = ["SERVO_TICK_S", "STATE_PERIOD_S", "SimController", "SimLog"]
 
 Array = NDArray[np.float64]
-_READ_CHUNK = 65536
-#: STATE is sent on every change and at least this often (wall seconds)
-STATE_PERIOD_S = 1.0
-#: the shortest servo tick (wall seconds). A tick is one stream period of simulated time (as the RAPID loop's
-#: 10 ms), but never shorter than this in wall time: a sped-up sim then sends one sample per tick, further
-#: apart in its own clock, instead of a flood of frames
-SERVO_TICK_S = 0.004
-
-
-class _Peer:
-    """One daemon connection on one channel."""
-
-    def __init__(self, channel: Channel, reader: asyncio.StreamReader, writer: asyncio.StreamWriter) -> None:
-        self.channel = channel
-        self.reader = reader
-        self.writer = writer
-        self.conn = Connection(Role.CONTROLLER, channel)
-        self.hello: Hello | None = None
-
-    @property
-    def open(self) -> bool:
-        return not self.writer.is_closing()
-
-    def write(self, msg: Message) -> None:
-        if self.open:
-            self.writer.write(self.conn.send(msg))
-
-    def abort(self) -> None:
-        self.writer.transport.abort()
 
 
 @dataclass
@@ -137,7 +74,7 @@ class SimLog:
     program_stops: list[str] = field(default_factory=list)
 
 
-class SimController(FaultInjection, UploadHandlers, MotionHandlers):
+class SimController(ChannelServer, Dispatch, UploadHandlers, MotionHandlers, ServoLoop, FaultInjection):
     """The simulated controller; an async context manager. See the module docstring."""
 
     def __init__(self, cfg: Config, scenario: Scenario | None = None, *, faults: Faults | None = None,
@@ -165,7 +102,7 @@ class SimController(FaultInjection, UploadHandlers, MotionHandlers):
         #: the active tool whose load the controller compensates ("tool0" until a move or lead-through)
         self.active_tool = "tool0"
         self.t_sim = 0.0
-        self._peers: dict[Channel, _Peer] = {}
+        self._peers: dict[Channel, Peer] = {}
         self._servers: list[asyncio.Server] = []
         self._tg: asyncio.TaskGroup | None = None
         self._period_s = STREAM_PERIOD_MIN_MS / 1000.0
@@ -247,295 +184,3 @@ class SimController(FaultInjection, UploadHandlers, MotionHandlers):
     @property
     def executing(self) -> bool:
         return self._motion is not None
-
-    # ------------------------------------------------------------------------------------- fault injection
-    def start_scenario(self) -> None:
-        """Start the scripted operator now (otherwise it starts when the daemon first starts the stream)."""
-        if self.scenario is not None and self._scenario_t0 is None:
-            self._scenario_t0 = self.t_sim
-            self._q_rest = self.q_deg.copy()
-
-    def _wire_ms(self) -> int:
-        """THE clock on the wire (every t_ms, both channels): the simulated controller clock, as RAPID's
-        background-task clock is the only one it puts on the wire."""
-        return round(self.t_sim * 1000) % (1 << 32)
-
-    @property
-    def _stalled(self) -> bool:
-        return asyncio.get_running_loop().time() < self._stalled_until
-
-    def _send(self, channel: Channel, msg: Message) -> None:
-        p = self._peers.get(channel)
-        if p is None or self._stalled:
-            return
-        if channel == Channel.COMMAND:
-            if not self.program_running:
-                return  # the motion task is stopped: it writes nothing
-            if self._motion is not None and not isinstance(msg, Progress | ExecDone | HomeDone | ControllerError):
-                return  # inside a move RAPID writes only from its trigger TRAPs (PROGRESS), then the end
-        p.write(msg)
-
-    # ------------------------------------------------------------------------------------- fault injection
-    # --------------------------------------------------------------------------------------- connections
-    async def _serve(self, channel: Channel, reader: asyncio.StreamReader,
-                     writer: asyncio.StreamWriter) -> None:
-        # RAPID accepts the next connection only when the current session has ended (SocketAccept is called
-        # again from main): until then a new client is connected by the OS but gets no HELLO
-        async with self._sessions[channel]:
-            if channel == Channel.COMMAND:
-                await self._running.wait()  # a stopped motion task accepts nothing
-            await self._session(channel, _Peer(channel, reader, writer))
-
-    async def _session(self, channel: Channel, peer: _Peer) -> None:
-        self.log.connections += 1
-        try:
-            if not await self._handshake(peer):
-                return
-            self._peers[channel] = peer
-            if channel == Channel.STREAM:
-                self._stream_on = False
-                self._sample = 0
-            if len(self._peers) == 2:
-                self.connected.set()
-                self._send_state()
-                if self.egm is not None and self.autostart_scenario:
-                    self.start_scenario()  # no STREAM comes with EGM: the operator starts with the session
-            async with asyncio.TaskGroup() as tg:
-                tg.create_task(self._heartbeat_loop(peer), name=f"sim-{channel.name.lower()}-heartbeat")
-                await self._receive_loop(peer)
-                raise _PeerGone
-        except* _PeerGone:
-            pass
-        except* ProtocolError as eg:
-            self.log.protocol_errors.append(str(eg.exceptions[0]))
-        except* (OSError, TimeoutError):
-            pass
-        finally:
-            peer.abort()
-            if self._peers.get(channel) is peer:
-                del self._peers[channel]
-                self.connected.clear()
-                if channel == Channel.STREAM:
-                    self._stream_on = False
-                    # RAPID SwStreamSession's handler: stop a running motion, the ring blinks red
-                    self._stop_for_link_loss()
-                    self.light = (int(Colour.RED), True)
-                elif self._motion is None and self.program_running:
-                    self._link_lost_duties()  # RAPID SwCommandSession's handler: SwLinkLost
-
-    async def _handshake(self, peer: _Peer) -> bool:
-        async with asyncio.timeout(self.cfg.link.connect_timeout_s):
-            while True:
-                try:
-                    ev = peer.conn.next_event()
-                except VersionMismatchError:
-                    # RAPID SwLinkAccept answers even a wrong version, so the daemon can say which differ
-                    peer.write(Hello(Role.CONTROLLER, peer.channel, MAX_MOVES, 0, 0))
-                    await peer.writer.drain()
-                    raise
-                if ev is None:
-                    peer.conn.receive_data(await peer.reader.read(_READ_CHUNK))
-                    continue
-                if isinstance(ev, ConnectionClosed):
-                    return False
-                assert isinstance(ev, Hello)  # the codec lets nothing else through first
-                peer.hello = ev
-                break
-        if self.faults.hello_version is not None:
-            v = self.faults.hello_version
-            peer.writer.write(struct.pack("<HBBHH", MAGIC, v, int(MsgType.HELLO), 10, 0)
-                              + struct.pack("<HBBHHH", v, int(Role.CONTROLLER), int(peer.channel), 0, 0, 0))
-            await peer.writer.drain()
-            return False
-        peer.write(Hello(Role.CONTROLLER, peer.channel, MAX_MOVES, ev.heartbeat_ms, ev.timeout_ms))
-        return True
-
-    async def _heartbeat_loop(self, peer: _Peer) -> None:
-        assert peer.hello is not None
-        period = max(peer.hello.heartbeat_ms, 50) / 1000.0
-        while peer.open:
-            if peer.channel == Channel.STREAM or (self._motion is None and self.program_running
-                                                  and not self._prechecking):
-                # (the motion task beats only between commands: not inside a move, not when stopped)
-                self._send_to(peer, Heartbeat(self._wire_ms()))  # one time base: the controller clock
-            await asyncio.sleep(period)
-
-    def _send_to(self, peer: _Peer, msg: Message) -> None:
-        if self._peers.get(peer.channel) is peer:
-            self._send(peer.channel, msg)
-
-    async def _receive_loop(self, peer: _Peer) -> None:
-        assert peer.hello is not None
-        timeout = max(peer.hello.timeout_ms, 100) / 1000.0
-        loop = asyncio.get_running_loop()
-        # as RAPID's SwTryRecv: only a whole valid frame is a sign of life, bytes are not
-        deadline = loop.time() + timeout
-        while True:
-            try:
-                async with asyncio.timeout_at(deadline):
-                    data = await peer.reader.read(_READ_CHUNK)
-            except TimeoutError:
-                late = await _already_received(peer.reader)
-                if late is not None:
-                    data = late  # it came in time; this loop was late (timers run first after a stall)
-                elif peer.channel == Channel.COMMAND and (self._motion is not None or self._prechecking
-                                                          or not self.program_running):
-                    deadline = loop.time() + timeout
-                    continue  # RAPID's motion task is not reading either
-                else:
-                    return  # the daemon is silent: drop it and wait for the next connection
-            peer.conn.receive_data(data)
-            while (ev := peer.conn.next_event()) is not None:
-                if isinstance(ev, ConnectionClosed):
-                    return
-                deadline = loop.time() + timeout
-                seq = peer.conn.last_received_seq
-                assert seq is not None
-                if peer.channel == Channel.COMMAND and (self._motion is not None or self._prechecking
-                                                        or not self.program_running):
-                    if not isinstance(ev, Heartbeat):
-                        self._deferred.append((ev, seq))  # read by RAPID once the move is over
-                else:
-                    self._dispatch(peer.channel, ev, seq)
-
-    # ------------------------------------------------------------------------------------------ commands
-    def _ack(self, channel: Channel, t: MsgType, seq: int, status: AckStatus = AckStatus.OK,
-             value: int = 0) -> None:
-        self._send(channel, Ack(t, status, seq, value))
-
-    def _error(self, err: ControllerError, channel: Channel = Channel.COMMAND) -> None:
-        self.log.errors_sent.append(err)
-        self._send(channel, err)
-
-    def _refuse(self, channel: Channel, code: ErrorCode, t: MsgType, seq: int) -> None:
-        """ERROR + ACK REFUSED, the frames RAPID's SwRefuse sends (behaviour.refusal_frames)."""
-        err, ack = refusal_frames(code, t, seq)
-        self._error(err, channel)
-        self._send(channel, ack)
-
-    def _dispatch(self, channel: Channel, msg: Message, seq: int) -> None:
-        """The generated RAPID dispatch, in Python: the handler behaviour.DISPATCH names for this channel."""
-        table = DISPATCH[channel]
-        if msg.TYPE not in table:
-            self._refuse(channel, ErrorCode.BUSY, msg.TYPE, seq)
-            return
-        name = table[msg.TYPE]
-        if name is not None:
-            getattr(self, handler_name(name))(msg, seq)
-
-    # stream channel (the background task)
-    def _stm_stream(self, msg: StreamControl, seq: int) -> None:
-        self._stream_on = msg.on
-        if msg.on:
-            self._sample = 0
-            self._period_s = min(max(msg.period_ms, STREAM_PERIOD_MIN_MS), STREAM_PERIOD_MAX_MS) / 1000.0
-            if self.autostart_scenario:
-                self.start_scenario()
-        self._ack(Channel.STREAM, msg.TYPE, seq)
-
-    def _stm_light(self, msg: Light, seq: int) -> None:
-        self.light = (int(msg.colour), msg.blink)
-        self._ack(Channel.STREAM, msg.TYPE, seq)
-
-    def _stm_abort(self, msg: Abort, seq: int) -> None:
-        self._ack(Channel.STREAM, msg.TYPE, seq)
-        if (self._motion is not None or self._prechecking) and self.program_running:
-            self._abort = AbortReason(msg.reason)  # RAPID: swAbortCount + 1, the motion task's IPers TRAP
-
-    # command channel (the motion task)
-    # ----------------------------------------------------------------------------------------- servo loop
-    async def _servo_loop(self) -> None:
-        loop = asyncio.get_running_loop()
-        deadline = loop.time()
-        while True:
-            tick_s = max(SERVO_TICK_S, self._period_s / self.speed_factor)
-            deadline += tick_s
-            delay = deadline - loop.time()
-            if delay > 0:
-                await asyncio.sleep(delay)
-            elif -delay > 0.1:
-                # more than 100 ms behind (a blocked loop): resume the rhythm rather than burst; shorter
-                # delays are caught up, so the mean rate stays the configured one
-                deadline = loop.time()
-            self._tick(tick_s * self.speed_factor)
-
-    def _tick(self, dt_sim: float) -> None:
-        self.t_sim += dt_sim
-        if self._motion is not None:
-            if self.program_running:
-                self._advance_motion()  # else the robot stands where the stop caught it
-        elif self._scenario_t0 is not None and self.scenario is not None:
-            self._advance_scenario()
-        if self._stream_on and Channel.STREAM in self._peers and not self._stalled:
-            pos, quat = fk_pose(self.q_deg, self.model)
-            self._send(Channel.STREAM, Joints(self._sample, self._wire_ms(),
-                                              tuple(float(x) for x in self.q_deg),  # type: ignore[arg-type]
-                                              tuple(float(x) for x in pos[0]),  # type: ignore[arg-type]
-                                              tuple(float(x) for x in quat[0])))  # type: ignore[arg-type]
-            self._sample += 1
-            self.log.samples_sent += 1
-            n = self.faults.drop_after_samples
-            if n is not None and not self._dropped_once and self.log.samples_sent >= n:
-                self._dropped_once = True
-                self.drop_connections()
-        if self.egm is not None:
-            pos, quat = fk_pose(self.q_deg, self.model)
-            self.egm.tick(self.t_sim, self._wire_ms(), self.q_deg, pos[0], quat[0], self.motors_on,
-                          self.program_running)
-        now = asyncio.get_running_loop().time()
-        if now >= self._state_due:
-            self._send_state()
-
-    def _send_state(self) -> None:
-        self._state_due = asyncio.get_running_loop().time() + STATE_PERIOD_S
-        self._send(Channel.STREAM, ControllerState(self.motors_on, self.lead_through, OpMode.AUTO,
-                                                   self.program_running, self._motion is not None,
-                                                   len(self._program),
-                                                   self._wire_ms()))
-
-    def _advance_scenario(self) -> None:
-        sc = self.scenario
-        assert sc is not None and self._scenario_t0 is not None
-        ts = self.t_sim - self._scenario_t0
-        self.q_deg = sc.joints_at(ts, self._q_rest)
-        actions = sc.actions()
-        while self._scenario_next < len(actions) and actions[self._scenario_next].t_s <= ts:
-            a = actions[self._scenario_next]
-            self._scenario_next += 1
-            self._button(a.button, a.pressed)
-        if self._scenario_next >= len(actions) and ts >= sc.duration_s:
-            self._scenario_t0 = None
-            self._scenario_next = 0
-            self.scenario_done.set()
-
-    def _button(self, button: Button, pressed: bool) -> None:
-        edge = ButtonEdge(button, pressed, self._edge_no, self._wire_ms())
-        self._edge_no = (self._edge_no + 1) % 65536
-        # the controller only reports the edge: lead-through has one owner, the daemon (LEADTHROUGH)
-        if self.faults.reorder_buttons:
-            if pressed:
-                self._held_press = edge
-                return
-            self._send(Channel.STREAM, edge)
-            if self._held_press is not None:
-                self._send(Channel.STREAM, self._held_press)
-                self._held_press = None
-        else:
-            self._send(Channel.STREAM, edge)
-            if self.faults.duplicate_buttons:
-                self._send(Channel.STREAM, edge)
-        self._send_state()
-
-
-async def _already_received(reader: asyncio.StreamReader) -> bytes | None:
-    """Bytes that arrived before a timeout fired (see adapters.link._already_received)."""
-    try:
-        async with asyncio.timeout(0.1):  # a few loop turns: the peer's task and a proxy may be just as late
-            return await reader.read(_READ_CHUNK)
-    except TimeoutError:
-        return None
-
-
-class _PeerGone(Exception):
-    """The daemon closed or went silent: end this connection's tasks."""
-
