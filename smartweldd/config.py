@@ -538,6 +538,19 @@ class HmiConfig(_Section):
     history_size: int = Field(20, ge=1, le=500)
 
 
+class FoxgloveConfig(_Section):
+    """The live Foxglove view (owned by smartweldd/adapters/foxglove_live.py; docs/diagnostics.md)."""
+
+    #: serve the MCAP channels live over the Foxglove WebSocket protocol while the daemon runs
+    live: bool = False
+    #: address the WebSocket server binds; 127.0.0.1 keeps the view on the cell PC (it has no login)
+    host: str = "127.0.0.1"
+    #: its TCP port (8765 is Foxglove's default; 0 = any free port, as tests use)
+    port: int = Field(8765, ge=0, le=65535)
+    #: messages queued per viewer before the oldest is dropped: a slow viewer never slows the cell
+    backlog: int = Field(1024, ge=16, le=1_000_000)
+
+
 class Config(_Section):
     robot: RobotConfig = RobotConfig()
     workspace: WorkspaceConfig = WorkspaceConfig()
@@ -549,6 +562,7 @@ class Config(_Section):
     hmi: HmiConfig = HmiConfig()
     torch: TorchConfig = TorchConfig()
     weld: WeldConfig = WeldConfig()
+    foxglove: FoxgloveConfig = FoxgloveConfig()
 
     @model_validator(mode="after")
     def _zenoh_listener_is_safe(self) -> Config:

@@ -27,10 +27,12 @@ WATCHDOG=1 from the event loop at half of WATCHDOG_USEC (a stalled loop stops th
 from __future__ import annotations
 
 import asyncio
+import contextlib
 from collections.abc import Awaitable, Callable
 from pathlib import Path
 from typing import Any
 
+from smartweldd.adapters.foxglove_live import LiveView
 from smartweldd.adapters.link import ControllerLink
 from smartweldd.adapters.logging import CellLogContext, bind_cell_context, get_logger
 from smartweldd.adapters.mcap import recover
@@ -144,9 +146,13 @@ class Daemon:
 
     async def _run(self, trigger: Callable[[], Awaitable[Any]]) -> None:
         links = LinkInput(self)
+        live = LiveView(self.cfg.foxglove, model=self.recorder.model, name=f"smartweldd {self.cell_id}") \
+            if self.cfg.foxglove.live else None
         try:
             async with ControllerLink(self.cfg.link) as link, \
-                    ZenohApi(self.cfg.zenoh, self.cell_id, CommandHandler(self)) as api:
+                    ZenohApi(self.cfg.zenoh, self.cell_id, CommandHandler(self)) as api, \
+                    live if live is not None else contextlib.nullcontext(None):
+                self.recorder.live = live
                 self.link = self.commander.link = link
                 self.api = self.recorder.api = self.runner.api = self.board.api = api
                 self.board.publish()
@@ -166,6 +172,7 @@ class Daemon:
         finally:
             self.link = self.commander.link = None
             self.api = self.recorder.api = self.runner.api = self.board.api = None
+            self.recorder.live = None
             self.notifier.notify("STATUS=stopped")
             log.info("daemon_stopped")
 
@@ -230,9 +237,7 @@ class Daemon:
             self.runner.cancel("processing aborted by the operator")
         if after is not before:
             reason = self.board.on_transition(before, event, error_code)
-            if self.recorder.writer is not None:
-                self.recorder.writer.add_transition(before.value, after.value, event.name, reason,
-                                                    t_s=self.recorder.demo_t())
+            self.recorder.log_transition(before.value, after.value, event.name, reason)
             log.info("state_changed", from_state=before.value, to_state=after.value, cell_event=event.name,
                      reason=reason)
         self._carry_out(actions)

@@ -20,6 +20,7 @@ from typing import Any
 import numpy as np
 
 from smartweldd import __version__
+from smartweldd.adapters.foxglove_live import LiveView
 from smartweldd.adapters.logging import CellLogContext, get_logger
 from smartweldd.adapters.mcap import DemoWriter
 from smartweldd.adapters.storage import apply_retention
@@ -77,6 +78,9 @@ class Recorder:
         self.demo, self.metrics, self.tasks, self.model, self.log_ctx = demo, metrics, tasks, model, log_ctx
         #: where the live path goes (set by the daemon while Zenoh is open)
         self.api: ZenohApi | None = None
+        #: the live Foxglove view (set by the daemon while it serves one): every file's tap, and the samples
+        #: and transitions while no file is written
+        self.live: LiveView | None = None
         #: the open file: the demonstration's own until processing of it ends
         self.writer: DemoWriter | None = None
         self.recording = False
@@ -95,6 +99,7 @@ class Recorder:
     def new_writer(self, demo_id: str, **meta: Any) -> DemoWriter:
         """A writer for ``demo_id`` with the cell's metadata (and ``meta``) in the file's header."""
         return DemoWriter(self.data_dir, demo_id, model=self.model, flush_interval_s=self.cfg.daemon.mcap_flush_s,
+                          tap=self.live.tap if self.live is not None else None,
                           meta={"cell_id": self.cfg.daemon.cell_id, "version": __version__, **meta,
                                 "config": self.cfg.model_dump(mode="json")})
 
@@ -139,6 +144,8 @@ class Recorder:
 
     def on_joints(self, j: Joints) -> None:
         self._last_ctrl_ms = j.t_ms
+        if self.live is not None and not (self.recording and self.writer is not None):
+            self.live.publish_joints(j)  # (while a file is written, its tap sends the sample)
         if not self.recording:
             return
         if self._t_ms0 is None:
@@ -154,6 +161,13 @@ class Recorder:
             self.writer.add_joints(t_s, q, ctrl_ms=j.t_ms)
         if self.api is not None and self._decimator.keep(t_s):
             self.api.publish_path(t_s, self._tcp_mm(q, j.tcp_pos_mm), demo_id=self.demo.demo_id)
+
+    def log_transition(self, from_state: str, to_state: str, event: str, reason: str | None) -> None:
+        """A state change into the open file (on the demonstration's clock), else to the live view."""
+        if self.writer is not None:
+            self.writer.add_transition(from_state, to_state, event, reason, t_s=self.demo_t())
+        elif self.live is not None:
+            self.live.publish_transition(from_state, to_state, event, reason)
 
     def _tcp_mm(self, q: tuple[float, ...], reported: Sequence[float] | None) -> list[float]:
         if reported is not None:
