@@ -148,9 +148,7 @@ def _is(state: str, link: str | None = None):  # type: ignore[no-untyped-def]
 
 async def _motion_stopped(sim: SimController, timeout_s: float) -> float:
     """When the controller stopped the motion for the lost link (monotonic time)."""
-    async with asyncio.timeout(timeout_s):
-        while sim.log.link_stops == 0:  # noqa: ASYNC110 - the simulator exposes no event for it
-            await asyncio.sleep(0.01)
+    await sim.wait_until(lambda: sim.log.link_stops > 0, timeout_s)
     return time.monotonic()
 
 
@@ -193,8 +191,7 @@ async def test_cable_pulled_in_motion(tmp_path: Path, phase: str) -> None:
         else:
             await hmi.wait_for(_is("homing"), timeout_s=60.0)
         async with asyncio.timeout(3.0):
-            while not sim.executing:  # noqa: ASYNC110 - HOME follows the state change; the sim has no event
-                await asyncio.sleep(0.01)
+            await sim.wait_until(lambda: sim.executing, 3.0)  # HOME follows the daemon's state change
             # homing takes a second or two of this sim: slow its clock so the cut (3 s to notice) comes mid-move
             sim.speed_factor = 0.1
             await asyncio.sleep(0.2)  # simulated time passing: HOME's ACK is through before the cable goes
@@ -211,8 +208,6 @@ async def test_cable_pulled_while_recording_keeps_the_samples(tmp_path: Path) ->
         n_before = daemon.metrics.samples_recorded
         assert n_before > 20
         await _pull_and_replug(sim, proxy, daemon, hmi, in_motion=False)
-        async with asyncio.timeout(10.0):
-            while not daemon.metrics.demos:  # noqa: ASYNC110 - the daemon has no event for it (test only)
-                await asyncio.sleep(0.05)
-        log = await asyncio.to_thread(read_demo, daemon.metrics.demos[0])
+        files = await daemon.demos_written(1, timeout_s=10.0)
+        log = await asyncio.to_thread(read_demo, files[0])
         assert len(log.t_s) >= n_before

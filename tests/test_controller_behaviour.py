@@ -300,9 +300,7 @@ async def test_s2_light_is_set_and_the_ring_blinks_red_without_a_daemon() -> Non
         assert sim.light == (int(Colour.GREEN), False)
         st.close()
         cmd.close()
-        async with asyncio.timeout(3.0):
-            while sim.light != (int(Colour.RED), True):  # noqa: ASYNC110 - the sim has no event for it
-                await asyncio.sleep(0.02)
+        await sim.wait_until(lambda: sim.light == (int(Colour.RED), True), timeout_s=3.0)
 
 
 # ---------------------------------------------------------------------------------------- in motion

@@ -85,9 +85,7 @@ async def test_controller_lost_while_executing(tmp_path: Path) -> None:
         assert "lost" in ev.payload.last_error.reason and ev.payload.has_movelist
         await hmi.wait_for(_is("fault", "up"), timeout_s=10.0)
         # on reconnecting from fault the daemon aborts first: the list must not run on unobserved
-        async with asyncio.timeout(5.0):
-            while sim.executing:  # noqa: ASYNC110 - the simulator exposes no event for it
-                await asyncio.sleep(0.02)
+        await sim.wait_until(lambda: not sim.executing, timeout_s=5.0)
         r = await hmi.command("execute", {"confirm": True})
         assert r["ok"] is False and r["error"]["code"] == "rejected" and r["error"]["state"] == "fault"
         r = await hmi.command("home")

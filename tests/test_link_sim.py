@@ -290,7 +290,7 @@ async def test_abort_during_execution_stops_at_once() -> None:
         q_stop = sim.q_deg.copy()
         tcp_y = sim.tcp_pose[0][1]
         assert 5.0 < tcp_y < 20.0  # it had moved ~10 mm at 20 mm/s, and no further
-        await asyncio.sleep(0.2)
+        await asyncio.sleep(0.2)  # simulated time passing: an arm still moving would have moved on
         assert np.array_equal(sim.q_deg, q_stop)  # the arm stays where it stopped
         # the command channel works again after the list ended
         await link.set_lead_through(True)

@@ -213,3 +213,13 @@ async def test_sim_reports_an_unreachable_target_before_moving() -> None:
     first = sim.log.errors_sent[0]
     assert (first.code, first.move_index, first.joint, first.value) == (ErrorCode.OUT_OF_REACH, 1, 0, 0.0)
     assert sim.log.moves_done == [] and np.allclose(sim.q_deg, home)
+
+
+async def test_wait_until_wakes_on_the_sims_own_changes_and_is_bounded() -> None:
+    """The event tests wait on instead of polling: it returns once the condition holds (here: the clock has
+    run 50 ms of simulated time) and raises TimeoutError when it never does."""
+    async with SimController(Config(), ports=(0, 0)) as sim:
+        await sim.wait_until(lambda: sim.t_sim > 0.05, timeout_s=10.0)
+        assert sim.t_sim > 0.05
+        with pytest.raises(TimeoutError):
+            await sim.wait_until(lambda: False, timeout_s=0.05)

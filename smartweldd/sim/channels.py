@@ -130,6 +130,7 @@ class ChannelServer:
                     self.light = (int(Colour.RED), True)
                 elif self._motion is None and self.program_running:
                     self._link_lost_duties()  # RAPID SwCommandSession's handler: SwLinkLost
+            self._notify()
 
     async def _handshake(self: SimController, peer: Peer) -> bool:
         async with asyncio.timeout(self.cfg.link.connect_timeout_s):

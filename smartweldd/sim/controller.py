@@ -29,7 +29,7 @@ from __future__ import annotations
 import asyncio
 import contextlib
 import functools
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from types import TracebackType
 
@@ -133,6 +133,8 @@ class SimController(ChannelServer, Dispatch, UploadHandlers, MotionHandlers, Ser
                     if cfg.link.stream == "egm" else None)
         if self.egm is not None:
             self._period_s = self.egm.period_s  # the servo ticks at EGM's rate
+        #: set (and replaced) whenever the sim's state may have changed: what wait_until waits on
+        self._changed = asyncio.Event()
 
     # ------------------------------------------------------------------------------------------ lifecycle
     async def __aenter__(self) -> SimController:
@@ -184,3 +186,16 @@ class SimController(ChannelServer, Dispatch, UploadHandlers, MotionHandlers, Ser
     @property
     def executing(self) -> bool:
         return self._motion is not None
+
+    async def wait_until(self, pred: Callable[[], bool], timeout_s: float) -> None:
+        """Return once ``pred()`` holds; TimeoutError after ``timeout_s``. It is checked after every servo tick,
+        every dispatched frame and every ended session: the only moments the sim's state changes on its own
+        (what a test does to it directly, it sees at once)."""
+        async with asyncio.timeout(timeout_s):
+            while not pred():
+                await self._changed.wait()
+
+    def _notify(self) -> None:
+        """Wake every wait_until (each waits on the event it saw; the next waits on a fresh one)."""
+        changed, self._changed = self._changed, asyncio.Event()
+        changed.set()

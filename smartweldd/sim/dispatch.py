@@ -54,6 +54,7 @@ class Dispatch:
         name = table[msg.TYPE]
         if name is not None:
             getattr(self, handler_name(name))(msg, seq)
+            self._notify()
 
     def _stm_stream(self: SimController, msg: StreamControl, seq: int) -> None:
         self._stream_on = msg.on

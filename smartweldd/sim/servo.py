@@ -79,6 +79,7 @@ class ServoLoop:
         now = asyncio.get_running_loop().time()
         if now >= self._state_due:
             self._send_state()
+        self._notify()
 
     def _send_state(self: SimController) -> None:
         self._state_due = asyncio.get_running_loop().time() + STATE_PERIOD_S
