@@ -25,7 +25,7 @@ import asyncio
 import threading
 import time
 from types import TracebackType
-from typing import TYPE_CHECKING, Any
+from typing import TYPE_CHECKING
 
 import numpy as np
 
@@ -37,7 +37,8 @@ from smartweldd.kinematics import DEFAULT_MODEL, RobotModel, fk_pose
 from smartweldd.protocol.messages import Joints
 
 if TYPE_CHECKING:
-    import foxglove
+    from foxglove import Channel, Context
+    from foxglove.websocket import ChannelView, Client, ServerListener, WebSocketServer
 
 log = get_logger("smartweldd.foxglove")
 
@@ -46,15 +47,15 @@ LATCHED = ("/demo/meta", "/demo/processing", "/demo/movelist", "/scene/program",
            "/scene/diagnostics")
 
 
-def _import_foxglove() -> Any:
+def _require_foxglove() -> None:
+    """MissingDependencyError (exit 2) naming the package when foxglove-sdk is not installed."""
     try:
-        import foxglove
+        import foxglove  # noqa: F401
     except ModuleNotFoundError as exc:
         if exc.name != "foxglove":
             raise  # a dependency of foxglove-sdk itself is missing: not ours to hide
         raise MissingDependencyError("foxglove.live = true needs the foxglove-sdk package: "
                                      "pip install 'smartweldd[live]'") from exc
-    return foxglove
 
 
 class LiveView:
@@ -65,9 +66,9 @@ class LiveView:
         self.cfg = cfg
         self.model = model
         self.name = name
-        self._server: Any = None
-        self._ctx: Any = None
-        self._channels: dict[str, Any] = {}
+        self._server: WebSocketServer | None = None
+        self._ctx: Context | None = None
+        self._channels: dict[str, Channel] = {}
         self._latched: dict[str, tuple[int, bytes]] = {}
         self._lock = threading.Lock()
         self._failed = False
@@ -82,14 +83,16 @@ class LiveView:
 
     def start(self) -> None:
         """Bind the server and advertise every channel (MissingDependencyError without foxglove-sdk)."""
-        fg = _import_foxglove()
-        ctx = self._ctx = fg.Context()  # kept: the channels and the server live only as long as their context
+        _require_foxglove()
+        import foxglove
+
+        ctx = self._ctx = foxglove.Context()  # kept: channels and server live only as long as their context
         for topic, schema_name in TOPICS.items():
-            schema = fg.Schema(name=schema_name, encoding="jsonschema", data=dumps(SCHEMAS[schema_name]))
-            self._channels[topic] = fg.Channel(topic, schema=schema, message_encoding="json", context=ctx)
-        self._server = fg.start_server(name=self.name, host=self.cfg.host, port=self.cfg.port, context=ctx,
-                                       capabilities=[], server_listener=_listener(fg, self),
-                                       message_backlog_size=self.cfg.backlog)
+            schema = foxglove.Schema(name=schema_name, encoding="jsonschema", data=dumps(SCHEMAS[schema_name]))
+            self._channels[topic] = foxglove.Channel(topic, schema=schema, message_encoding="json", context=ctx)
+        self._server = foxglove.start_server(name=self.name, host=self.cfg.host, port=self.cfg.port, context=ctx,
+                                             capabilities=[], server_listener=_listener(self),
+                                             message_backlog_size=self.cfg.backlog)
         if not is_loopback_host(self.cfg.host):
             log.warning("foxglove_live_off_loopback", host=self.cfg.host,
                         note="anyone on this network can watch the cell (read-only)")
@@ -157,12 +160,13 @@ class LiveView:
             ch.log(last[1], log_time=last[0])
 
 
-def _listener(fg: Any, view: LiveView) -> foxglove.websocket.ServerListener:
+def _listener(view: LiveView) -> ServerListener:
     """The server's callbacks (they run on its threads): a new subscriber to a latched topic gets its last
     message. Subclassing the SDK's ServerListener gives every other callback its do-nothing default."""
+    from foxglove.websocket import ServerListener
 
-    class _Latch(fg.websocket.ServerListener):
-        def on_subscribe(self, client: Any, channel: Any) -> None:
+    class _Latch(ServerListener):
+        def on_subscribe(self, client: Client, channel: ChannelView) -> None:
             if channel.topic in LATCHED:
                 view._resend_latched(channel.topic)
 

@@ -24,6 +24,7 @@ import sys
 import time
 from collections import Counter
 from collections.abc import AsyncIterator
+from typing import Any
 
 from smartweldd.adapters.logging import configure_logging
 from smartweldd.adapters.recording_io import load_recording
@@ -233,7 +234,7 @@ def _movelist_or_fault(e: ClientEvent) -> bool:
     return e.topic == "movelist" or (isinstance(e.payload, Status) and e.payload.state == "fault")
 
 
-async def bench_latency(cfg: Config, cases: list[tuple[str, int]], data_dir: str | None = None) -> list[dict]:
+async def bench_latency(cfg: Config, cases: list[tuple[str, int]], data_dir: str | None = None) -> list[dict[str, Any]]:
     """Stop press -> move list on the HMI, at real speed (speed factor 1: the full 250 Hz stream).
 
     Measured twice per case on the same clock: in the daemon (button frame handled -> ``publish`` called) and

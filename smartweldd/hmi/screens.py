@@ -16,6 +16,7 @@ import statistics
 import sys
 import tempfile
 import time
+from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
@@ -48,7 +49,7 @@ def _type(page: Any, element_id: str, value: str) -> None:
     el.send_keys(value)
 
 
-def _editor_screens(page: Any, shot: Any) -> None:
+def _editor_screens(page: Any, shot: Callable[[str], None]) -> None:
     """The pattern editor and the reprocess form with the daemon's errors, then the history."""
     _tab(page, "pattern")
     _type(page, "wp-2-y_mm", "900")
@@ -79,7 +80,10 @@ def take(out: Path) -> list[float]:
     hmi = HmiProcess(cfg, cell.endpoint).start()
     browser = Browser()
     page = browser.driver
-    shot = lambda name: page.save_screenshot(str(out / f"{name}.png"))  # noqa: E731
+
+    def shot(name: str) -> None:
+        page.save_screenshot(str(out / f"{name}.png"))
+
     try:
         page.get(hmi.url)
         wait_state(page, "idle", 30)
