@@ -192,6 +192,8 @@ async def run_cycle(cfg: Config, *, data_dir: str | None = None, timeout_s: floa
         endpoint = daemon.cfg.zenoh.listen[0]
         report.say(f"sim controller on 127.0.0.1:{sim.ports[0]}/{sim.ports[1]}, daemon {daemon.cell_id} "
                    f"on {endpoint}, speed x{sim.speed_factor:g}")
+        if daemon.recorder.live is not None:
+            report.say(f"Foxglove: open a Foxglove WebSocket connection to {daemon.recorder.live.url} (live view)")
         if hmi:
             sim.start_scenario()  # once the HMI is up, so the page shows the whole cycle
         try:
