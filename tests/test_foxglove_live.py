@@ -6,6 +6,7 @@ from __future__ import annotations
 
 import asyncio
 import json
+import socket
 import struct
 from collections import defaultdict
 from pathlib import Path
@@ -19,6 +20,7 @@ from smartweldd.adapters.foxglove_live import LiveView
 from smartweldd.adapters.mcap import SCHEMAS, TOPICS
 from smartweldd.commands.demo_cycle import sim_cell
 from smartweldd.config import Config, FoxgloveConfig
+from smartweldd.errors import ConfigError
 from tests.test_foxglove_schemas import OFFICIAL, sim_cycle_config
 
 SUBPROTOCOL = "foxglove.sdk.v1"  # what foxglove-sdk 0.30 accepts (the older foxglove.websocket.v1 it does not)
@@ -111,6 +113,16 @@ async def test_a_subscriber_gets_what_was_tapped_before_it_came() -> None:
     assert viewer.got["/scene/program"] == [(1_000_000_002, scene)]
     assert set(viewer.channels) == set(TOPICS)
     assert _assert_valid(viewer) == 1
+
+
+async def test_a_port_in_use_is_a_config_error_naming_the_keys() -> None:
+    with socket.socket() as taken:
+        taken.bind(("127.0.0.1", 0))
+        taken.listen()
+        view = LiveView(FoxgloveConfig(live=True, port=taken.getsockname()[1]))
+        with pytest.raises(ConfigError, match=r"foxglove\.port.*in use"):
+            async with view:
+                pass
 
 
 @pytest.mark.slow

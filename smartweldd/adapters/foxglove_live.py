@@ -32,7 +32,7 @@ import numpy as np
 from smartweldd.adapters.logging import get_logger
 from smartweldd.adapters.mcap.schemas import SCHEMAS, TOPICS, dumps, frame_transform, log_record
 from smartweldd.config import FoxgloveConfig, is_loopback_host
-from smartweldd.errors import MissingDependencyError
+from smartweldd.errors import ConfigError, MissingDependencyError
 from smartweldd.kinematics import DEFAULT_MODEL, RobotModel, fk_pose
 from smartweldd.protocol.messages import Joints
 
@@ -90,9 +90,14 @@ class LiveView:
         for topic, schema_name in TOPICS.items():
             schema = foxglove.Schema(name=schema_name, encoding="jsonschema", data=dumps(SCHEMAS[schema_name]))
             self._channels[topic] = foxglove.Channel(topic, schema=schema, message_encoding="json", context=ctx)
-        self._server = foxglove.start_server(name=self.name, host=self.cfg.host, port=self.cfg.port, context=ctx,
-                                             capabilities=[], server_listener=_listener(self),
-                                             message_backlog_size=self.cfg.backlog)
+        try:
+            self._server = foxglove.start_server(name=self.name, host=self.cfg.host, port=self.cfg.port,
+                                                 context=ctx, capabilities=[], server_listener=_listener(self),
+                                                 message_backlog_size=self.cfg.backlog)
+        except RuntimeError as exc:  # the SDK's FoxgloveError: a port in use, a host that does not resolve
+            self.stop()
+            raise ConfigError(f"cannot serve the live Foxglove view on {self.cfg.host}:{self.cfg.port} (keys "
+                              f"foxglove.host, foxglove.port): {exc}") from exc
         if not is_loopback_host(self.cfg.host):
             log.warning("foxglove_live_off_loopback", host=self.cfg.host,
                         note="anyone on this network can watch the cell (read-only)")
