@@ -11,13 +11,16 @@ from program_seams import slot, square
 
 from smartweldd.adapters.zenoh_api import ClientEvent
 from smartweldd.api.models import MoveListMsg
+from smartweldd.bench.review_calibration import fitted_tuning, rates
 from smartweldd.commands.watch import WatchState, confirm_question, event_line, render_movelist
 from smartweldd.config import Config
 from smartweldd.errors import BadInputError
 from smartweldd.movelist import MoveList, ReviewEntry
 from smartweldd.pipeline.pattern import Pattern, WorkpiecePose
 from smartweldd.pipeline.program import WorkpiecePlan, build_program
+from smartweldd.pipeline.review import FEATURES, SegmentEvidence, doubt_probability, features, verdict
 from smartweldd.pipeline.seam import ReviewItem, Seam
+from smartweldd.pipeline.tuning import DEFAULT
 
 CFG = Config()
 MODEL = CFG.robot.model()
@@ -107,3 +110,39 @@ def test_process_writes_the_program_exits_0_and_prints_the_review_on_stderr(tmp_
     lines = [ln for ln in err.splitlines() if ln.startswith("review: ")]
     assert lines == [r.line() for r in ml.review]
     assert all(ml.moves[r.move].role == "weld" and ml.moves[r.move].workpiece == r.workpiece for r in ml.review)
+
+
+def _evidence(**kw: float) -> SegmentEvidence:
+    base = dict(segment=0, kind="line", length_mm=40.0, sigma_mm=0.1, kind_margin=1e9, merge_margin=1e9,
+                xy_margin=1e9, split_gain=-5.0, resid_mm=0.2, resid_x_sigma=2.0, uncert_mm=0.1, heading_off_deg=1.0)
+    return SegmentEvidence(**{**base, **kw})  # type: ignore[arg-type]
+
+
+def test_the_classifier_has_one_weight_per_feature() -> None:
+    assert len(DEFAULT.review_weights) == len(FEATURES) == len(features(_evidence()))
+
+
+def test_the_verdict_names_an_ambiguous_segment_and_leaves_a_clear_one_alone() -> None:
+    clear = _evidence()
+    doubtful = _evidence(segment=3, kind_margin=-25.0, merge_margin=-25.0, xy_margin=-25.0, heading_off_deg=40.0,
+                         uncert_mm=1.5, sigma_mm=0.4, length_mm=8.0)
+    assert doubt_probability(clear, DEFAULT) < DEFAULT.review_p <= doubt_probability(doubtful, DEFAULT)
+    items = verdict([clear, doubtful], DEFAULT)
+    assert [i.segment for i in items] == [3] and "doubt" in items[0].reason
+    # a sliver is always named, whatever the classifier says
+    assert [i.segment for i in verdict([_evidence(segment=1, length_mm=2.0)], DEFAULT)] == [1]
+
+
+def test_calibration_recovers_a_planted_rule_and_its_false_flag_bound() -> None:
+    # wrong programs are exactly those with an ambiguous segment; the fit must find that feature, and the
+    # threshold must keep the correct programs under the asked false-flag rate
+    rows = []
+    for i in range(200):
+        wrong = i % 10 == 0
+        ev = _evidence(kind_margin=-20.0 if wrong else 30.0 + i % 7, heading_off_deg=float(i % 9))
+        rows.append({"run_seed": 1 + i % 2, "name": f"c{i}", "correct": not wrong,
+                     "evidence": [_evidence(segment=1).to_dict(), ev.to_dict()]})
+    tun = fitted_tuning(rows, l2=1.0, max_false=0.03)
+    assert tun.review_weights[FEATURES.index("ambiguity")] > 0
+    ww, nw, wr, nr = rates(rows, tun)
+    assert ww == nw == 20 and wr <= 0.03 * nr

@@ -8,7 +8,8 @@
 4. :func:`fit_seam_model`    merge / classify / joint refinement until stable   -> :class:`SeamModel`
 5. :func:`seam_geometry`     end points, sweeps, tangents per primitive         -> list of :class:`SegmentGeometry`
 6. :func:`build_seam`        headings, height, speed, diagnostics               -> :class:`Seam`
-7. :func:`review_seam`       the confidence verdict (:mod:`smartweldd.pipeline.review`)
+7. :func:`~smartweldd.pipeline.review.review_evidence`, :func:`~smartweldd.pipeline.review.verdict`
+                             the confidence verdict (:mod:`smartweldd.pipeline.review`)
 
 Pure: no I/O, no logging; the processing diagnostics go into ``Seam.diagnostics`` as plain arrays for the
 daemon's MCAP log and the plot tool. Every threshold is in :class:`smartweldd.pipeline.tuning.Tuning`.
@@ -71,7 +72,7 @@ from smartweldd.pipeline.pieces import (
     wobble_estimate_rad,
 )
 from smartweldd.pipeline.recording import Recording
-from smartweldd.pipeline.review import ReviewInputs, review_seam
+from smartweldd.pipeline.review import ReviewInputs, SegmentEvidence, review_evidence, verdict
 from smartweldd.pipeline.seam import ReviewItem, Seam, Segment
 from smartweldd.pipeline.segmentation import SegParams, resample_by_arclength, segment_points
 from smartweldd.pipeline.speed import seam_height_mm, shoelace_area_mm2, travel_speed_mm_s
@@ -526,7 +527,7 @@ def _segments(geo: list[SegmentGeometry], hs: list[tuple[float, float]], z: floa
 
 
 def _diagnostics(tr: ToolTrack, st: list[Stretch], mdl: SeamModel, seg: Segmentation, z: float,
-                 review: list[ReviewItem]) -> dict[str, object]:
+                 review: list[ReviewItem], evidence: list[SegmentEvidence]) -> dict[str, object]:
     n = len(mdl.pieces)
     return {
         "t_s": tr.t_s, "tcp_raw_mm": tr.pos_mm, "tcp_filtered_mm": tr.filtered_mm, "speed_mm_s": tr.speed_mm_s,
@@ -542,11 +543,13 @@ def _diagnostics(tr: ToolTrack, st: list[Stretch], mdl: SeamModel, seg: Segmenta
         "heading_rel_deg": float(np.degrees(seg.h_rel_rad)),
         "noise_mm": seg.sigma_measured_mm,
         "review": [{"segment": r.segment, "reason": r.reason} for r in review],
+        "review_evidence": [ev.to_dict() for ev in evidence],
     }
 
 
 def build_seam(rec: Recording, tr: ToolTrack, st: list[Stretch], seg: Segmentation, mdl: SeamModel,
-               geo: list[SegmentGeometry], review: list[ReviewItem]) -> Seam:
+               geo: list[SegmentGeometry], review: list[ReviewItem],
+               evidence: list[SegmentEvidence] | None = None) -> Seam:
     """The seam skill: segments with headings, corners, height, speed, closure, diagnostics."""
     z = seam_height_mm(tr.pos_mm[:, 2], tr.moving)
     v = travel_speed_mm_s(tr.speed_mm_s, tr.moving)
@@ -562,7 +565,7 @@ def build_seam(rec: Recording, tr: ToolTrack, st: list[Stretch], seg: Segmentati
                 direction=direction, z_mm=z, speed_mm_s=v, heading_rel_rad=seg.h_rel_rad,  # type: ignore[arg-type]
                 origin_mm=(float(start[0]), float(start[1]), z),
                 q_start_deg=tuple(float(x) for x in rec.q_deg[0]),
-                diagnostics=_diagnostics(tr, st, mdl, seg, z, review),
+                diagnostics=_diagnostics(tr, st, mdl, seg, z, review, evidence or []),
                 review=tuple(review))
 
 
@@ -571,7 +574,8 @@ def _review_inputs(tr: ToolTrack, seg: Segmentation, mdl: SeamModel, geo: list[S
                for g in geo]
     # the first pass's noise: the second pass over-segments on purpose, so its residuals understate the wander
     return ReviewInputs(tr.heading_rad, seg.h_rel_rad, seg.sigma_measured_mm, mdl.pieces, mdl.dwell_before,
-                        mdl.is_corner, [g.tan0 for g in geo], [g.sweep for g in geo], lengths)
+                        mdl.is_corner, [g.tan0 for g in geo], [g.sweep for g in geo], lengths,
+                        seg.st_heading, seg.wobble_rad)
 
 
 def extract_seam(rec: Recording, cfg: PipelineConfig | Tuning, model: RobotModel) -> Seam:
@@ -582,8 +586,9 @@ def extract_seam(rec: Recording, cfg: PipelineConfig | Tuning, model: RobotModel
     seg = segment_stretches(tr, st, tun)
     mdl = fit_seam_model(tr, st, seg, tun)
     geo = seam_geometry(st, mdl)
-    review = review_seam(_review_inputs(tr, seg, mdl, geo), st, tun)
-    return check_seam_finite(build_seam(rec, tr, st, seg, mdl, geo, review), rec.source)
+    evidence = review_evidence(_review_inputs(tr, seg, mdl, geo), st, tun)
+    review = verdict(evidence, tun)
+    return check_seam_finite(build_seam(rec, tr, st, seg, mdl, geo, review, evidence), rec.source)
 
 
 def check_seam_finite(seam: Seam, source: str) -> Seam:

@@ -1,24 +1,39 @@
 """The confidence verdict on an extracted seam: which segments an operator should check, and why. Pure.
 
 The extraction always produces a program; this stage says where it is not sure, so a wrong program is not
-welded silently (issue 8). Each check uses the recording's own noise (``sigma``, the operator's measured
-wander, and the torch heading) rather than fixed amplitudes, so it scales from an expert to a shaky operator:
+welded silently (issue 8). It runs in two steps:
 
-- *ambiguous segmentation*: the model-selection cost (the segmentation's own criterion: squared distance in
-  noise units plus the model penalty, independent fits) of the chosen pieces and of an alternative differ by
-  less than ``review_margin`` either way: two neighbours that might be one primitive, or a piece that might be
-  a line or an arc (the extraction may have decided on other evidence, the torch heading; then it is close);
-- *residual*: somewhere along a primitive (a 5 mm window) the points sit farther from it, on average, than
-  ``review_residual_x_sigma`` times the noise and ``review_residual_min_mm`` - the primitive does not explain
-  them (a missed feature, or a bias the fit could not remove);
-- *heading*: the torch heading over a segment disagrees with the seam tangent plus the operator's constant
-  offset by more than ``review_heading_deg`` (the geometry and the torch tell different stories);
-- *short*: a segment shorter than ``sliver_mm`` between its junctions (no seam feature is that short).
+1. :func:`review_evidence` measures, per segment, how well the chosen model is supported, in the recording's
+   own noise units (``sigma``, the operator's wander measured by the first segmentation pass) - so the same
+   numbers mean the same thing for an expert and for a shaky operator:
+
+   - ``kind_margin``: the model-selection cost (the segmentation's own criterion: squared distance in noise
+     units plus the model penalty) of the other kind (line <-> arc) minus that of the chosen kind; small or
+     negative: the second-best hypothesis is nearly as likely;
+   - ``merge_margin``: the cost of this segment and the next as one primitive minus that of the two (only
+     where they meet without a corner or a dwell);
+   - ``xy_margin``: the smaller of the two margins above from the positions alone (no torch heading), with
+     exact fits (TLS line, Taubin circle): where the geometry alone cannot decide, the heading did;
+   - ``split_gain``: how much a best cut of the segment into two primitives lowers the cost (a feature the
+     segmentation may have missed: a kink hidden in a line, an arc's end given to a line);
+   - ``resid_mm`` / ``resid_x_sigma``: the worst 5 mm window of mean distance from the points to the final
+     primitive (a missed feature, or a bias the joint fit could not remove);
+   - ``uncert_mm``: the expected position error of the primitive's ends from the wander alone,
+     ``2 sigma sqrt(l_corr / L)`` (a short segment fitted to a shaky operator's points is not well pinned);
+   - ``heading_off_deg``: the median torch heading over the segment minus the seam tangent and the operator's
+     constant offset (the geometry and the torch tell different stories);
+   - ``length_mm`` between its junctions.
+
+2. :func:`verdict` turns the evidence into review items with thresholds (``review_*`` in
+   :class:`~smartweldd.pipeline.tuning.Tuning`), calibrated as a classifier of wrong vs correct programs on
+   operator model A's benchmark seeds only (``python -m smartweldd.bench.review_calibration``, disclosed in
+   docs/accuracy.md).
 """
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+import math
+from dataclasses import asdict, dataclass
 
 import numpy as np
 from numpy.typing import NDArray
@@ -26,14 +41,17 @@ from numpy.typing import NDArray
 from smartweldd.pipeline.fitting import Circle2, fit_circle_taubin, fit_line_tls
 from smartweldd.pipeline.pieces import Piece, Stretch, join_chunks, piece_points, piece_sample_indices
 from smartweldd.pipeline.seam import ReviewItem
+from smartweldd.pipeline.segmentation import SegParams, _Moments, hypothesis_costs
+from smartweldd.pipeline.tuning import DEFAULT as D
 from smartweldd.pipeline.tuning import Tuning
 
 Array = NDArray[np.float64]
 
-__all__ = ["ReviewInputs", "ReviewItem", "review_seam"]
+__all__ = ["ReviewInputs", "ReviewItem", "SegmentEvidence", "review_evidence", "review_seam", "verdict"]
 
 WINDOW_MM = 5.0
-
+#: "not applicable" for a margin (no alternative of that sort): far above any threshold, and finite for JSON
+NO_ALTERNATIVE = 1e9
 
 
 @dataclass(frozen=True)
@@ -49,77 +67,142 @@ class ReviewInputs:
     tangents_rad: list[float]       # travel direction at each segment start
     sweeps_rad: list[float]         # signed sweep per segment (0 on a line)
     lengths_mm: list[float]         # per segment, between its junctions
+    st_heading: list[Array] | None = None  # per stretch: torch heading minus offset at each resampled point
+    wobble_rad: float | None = None        # the operator's heading wobble (pass 1); None: heading not used
 
 
-def _kind_cost(pc: Piece, kind: str, st: list[Stretch], scale: float, tun: Tuning) -> float | None:
-    """Model-selection cost of ``pc``'s points fitted alone as ``kind`` (None: not a valid arc).
+@dataclass(frozen=True)
+class SegmentEvidence:
+    """How well segment ``segment``'s model is supported (see the module docstring; noise units unless mm)."""
 
-    Circles by Taubin's fit alone (near-unbiased; the LM polish the extraction applies changes these costs by
-    far less than ``review_margin`` and was most of this stage's time)."""
+    segment: int
+    kind: str
+    length_mm: float
+    sigma_mm: float
+    kind_margin: float
+    merge_margin: float
+    xy_margin: float
+    split_gain: float
+    resid_mm: float
+    resid_x_sigma: float
+    uncert_mm: float
+    heading_off_deg: float
+
+    def to_dict(self) -> dict[str, object]:
+        return asdict(self)
+
+
+# ------------------------------------------------------------------------------------------ evidence
+def _points(pc: Piece, st: list[Stretch], st_heading: list[Array] | None) -> tuple[Array, Array | None]:
+    """The piece's resampled points (trimmed like its fit) and the torch heading at them (unwrapped)."""
     P = piece_points(pc, st, trim=True)
+    if st_heading is None:
+        return P, None
+    ntrim = round(D.trim_mm / D.step_mm)
+    out = []
+    for s, i0, i1 in pc.chunks:
+        a, b = (i0 + ntrim, i1 - ntrim) if i1 - i0 > 6 * ntrim else (i0, i1)
+        out.append(st_heading[s][a:b + 1])
+    return P, np.unwrap(np.concatenate(out))
+
+
+class _Hypotheses:
+    """Costs of alternative hypotheses for one run of points, by the segmentation's own criterion
+    (:func:`~smartweldd.pipeline.segmentation.hypothesis_costs`: position misfit in noise units, the torch
+    heading's misfit in wobble units, the model penalty)."""
+
+    def __init__(self, P: Array, H: Array | None, prm: SegParams, step: float) -> None:
+        self.mom, self.prm, self.step, self.M = _Moments(P, H), prm, step, len(P)
+
+    def whole(self) -> tuple[float, float]:
+        """(as one line, as one arc)."""
+        c_line, c_arc = hypothesis_costs(self.mom, np.array([0]), np.array([self.M - 1]), self.prm, self.step)
+        return float(c_line[0]), float(c_arc[0])
+
+    def best_split(self, side: int) -> float:
+        """Cheapest two primitives (each line or arc) cut at least ``side`` points from either end."""
+        if 2 * side + 2 > self.M:
+            return math.inf
+        j = np.arange(side, self.M - side)
+        l1, a1 = hypothesis_costs(self.mom, np.zeros_like(j), j, self.prm, self.step)
+        l2, a2 = hypothesis_costs(self.mom, j, np.full_like(j, self.M - 1), self.prm, self.step)
+        return float(np.min(np.minimum(l1, a1) + np.minimum(l2, a2)))
+
+
+def _xy_cost(P: Array, kind: str, scale: float, tun: Tuning) -> float:
+    """Cost of ``P`` fitted alone as ``kind`` from positions only (inf: not a valid arc)."""
     if kind == "line":
         return float(np.sum(fit_line_tls(P).distance(P) ** 2)) * scale + tun.seg_penalty_line
     c, r = fit_circle_taubin(P)
     length = float(np.sum(np.hypot(*np.diff(P, axis=0).T)))
     if not (np.isfinite(r) and r > 0) or r > tun.max_arc_radius_mm or \
             np.degrees(length / r) < tun.min_arc_sweep_deg:
-        return None  # the extraction would call it a line (pieces.fit_piece)
+        return math.inf
     d = np.hypot(P[:, 0] - c[0], P[:, 1] - c[1]) - r
     return float(np.sum(d * d)) * scale + tun.seg_penalty_arc
 
 
-def _ambiguity(k: int, inp: ReviewInputs, st: list[Stretch], tun: Tuning, scale: float,
-               alone: dict[tuple[int, str], float | None]) -> str | None:
-    """``alone``: memo of each piece's cost fitted on its own (piece k is also the neighbour of k - 1)."""
+def _xy_margin(k: int, inp: ReviewInputs, st: list[Stretch], tun: Tuning, scale: float) -> float:
     pc = inp.pieces[k]
-
-    def cost(j: int, kind: str) -> float | None:
-        if (j, kind) not in alone:
-            alone[(j, kind)] = _kind_cost(inp.pieces[j], kind, st, scale, tun)
-        return alone[(j, kind)]
-
-    own = cost(k, pc.kind)
-    other_kind = "line" if pc.kind == "arc" else "arc"
-    other = cost(k, other_kind)
-    if own is None:
-        return None
-    if other is not None and abs(other - own) < tun.review_margin:
-        return f"{pc.kind} or {other_kind}: both explain the points nearly equally well"
-    if k + 1 >= len(inp.pieces) or inp.dwell_before[k + 1] or inp.is_corner[k + 1]:
-        return None
-    nb = inp.pieces[k + 1]
-    nb_cost = cost(k + 1, nb.kind)
-    if nb_cost is None:
-        return None
-    for kind in dict.fromkeys((pc.kind, nb.kind)):
-        merged = _kind_cost(Piece(kind, join_chunks(pc.chunks + nb.chunks)), kind, st, scale, tun)
-        if merged is not None and abs(merged - (own + nb_cost)) < tun.review_margin:
-            return f"this {pc.kind} and the next {nb.kind} may be one {kind}: both segmentations nearly " \
-                   f"equally likely"
-    return None
+    P = piece_points(pc, st, trim=True)
+    own = _xy_cost(P, pc.kind, scale, tun)
+    if not math.isfinite(own):
+        return NO_ALTERNATIVE
+    m = _xy_cost(P, "line" if pc.kind == "arc" else "arc", scale, tun) - own
+    if k + 1 < len(inp.pieces) and not inp.dwell_before[k + 1] and not inp.is_corner[k + 1]:
+        nb = inp.pieces[k + 1]
+        Pn = piece_points(nb, st, trim=True)
+        nb_own = _xy_cost(Pn, nb.kind, scale, tun)
+        Pm = piece_points(Piece(pc.kind, join_chunks(pc.chunks + nb.chunks)), st, trim=True)
+        for kind in dict.fromkeys((pc.kind, nb.kind)):
+            m = min(m, _xy_cost(Pm, kind, scale, tun) - (own + nb_own))
+    return _margin(m)
 
 
-def _residual(pc: Piece, st: list[Stretch], sigma: float, tun: Tuning) -> str | None:
+def _margin(x: float) -> float:
+    return float(x) if math.isfinite(x) else NO_ALTERNATIVE
+
+
+def _evidence_costs(k: int, inp: ReviewInputs, st: list[Stretch], tun: Tuning,
+                    prm: SegParams) -> tuple[float, float, float]:
+    """(kind_margin, merge_margin, split_gain) of segment k, all in noise units."""
+    pc = inp.pieces[k]
+    side = max(2, round(tun.kink_side_mm / tun.step_mm))
+    hyp = _Hypotheses(*_points(pc, st, inp.st_heading), prm, tun.step_mm)
+    c_line, c_arc = hyp.whole()
+    own, other = (c_arc, c_line) if pc.kind == "arc" else (c_line, c_arc)
+    if not math.isfinite(own):
+        # the chosen kind is not valid for the moment costs (an arc the DP's Kasa radius calls too flat)
+        own = min(c_line, c_arc)
+    kind_margin = _margin(other - own)
+    split_gain = own - hyp.best_split(side)
+    merge_margin = NO_ALTERNATIVE
+    if k + 1 < len(inp.pieces) and not inp.dwell_before[k + 1] and not inp.is_corner[k + 1]:
+        nb = inp.pieces[k + 1]
+        hb = _Hypotheses(*_points(nb, st, inp.st_heading), prm, tun.step_mm)
+        nb_own = min(hb.whole())
+        merged = Piece(pc.kind, join_chunks(pc.chunks + nb.chunks))
+        hm = _Hypotheses(*_points(merged, st, inp.st_heading), prm, tun.step_mm)
+        merge_margin = _margin(min(hm.whole()) - (own + nb_own))
+    return kind_margin, merge_margin, float(split_gain) if math.isfinite(split_gain) else -NO_ALTERNATIVE
+
+
+def _residual_mm(pc: Piece, st: list[Stretch], tun: Tuning) -> float:
     assert pc.prim is not None
     d = np.abs(pc.prim.distance(piece_points(pc, st, trim=True)))
     w = max(1, round(WINDOW_MM / tun.step_mm))
     if len(d) < w:
-        return None
-    worst = float(np.max(np.convolve(d, np.ones(w) / w, mode="valid")))
-    limit = max(tun.review_residual_x_sigma * sigma, tun.review_residual_min_mm)
-    if worst > limit:
-        return f"the path leaves the fitted {pc.kind} by {worst:.2f} mm on average over {WINDOW_MM:.0f} mm " \
-               f"(noise {sigma:.2f} mm): residual above tolerance"
-    return None
+        return float(np.mean(d))
+    return float(np.max(np.convolve(d, np.ones(w) / w, mode="valid")))
 
 
-def _heading(k: int, inp: ReviewInputs, st: list[Stretch], tun: Tuning) -> str | None:
+def _heading_off_deg(k: int, inp: ReviewInputs, st: list[Stretch]) -> float:
     pc = inp.pieces[k]
     assert pc.prim is not None
     idx = piece_sample_indices(pc, st)
     P = piece_points(pc, st, trim=False)
     if len(idx) < 8:
-        return None
+        return 0.0
     h = np.interp(idx, np.arange(len(inp.heading_rad)), inp.heading_rad)
     if isinstance(pc.prim, Circle2):
         # travel on an arc: perpendicular to the radius, in the sense the segment sweeps
@@ -127,24 +210,104 @@ def _heading(k: int, inp: ReviewInputs, st: list[Stretch], tun: Tuning) -> str |
         travel = np.arctan2(P[:, 1] - c[1], P[:, 0] - c[0]) + np.sign(inp.sweeps_rad[k]) * np.pi / 2
     else:
         travel = np.full(len(h), inp.tangents_rad[k])
-    res = np.degrees(np.angle(np.exp(1j * (h - inp.h_rel_rad - travel))))
-    off = float(np.median(res))
-    if abs(off) > tun.review_heading_deg:
-        return f"the torch heading disagrees with the seam by {off:+.0f} deg over this segment"
-    return None
+    return float(np.median(np.degrees(np.angle(np.exp(1j * (h - inp.h_rel_rad - travel))))))
+
+
+def review_evidence(inp: ReviewInputs, st: list[Stretch], tun: Tuning) -> list[SegmentEvidence]:
+    """The evidence for every segment (see the module docstring)."""
+    sigma = inp.sigma_mm
+    prm = SegParams(sigma_mm=sigma, penalty_line=tun.seg_penalty_line, penalty_arc=tun.seg_penalty_arc,
+                    min_arc_radius_mm=tun.min_arc_radius_mm, max_arc_radius_mm=tun.max_arc_radius_mm,
+                    min_arc_sweep_deg=tun.min_arc_sweep_deg, min_seg_mm=tun.min_seg_mm,
+                    wobble_rad=inp.wobble_rad if inp.st_heading is not None else None)
+    out = []
+    for k, pc in enumerate(inp.pieces):
+        km, mm, sg = _evidence_costs(k, inp, st, tun, prm)
+        res = _residual_mm(pc, st, tun)
+        L = max(inp.lengths_mm[k], tun.step_mm)
+        out.append(SegmentEvidence(
+            segment=k, kind=pc.kind, length_mm=float(inp.lengths_mm[k]), sigma_mm=float(sigma),
+            kind_margin=float(km), merge_margin=float(mm),
+            xy_margin=_xy_margin(k, inp, st, tun, tun.step_mm / (sigma ** 2 * tun.l_corr_mm)),
+            split_gain=sg,
+            resid_mm=res, resid_x_sigma=res / sigma, uncert_mm=float(2 * sigma * math.sqrt(tun.l_corr_mm / L)),
+            heading_off_deg=_heading_off_deg(k, inp, st)))
+    return out
+
+
+# ------------------------------------------------------------------------------------------ verdict
+#: the features the classifier weighs (per segment, each larger when the segment is more doubtful)
+FEATURES = ("ambiguity", "ambiguity_xy", "split", "resid_x_sigma", "resid_mm", "uncert_mm", "heading", "sigma_mm",
+            "short")
+
+
+def features(ev: SegmentEvidence) -> Array:
+    """The evidence as bounded numbers of order 1 (see :data:`FEATURES`): the margin to the second-best
+    hypothesis turned into an ambiguity (10 noise units = 1), the split gain (20 = 1), the residual against
+    the recording's own noise (5 sigma = 1) and in mm, the wander's pinning error (mm), the heading
+    disagreement (10 deg = 1), the operator's wander (mm) and shortness (20 mm / length)."""
+    amb = -min(ev.kind_margin, ev.merge_margin)
+    return np.array([
+        np.clip(amb, -30.0, 30.0) / 10.0,
+        np.clip(-ev.xy_margin, -30.0, 30.0) / 10.0,
+        np.clip(ev.split_gain, -30.0, 60.0) / 20.0,
+        min(ev.resid_x_sigma, 20.0) / 5.0,
+        min(ev.resid_mm, 5.0),
+        min(ev.uncert_mm, 5.0),
+        min(abs(ev.heading_off_deg), 90.0) / 10.0,
+        ev.sigma_mm,
+        min(20.0 / max(ev.length_mm, 1e-3), 4.0),
+    ])
+
+
+def doubt_probability(ev: SegmentEvidence, tun: Tuning) -> float:
+    """The classifier's probability that this segment makes the program wrong (logistic in
+    :func:`features`, weights ``review_weights`` / ``review_bias`` fitted by noisy-OR maximum likelihood on
+    operator model A's benchmark seeds; :mod:`smartweldd.bench.review_calibration`)."""
+    z = float(np.dot(np.asarray(tun.review_weights), features(ev))) + tun.review_bias
+    return float(1.0 / (1.0 + math.exp(-max(min(z, 50.0), -50.0))))
+
+
+def _reason(ev: SegmentEvidence, tun: Tuning) -> str | None:
+    """Why one segment is doubtful, or None: the feature that adds most to its doubt, in words."""
+    if ev.length_mm < tun.sliver_mm:
+        return f"a {ev.kind} only {ev.length_mm:.1f} mm long between its junctions"
+    p = doubt_probability(ev, tun)
+    if p < tun.review_p:
+        return None
+    contrib = np.asarray(tun.review_weights) * features(ev)
+    top = FEATURES[int(np.argmax(contrib))]
+    other = "line" if ev.kind == "arc" else "arc"
+    why = {
+        "ambiguity": (f"{ev.kind} or {other}: both explain the points nearly equally well"
+                      if ev.kind_margin <= ev.merge_margin else
+                      f"this {ev.kind} and the next may be one primitive: both segmentations nearly equally "
+                      f"likely") + f" (margin {min(ev.kind_margin, ev.merge_margin):.1f} noise units)",
+        "ambiguity_xy": f"{ev.kind}: the points alone do not tell it from the other segmentation (margin "
+                        f"{ev.xy_margin:.1f} noise units)",
+        "split": f"this {ev.kind} may hide a feature: two primitives explain its points better (by "
+                 f"{ev.split_gain:.1f} noise units)",
+        "resid_x_sigma": f"the path leaves the fitted {ev.kind} by {ev.resid_mm:.2f} mm on average over "
+                         f"{WINDOW_MM:.0f} mm (noise {ev.sigma_mm:.2f} mm): residual above tolerance",
+        "resid_mm": f"the path leaves the fitted {ev.kind} by {ev.resid_mm:.2f} mm on average over "
+                    f"{WINDOW_MM:.0f} mm: residual above tolerance",
+        "heading": f"the torch heading disagrees with the seam by {ev.heading_off_deg:+.0f} deg over this "
+                   f"segment",
+    }.get(top, f"a {ev.length_mm:.0f} mm {ev.kind} demonstrated with {ev.sigma_mm:.2f} mm wander: its ends are "
+               f"only known to about {ev.uncert_mm:.1f} mm")
+    return f"{why} (doubt {p:.0%})"
+
+
+def verdict(evidence: list[SegmentEvidence], tun: Tuning) -> list[ReviewItem]:
+    """Review items from the evidence: at most one per segment."""
+    out = []
+    for ev in evidence:
+        why = _reason(ev, tun)
+        if why:
+            out.append(ReviewItem(ev.segment, why))
+    return out
 
 
 def review_seam(inp: ReviewInputs, st: list[Stretch], tun: Tuning) -> list[ReviewItem]:
-    """Every doubt about the extracted seam, at most one (the first found) per segment."""
-    scale = tun.step_mm / (inp.sigma_mm ** 2 * tun.l_corr_mm)
-    out: list[ReviewItem] = []
-    alone: dict[tuple[int, str], float | None] = {}
-    for k, pc in enumerate(inp.pieces):
-        if inp.lengths_mm[k] < tun.sliver_mm:
-            why: str | None = f"a {pc.kind} only {inp.lengths_mm[k]:.1f} mm long between its junctions"
-        else:
-            why = _ambiguity(k, inp, st, tun, scale, alone) or _residual(pc, st, inp.sigma_mm, tun) or \
-                _heading(k, inp, st, tun)
-        if why:
-            out.append(ReviewItem(k, why))
-    return out
+    """Every doubt about the extracted seam, at most one per segment."""
+    return verdict(review_evidence(inp, st, tun), tun)

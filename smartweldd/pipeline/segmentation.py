@@ -153,9 +153,10 @@ class _Moments:
         return line_sse, circ_sse, np.where(np.isfinite(r), r, np.inf)
 
 
-def _seg_cost(mom: _Moments, i: IntArray, j: IntArray, prm: SegParams,
-              step: float) -> tuple[Array, NDArray[np.bool_]]:
-    """Model-selection cost of [i, j] as the better of line and arc, and whether that is the arc."""
+def hypothesis_costs(mom: _Moments, i: IntArray, j: IntArray, prm: SegParams,
+                     step: float) -> tuple[Array, Array]:
+    """Model-selection cost of [i, j] as a line and as an arc (inf: not a valid arc, or shorter than
+    ``min_seg_mm``): the DP's criterion, also used by the review to score whole alternative hypotheses."""
     line_sse, circ_sse, r = mom.costs(i, j)
     length = (j - i) * step
     scale = step / (prm.sigma_mm**2 * L_CORR_MM)
@@ -171,9 +172,15 @@ def _seg_cost(mom: _Moments, i: IntArray, j: IntArray, prm: SegParams,
         (sweep_deg >= prm.min_arc_sweep_deg)
     c_arc = np.where(arc_ok, circ_sse * scale + prm.penalty_arc, np.inf)
     too_short = length < prm.min_seg_mm - 1e-9
+    return np.where(too_short, np.inf, c_line), np.where(too_short, np.inf, c_arc)
+
+
+def _seg_cost(mom: _Moments, i: IntArray, j: IntArray, prm: SegParams,
+              step: float) -> tuple[Array, NDArray[np.bool_]]:
+    """Model-selection cost of [i, j] as the better of line and arc, and whether that is the arc."""
+    c_line, c_arc = hypothesis_costs(mom, i, j, prm, step)
     is_arc = np.asarray(c_arc < c_line)
-    cost = np.where(is_arc, c_arc, c_line)
-    return np.asarray(np.where(too_short, np.inf, cost), dtype=float), is_arc
+    return np.asarray(np.where(is_arc, c_arc, c_line), dtype=float), is_arc
 
 
 def segment_points(P: Array, prm: SegParams, step: float = STEP_MM,

@@ -111,16 +111,14 @@ class Tuning:
     merge_line_rms_ratio: float = _t(1.6, "x", "above that turn, the merged line fits at most this much worse")
     merge_line_rms_add_mm: float = _t(0.1, "mm", "... plus this")
 
-    # ---- confidence verdict (the move list's "review")
-    review_residual_x_sigma: float = _t(4.0, "x sigma", "a primitive whose RMS residual exceeds this many "
-                                        "times the recording's own noise does not explain its points")
-    review_residual_min_mm: float = _t(0.75, "mm", "... and exceeds this: 3/4 of the 1 mm weld tolerance (at "
-                                       "0.6 mm, correct model A cases of seed 1 were flagged too often)")
-    review_heading_deg: float = _t(12.0, "deg", "the torch's heading off the seam's by more than this on a "
-                                   "segment, after the demonstrated offset is removed")
-    review_margin: float = _t(5.0, "noise units", "a merge / split / kind decision closer than this is "
-                              "ambiguous (log-likelihood ratio 2.5); chosen on model A seed 1: 2 of its 4 wrong "
-                              "cases inside it, 1 of 24 correct ones")
+    # ---- confidence verdict (the move list's "review"; smartweldd.pipeline.review)
+    review_weights: tuple[float, ...] = _t(
+        (0.9, 0.0, -0.7, -0.25, 0.23, 0.43, 0.6, 0.24, 0.82), "1 / feature unit",
+        "logistic weights of review.FEATURES, fitted by noisy-OR maximum likelihood on operator model A, "
+        "bench run seeds 1-4 (python -m smartweldd.bench.review_calibration fit)")
+    review_bias: float = _t(-6.0, "logit", "the classifier's intercept (same fit)")
+    review_p: float = _t(0.5, "probability", "a segment whose doubt reaches this is reviewed; chosen so that "
+                         "at most ~3 % of model A's correct programs of the tuning seeds are flagged")
 
     @property
     def wobble_floor_rad(self) -> float:
