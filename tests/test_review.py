@@ -94,19 +94,20 @@ def test_watch_shows_the_review_before_the_confirmation() -> None:
 
 
 def test_process_writes_the_program_exits_0_and_prints_the_review_on_stderr(tmp_path, capsys) -> None:  # type: ignore[no-untyped-def]
-    # bench case b019 (model A, wp3, shaky, 100 Hz, two workpieces): a straight side the extraction is not
-    # sure of; the program is still written, with the doubt named on every workpiece
+    # bench case b047 (model A seed 1, kinks, shaky, 50 Hz, a copy rotated by 90 deg): short lines between
+    # kinks that the verdict doubts; the program is still written, with the doubt named on every workpiece
     from smartweldd.bench.cases import build_case, case_specs
     from smartweldd.cli import main
     from smartweldd.commands.bench import export_case
 
-    folder = export_case(build_case(case_specs(20, 1)[19]), tmp_path / "b019")
+    case = build_case(case_specs(48, 1)[47])
+    folder = export_case(case, tmp_path / "b047")
     out = tmp_path / "ml.json"
     rc = main(["process", str(folder / "demo.csv"), "--pattern", str(folder / "pattern.json"), "-o", str(out)])
     err = capsys.readouterr().err
     assert rc == 0
     ml = MoveList.load(out)
-    assert ml.review and {r.workpiece for r in ml.review} == {1, 2}
+    assert ml.review and {r.workpiece for r in ml.review} == set(range(1, len(case.truth["pattern"]) + 1))
     lines = [ln for ln in err.splitlines() if ln.startswith("review: ")]
     assert lines == [r.line() for r in ml.review]
     assert all(ml.moves[r.move].role == "weld" and ml.moves[r.move].workpiece == r.workpiece for r in ml.review)

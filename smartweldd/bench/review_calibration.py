@@ -95,7 +95,7 @@ def _matrices(rows: list[dict[str, Any]]) -> tuple[list[Any], Any]:
 def fit(rows: list[dict[str, Any]], l2: float = 1.0) -> tuple[Any, float]:
     """Noisy-OR logistic regression: a case's program is wrong unless no segment makes it wrong,
     ``P(wrong) = 1 - prod_k (1 - sigmoid(w . x_k + b))``; maximum likelihood with an L2 penalty ``l2`` on w
-    (few wrong cases: keep the weights small and their signs meaningful). Cases without a program are left
+    (few wrong cases: keep the weights small), and no weight below zero. Cases without a program are left
     out (they are never silent: exit 2 with the reason)."""
     import numpy as np
     from scipy.optimize import minimize
@@ -123,7 +123,10 @@ def fit(rows: list[dict[str, Any]], l2: float = 1.0) -> tuple[Any, float]:
 
     theta0 = np.zeros(nf + 1)
     theta0[nf] = -4.0
-    res = minimize(nll, theta0, jac=True, method="L-BFGS-B")
+    # every feature grows with the doubt, so no weight may be negative: more evidence against a segment never
+    # makes it look safer (without this, features that merely correlate with easy cases on model A, such as
+    # a long line's split gain, get negative weights that need not hold for other operators)
+    res = minimize(nll, theta0, jac=True, method="L-BFGS-B", bounds=[(0.0, None)] * nf + [(None, None)])
     return res.x[:nf], float(res.x[nf])
 
 

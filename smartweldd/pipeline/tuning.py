@@ -113,12 +113,15 @@ class Tuning:
 
     # ---- confidence verdict (the move list's "review"; smartweldd.pipeline.review)
     review_weights: tuple[float, ...] = _t(
-        (0.9, 0.0, -0.7, -0.25, 0.23, 0.43, 0.6, 0.24, 0.82), "1 / feature unit",
-        "logistic weights of review.FEATURES, fitted by noisy-OR maximum likelihood on operator model A, "
-        "bench run seeds 1-4 (python -m smartweldd.bench.review_calibration fit)")
-    review_bias: float = _t(-6.0, "logit", "the classifier's intercept (same fit)")
-    review_p: float = _t(0.5, "probability", "a segment whose doubt reaches this is reviewed; chosen so that "
-                         "at most ~3 % of model A's correct programs of the tuning seeds are flagged")
+        (0.39, 0.784, 0.0, 0.0, 0.069, 0.472, 0.722, 0.246, 1.005), "1 / feature unit",
+        "logistic weights of review.FEATURES (ambiguity, ambiguity_xy, split, resid_x_sigma, resid_mm, "
+        "uncert_mm, heading, sigma_mm, short), fitted by noisy-OR maximum likelihood, L2 1.0, no weight below "
+        "0, on operator model A, bench run seeds 1-4 (480 cases, 21 wrong programs): python -m "
+        "smartweldd.bench.review_calibration fit")
+    review_bias: float = _t(-3.275, "logit", "the classifier's intercept (same fit)")
+    review_p: float = _t(0.1572, "probability", "a segment whose doubt reaches this is reviewed: the doubt "
+                         "above which 3 % of the correct programs of the tuning seeds lie (leave-one-seed-out "
+                         "on seeds 1-4: 9/21 wrong and 18/459 correct flagged)")
 
     @property
     def wobble_floor_rad(self) -> float:
