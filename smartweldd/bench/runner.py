@@ -299,9 +299,11 @@ NOTES = [
     "- Operator model A (`smartweldd/sim/operator.py`) is calibrated on bench-public (`smartweldd/sim/demo.py`). "
     "Operator model B (`smartweldd/sim/operator_b.py`) was written independently from how people lead a "
     "torch; it is the held-out check: no pipeline threshold was tuned on it.",
-    "- Held-out discipline (issue 8): every threshold of the extraction and of the review verdict "
-    "(`smartweldd/pipeline/tuning.py`) was chosen on model A with run seed 1 (cases b000-b119) and on "
-    "bench-public; model B's cases (run seed 1, seeds `case_seed(1, i, 'B')`) were only run to report. Model "
+    "- Held-out discipline (issue 8): the extraction's thresholds (`smartweldd/pipeline/tuning.py`) were chosen on "
+    "model A with run seed 1 (cases b000-b119) and on bench-public; the review verdict's classifier (weights, "
+    "threshold) was fitted on model A run seeds 1, 2, 3 and 4 (480 cases) with "
+    "`python -m smartweldd.bench.review_calibration fit` and nothing else. Model B's cases (run seed 1, seeds "
+    "`case_seed(1, i, 'B')`) and model A run seed 5 were only run to report. Model "
     "B itself was corrected twice after its first runs, each time in the model and not in the pipeline: its "
     "stops decelerated with a non-physical creep that no bench-public recording shows (now constant "
     "deceleration, and `v_nominal` counts time moving faster than 1 mm/s as bench-public's truth does), and "
@@ -310,7 +312,8 @@ NOTES = [
     "samples nearest to it and asks for 1.0 mm everywhere along it; it is what a perfect segmentation with "
     "independent fits would reach.",
     "- The review rates count cases whose move list has at least one `review` entry (the confidence verdict, "
-    "`smartweldd.pipeline.review`).",
+    "`smartweldd.pipeline.review`: per-segment evidence in the recording's own noise units, weighed by a "
+    "logistic classifier calibrated as described above).",
     "- The thesis baseline (`smartweldd.bench.baseline`) implements Algorithms 3.1-3.3, the Kasa fit, the speed "
     "averaged over all samples, z from the first point and the 3.2.6 orientation rules as written; the thesis "
     "gives no parameter values, ours are in that module. Its program is checked with the same feasibility "
