@@ -22,7 +22,7 @@ from typing import Any
 from smartweldd.config import PipelineConfig
 
 
-def _t(value: float, unit: str, reason: str, *, config: bool = False) -> Any:
+def _t(value: float | tuple[float, ...], unit: str, reason: str, *, config: bool = False) -> Any:
     return field(default=value, metadata={"unit": unit, "reason": reason, "config": config})
 
 
