@@ -11,7 +11,8 @@ import os
 from dataclasses import dataclass
 from typing import TYPE_CHECKING
 
-from smartweldd.protocol.constants import Channel, Colour
+from smartweldd.protocol.constants import Channel, Colour, ErrorCode, ExecStatus
+from smartweldd.protocol.messages import ControllerError, HomeDone
 
 if TYPE_CHECKING:
     from smartweldd.sim.controller import SimController
@@ -29,6 +30,11 @@ class Faults:
     refuse_move: int | None = None
     #: answer HELLO with this protocol version instead of ours (a controller with other RAPID code)
     hello_version: int | None = None
+    #: every HOME fails: MoveAbsJ in SwGoHome raises an ERRNO its ERROR handler catches (ERR_ROBLIMIT ->
+    #: JOINT_LIMIT, ERR_OUTSIDE_REACH -> OUT_OF_REACH, any other -> INTERNAL with ``home_errno``)
+    home_error: ErrorCode | None = None
+    #: the raw RAPID ERRNO an INTERNAL home error carries (SwReportMotionError sends it only for INTERNAL)
+    home_errno: int = 0
 
 
 class FaultInjection:
@@ -76,6 +82,21 @@ class FaultInjection:
         if cmd is not None:
             cmd.abort()
         self._send_state()
+
+    def _home_fails(self: SimController) -> bool:
+        """RAPID SwGoHome's ERROR handler, when ``Faults.home_error`` is set: MoveAbsJ raised an ERRNO before
+        the arm moved. SwReportMotionError sends ERROR(code, move -1; only INTERNAL carries the ERRNO), then
+        HOME_DONE(ERROR, J6 where the arm is), and the motion task serves again (SkipWarn, RETURN). The ACK
+        OK was sent before MoveAbsJ ran (SwCmdHome), so the daemon learns of it only from these two frames."""
+        code = self.faults.home_error
+        if code is None:
+            return False
+        errno = self.faults.home_errno if code is ErrorCode.INTERNAL else 0
+        self._error(ControllerError(code, -1, 0, 0.0, errno))
+        self._send(Channel.COMMAND, HomeDone(ExecStatus.ERROR, float(self.q_deg[5])))
+        self._send_state()
+        self._run_deferred()
+        return True
 
     def _stop_for_link_loss(self: SimController) -> None:
         """RAPID: the background task saw the daemon's link go (SwLinkLostInMotion); the motion task stops on

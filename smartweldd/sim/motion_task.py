@@ -184,6 +184,8 @@ class MotionHandlers:
         home[5] = 180.0 * msg.j6_sign
         self._ack(Channel.COMMAND, msg.TYPE, seq)
         self.active_tool = "torch"
+        if self._home_fails():  # an injected ERRNO in MoveAbsJ (sim/faults.py)
+            return
         self._start_motion(_Motion("home", [], 0, target_deg=home))
 
     def _cmd_abort_idle(self: SimController, msg: Abort, seq: int) -> None:
