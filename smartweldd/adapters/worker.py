@@ -28,6 +28,7 @@ from __future__ import annotations
 import asyncio
 import contextlib
 import ctypes
+import importlib
 import multiprocessing
 import os
 import signal
@@ -70,11 +71,11 @@ def die_with_parent(parent_sentinel: int | None) -> None:
         os._exit(70)
 
 
-def _child_main(conn: Connection) -> None:
+def _child_main(conn: Connection, warm: str) -> None:
     parent = multiprocessing.parent_process()
     die_with_parent(parent.sentinel if parent is not None else None)
     signal.signal(signal.SIGINT, signal.SIG_IGN)  # a Ctrl-C in the terminal is the parent's to handle
-    import smartweldd.pipeline.process  # noqa: F401  (the expensive imports happen here, once)
+    importlib.import_module(warm)  # the expensive imports happen here, once
 
     conn.send(("ready", os.getpid()))
     while True:
@@ -95,10 +96,11 @@ def _child_main(conn: Connection) -> None:
 class _Child:
     """One spawned child process and our end of its pipe."""
 
-    def __init__(self) -> None:
+    def __init__(self, warm: str) -> None:
         ctx = multiprocessing.get_context("spawn")
         self.conn, child_conn = ctx.Pipe(duplex=True)
-        self.proc = ctx.Process(target=_child_main, args=(child_conn,), name="smartweldd-pipeline", daemon=True)
+        self.proc = ctx.Process(target=_child_main, args=(child_conn, warm), name="smartweldd-pipeline",
+                                daemon=True)
         self.proc.start()
         child_conn.close()
         self.ready = False
@@ -128,8 +130,11 @@ class PipelineWorker:
     the job; ``close()`` kills the child.
     """
 
-    def __init__(self, enabled: bool = True, *, kill_grace_s: float = 1.0) -> None:
+    def __init__(self, enabled: bool = True, *, kill_grace_s: float = 1.0,
+                 warm: str = "smartweldd.pipeline.process") -> None:
         self._enabled = enabled
+        #: the module the child imports before its first job (the jobs' expensive imports)
+        self._warm = warm
         self._kill_grace_s = kill_grace_s
         self._child: _Child | None = None
         self._lock: asyncio.Lock | None = None
@@ -140,7 +145,7 @@ class PipelineWorker:
         if not self._enabled or self._child is not None:
             return
         try:
-            self._child = _Child()
+            self._child = _Child(self._warm)
         except (OSError, RuntimeError):
             self._child = None
             self._failed_starts += 1

@@ -157,19 +157,25 @@ def _print(s: Sample) -> None:
 
 
 def verdict(samples: list[Sample]) -> str:
-    after_first = next((s for s in samples if s.cycles >= 1), None)
-    if after_first is None:
+    """RSS and fds after each cycle (the same moment of every cycle: homed, ready again) against the first
+    cycle's; the samples taken in between show transients too (a plot child's pipe while it draws), so their
+    range is printed beside, not judged."""
+    ends = [s for s in samples if s.cycles >= 1 and s.t_s >= 0]
+    ends = [s for i, s in enumerate(ends) if i == 0 or s.cycles != ends[i - 1].cycles]
+    if not ends:
         return "no cycle completed"
-    later = [s for s in samples if s.t_s >= after_first.t_s]
-    rss_max = max(s.rss_mb for s in later)
-    rss_min = min(s.rss_mb for s in later)
-    fds = {s.fds for s in later}
-    dev = max(abs(rss_max - after_first.rss_mb), abs(rss_min - after_first.rss_mb)) / after_first.rss_mb
+    first = ends[0]
+    later = [s for s in samples if s.t_s >= first.t_s]
+    dev = max(abs(s.rss_mb - first.rss_mb) for s in ends) / first.rss_mb
+    fds = [s.fds for s in ends]
     return (f"cycles {samples[-1].cycles} in {samples[-1].t_s / 60:.1f} min; daemon RSS after the first cycle "
-            f"{after_first.rss_mb:.1f} MB, later {rss_min:.1f}..{rss_max:.1f} MB ({dev * 100:.1f} % max "
-            f"deviation, limit 10 %: {'ok' if dev <= 0.10 else 'OVER'}); worker RSS "
+            f"{first.rss_mb:.1f} MB, after each later cycle {min(s.rss_mb for s in ends):.1f}.."
+            f"{max(s.rss_mb for s in ends):.1f} MB ({dev * 100:.1f} % max deviation, limit 10 %: "
+            f"{'ok' if dev <= 0.10 else 'OVER'}; every sample {min(s.rss_mb for s in later):.1f}.."
+            f"{max(s.rss_mb for s in later):.1f} MB); worker RSS "
             f"{min(s.worker_rss_mb for s in later):.1f}..{max(s.worker_rss_mb for s in later):.1f} MB; "
-            f"fds {min(fds)}..{max(fds)} ({'flat' if max(fds) - min(fds) <= 2 else 'NOT flat'}); "
+            f"fds after each cycle {min(fds)}..{max(fds)} ({'flat' if max(fds) - min(fds) <= 1 else 'NOT flat'}; "
+            f"every sample {min(s.fds for s in later)}..{max(s.fds for s in later)}); "
             f"data_dir {samples[-1].disk_mb:.1f} MB")
 
 

@@ -30,7 +30,7 @@ from smartweldd.daemon.demo import DemoState
 from smartweldd.daemon.metrics import Metrics
 from smartweldd.daemon.recorder import Recorder
 from smartweldd.daemon.tasks import BackgroundTasks
-from smartweldd.errors import BadInputError, SmartweldError
+from smartweldd.errors import BadInputError, MissingDependencyError, SmartweldError
 from smartweldd.pipeline.pattern import Pattern
 from smartweldd.pipeline.process import ProcessInfeasibleError, ProcessResult, process
 from smartweldd.pipeline.recording import check_joint_limits, validate_recording
@@ -218,17 +218,25 @@ class ProcessingRunner:
             writer.add_diagnostics({**bad.seam.diagnostics, "infeasible_movelist": bad.movelist.to_dict(),
                                     "problems": [p.as_dict() for p in bad.report.problems]})
 
-    @staticmethod
-    async def _write_plots(mcap_path: Path) -> None:
+    async def _write_plots(self, mcap_path: Path) -> None:
+        """The PNGs, drawn in a child process of their own, started for this file and ended after it.
+
+        Not in a thread of the daemon (issue 15): matplotlib then stayed in the daemon for good (its import,
+        font cache and five open font files: the soak's RSS and fd step in the second cycle), and its
+        rendering holds the GIL for tens of milliseconds at a time, which the event loop felt as lag."""
+        from smartweldd.diagnostics.plots import write_demo_plots  # no matplotlib here: only in the child
+
+        plotter = PipelineWorker(self.cfg.daemon.process_in_subprocess, warm="smartweldd.diagnostics.plots")
+        plotter.start()
         try:
-            from smartweldd.diagnostics.plots import write_demo_plots
-        except ImportError:
-            return
-        try:
-            pngs = await asyncio.to_thread(write_demo_plots, mcap_path)
+            pngs = await plotter.run(write_demo_plots, mcap_path, timeout_s=self.cfg.daemon.processing_timeout_s)
             log.info("plots_written", count=len(pngs) if pngs else 0)
+        except MissingDependencyError:
+            log.info("plots_skipped", reason="matplotlib is not installed")
         except Exception as exc:  # pictures must never break the cycle
             log.warning("plots_failed", error=f"{type(exc).__name__}: {exc}")
+        finally:
+            await asyncio.to_thread(plotter.close)
 
 
 def _copy_samples(writer: DemoWriter, t: Any, q: Any) -> None:

@@ -11,7 +11,7 @@ import os
 from dataclasses import dataclass
 from typing import TYPE_CHECKING
 
-from smartweldd.protocol.constants import Channel, Colour, ErrorCode, ExecStatus
+from smartweldd.protocol.constants import Button, Channel, Colour, ErrorCode, ExecStatus
 from smartweldd.protocol.messages import ControllerError, HomeDone
 
 if TYPE_CHECKING:
@@ -57,6 +57,13 @@ class FaultInjection:
         p = self._peers.get(channel)
         if p is not None and p.open:
             p.writer.write(b"\xff\xfe" + os.urandom(max(0, nbytes - 2)))
+
+    def press(self: SimController, button: Button) -> None:
+        """The operator presses and releases an ASI button: two edges, as SwButtonPoll reports them (with
+        ``Faults.duplicate_buttons`` / ``reorder_buttons`` applied). Tests use it to put the cell into a state
+        without the scripted operator."""
+        self._button(button, True)
+        self._button(button, False)
 
     def protective_stop(self: SimController, why: str = "protective stop") -> None:
         """A stop RAPID cannot catch (a collision, a protective stop): see _program_stop."""
