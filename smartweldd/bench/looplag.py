@@ -73,7 +73,7 @@ class Probe:
                 loop_cpu = time.thread_time() - c0
                 probe.slow.append((wall, loop_cpu, time.process_time() - p0 - loop_cpu, _what(handle)))
 
-        asyncio.events.Handle._run = timed  # type: ignore[method-assign]
+        asyncio.events.Handle._run = timed  # type: ignore[method-assign,assignment]
 
 
 def _what(handle: asyncio.Handle) -> str:

@@ -102,6 +102,7 @@ class Daemon:
         self.board = StatusBoard(self.cell_id, self.machine, self.demo, self.notifier, self.log_ctx)
         self.recorder = Recorder(cfg, self.demo, self.metrics, self.tasks, model=cfg.robot.model(),
                                  log_ctx=self.log_ctx)
+        self.recorder.on_file_error = self.board.tell  # disk full while writing: the HMI is told
         self.runner = ProcessingRunner(cfg, self.demo, self.recorder, self.metrics, self.tasks,
                                        self.try_dispatch, refusal=lambda: result_refusal(self.demo, self.machine))
         self.commander = RobotCommander(cfg.daemon, self.demo, self.machine, self.tasks, self.try_dispatch)

@@ -12,7 +12,7 @@ from __future__ import annotations
 import asyncio
 import itertools
 import math
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from datetime import UTC, datetime
 from pathlib import Path
 from typing import Any
@@ -30,6 +30,7 @@ from smartweldd.daemon.demo import DemoState
 from smartweldd.daemon.metrics import Metrics
 from smartweldd.daemon.samples import SampleBuffer
 from smartweldd.daemon.tasks import BackgroundTasks, Signal
+from smartweldd.errors import RecordingError
 from smartweldd.kinematics import RobotModel, fk_pose
 from smartweldd.protocol.messages import Joints
 
@@ -94,6 +95,10 @@ class Recorder:
         self._decimator = PathDecimator(cfg.zenoh.path_decimation_hz)
         #: why the current recording has no file (it could not be opened), or None
         self.open_error: str | None = None
+        #: tells the HMI that a file could not be written (the daemon wires it to the status board); the
+        #: cycle goes on, because the samples are kept in memory (issue 15, disk full while recording)
+        self.on_file_error: Callable[[str], None] = lambda reason: None
+        self._told_error: DemoWriter | None = None
 
     # ------------------------------------------------------------------------------------ the recording
     def new_writer(self, demo_id: str, **meta: Any) -> DemoWriter:
@@ -159,6 +164,8 @@ class Recorder:
         self.metrics.samples_recorded += 1
         if self.writer is not None:
             self.writer.add_joints(t_s, q, ctrl_ms=j.t_ms)
+            if self.writer.error is not None and self._told_error is not self.writer:
+                self._file_failed(self.writer)
         if self.api is not None and self._decimator.keep(t_s):
             self.api.publish_path(t_s, self._tcp_mm(q, j.tcp_pos_mm), demo_id=self.demo.demo_id)
 
@@ -200,8 +207,24 @@ class Recorder:
         w, self.writer = self.writer, None
         return None if w is None else await self.finish(w)
 
+    def _file_failed(self, writer: DemoWriter) -> None:
+        self._told_error = writer
+        err = writer.error
+        why = err.strerror if isinstance(err, OSError) and err.strerror else str(err)
+        reason = (f"the recording file {writer.part_path} could not be written: {why}; the recording goes on "
+                  "in memory, the file keeps what reached the disk")
+        log.error("recording_file_failed", error=reason)
+        self.on_file_error(reason)
+
     async def finish(self, writer: DemoWriter) -> Path:
-        path = await asyncio.to_thread(writer.finish)
+        """Finish ``writer``'s file (off the loop); its final path, or its ``.part`` path if it could not be
+        written (the HMI is told; the ``.part`` keeps what reached the disk and is recovered at start-up)."""
+        try:
+            path = await asyncio.to_thread(writer.finish)
+        except RecordingError:
+            if self._told_error is not writer:
+                self._file_failed(writer)
+            return writer.part_path
         self.metrics.demos.append(path)
         log.info("mcap_written", path=str(path), samples=writer.samples)
         self.written.fire()

@@ -43,6 +43,11 @@ class StatusBoard:
             self.progress = None
         return reason
 
+    def tell(self, reason: str, code: ErrorCode = "failed") -> None:
+        """A failure that is not a fault (a file that could not be written) in ``last_error``, published now."""
+        self.last_error = ErrorInfo(code=code, reason=reason)
+        self.publish()
+
     def on_progress(self, ev: LinkProgress) -> None:
         """The controller started move ``ev.move_index`` of the executing list."""
         ml = self.demo.movelist

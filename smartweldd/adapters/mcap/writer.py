@@ -116,7 +116,14 @@ class DemoWriter:
     def _put(self, kind: str, item: Any) -> None:
         if self._finished:
             raise RuntimeError(f"demo {self.demo_id}: writer already finished")
+        if self._error is not None:
+            return  # the writer thread has stopped (disk full, I/O error): queueing would only grow memory
         self._q.put((kind, item))
+
+    @property
+    def error(self) -> BaseException | None:
+        """Why the writer thread stopped writing (ENOSPC, EIO), or None; :meth:`finish` raises it."""
+        return self._error
 
     @property
     def finished(self) -> bool:
