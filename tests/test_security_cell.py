@@ -97,7 +97,7 @@ async def test_a_list_from_a_faulted_cycle_is_not_executed_even_when_confirmed(t
         assert r["ok"] is False and r["error"]["code"] == "rejected", r
         assert "a cycle that faulted" in r["error"]["reason"]
         assert daemon.machine.state.value == "ready"  # nothing changed
-        await asyncio.sleep(0)
+        await asyncio.sleep(0)  # a scheduling point, not a delay: whatever the refusal set off runs first
         # an operator's reprocess makes a new list in a clean cycle; that one may run again
         r = await hmi.command("reprocess")
         assert r["ok"], r

@@ -69,7 +69,7 @@ def test_the_daemon_process_logs_what_access_control_denied(tmp_path: Path) -> N
                         s.declare_queryable("smartweld/cell1/cmd/abort", lambda q: None)
                         list(s.get("smartweld/cell1/cmd/get_status", timeout=2.0))  # allowed: a round trip
                 await asyncio.to_thread(attack)
-                await asyncio.sleep(0.5)
+                await asyncio.sleep(0.5)  # Zenoh's trace log has no event: time for its last denial lines
             print("RECEIVED", received, file=sys.stderr, flush=True)
         asyncio.run(main())
     """)

@@ -126,7 +126,7 @@ async def test_payloads_carry_the_schema_in_their_encoding(cell: Cell) -> None:
             "smartweld/cell1/*",
             zenoh.handlers.Callback(lambda s: loop.call_soon_threadsafe(got.put_nowait, str(s.encoding)),
                                     indirect=False))
-        await asyncio.sleep(0.1)
+        assert await api.wait_for_subscriber("progress", timeout_s=TIMEOUT)  # Zenoh's matching listener
         api.publish_progress(Progress(demo_id="d", move=1, moves=3, workpiece=1, workpieces=1, kind="MoveJ"))
         async with asyncio.timeout(TIMEOUT):
             assert await got.get() == "application/json;smartweld.Progress/1"
@@ -137,7 +137,7 @@ async def test_wait_for_subscriber_sees_an_hmi_arrive(cell: Cell) -> None:
     api, _, port = cell
     assert await api.wait_for_subscriber("status", timeout_s=0.1) is False
     waiter = asyncio.create_task(api.wait_for_subscriber("movelist", timeout_s=TIMEOUT))
-    await asyncio.sleep(0.05)
+    await asyncio.sleep(0.05)  # time passing with no HMI: the waiter must not return on its own
     assert not waiter.done()
     async with client(port):
         assert await waiter is True
@@ -223,7 +223,7 @@ async def test_handler_crash_and_slowness_are_answered_not_hung() -> None:
 
     async def handler(cmd: Command) -> Reply:
         if isinstance(cmd, GetStatusRequest):
-            await asyncio.sleep(10)
+            await asyncio.sleep(10)  # a handler that is slow: simulated work past the command timeout
         raise KeyError("boom")
 
     async with ZenohApi(api_cfg(port, command_timeout_s=0.2), "cell1", handler), \
@@ -374,7 +374,7 @@ async def test_loopback_latency(cell: Cell) -> None:
     with zenoh.open(conf) as raw:
         sub = raw.declare_subscriber(CellKeys("smartweld", "cell1").progress, zenoh.handlers.Callback(
             lambda s: arrivals.put(time.perf_counter()), indirect=False))
-        await asyncio.sleep(0.1)
+        assert await api.wait_for_subscriber("progress", timeout_s=TIMEOUT)  # Zenoh's matching listener
         put_ms = []
         for i in range(200):
             p = Progress(demo_id="d", move=i % 10 + 1, moves=10, workpiece=1, workpieces=1, kind="MoveL")
