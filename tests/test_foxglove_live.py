@@ -155,3 +155,21 @@ async def test_a_viewer_sees_tf_and_the_scene_during_a_sim_cycle(tmp_path: Path)
     assert len(viewer.got["/demo/joints"]) > 100 and len(viewer.got["/log"]) >= 3
     assert _assert_valid(viewer) >= len(viewer.got["/tf"]) > 100
     assert _assert_valid(late) >= 1
+
+
+async def test_two_views_in_one_process_do_not_share_channels() -> None:
+    """Each view has its own SDK context (two daemons in one process serve two views): a message tapped into
+    one never reaches a viewer of the other."""
+    scene = {"deletions": [], "entities": []}
+    a, b = LiveView(FoxgloveConfig(live=True, port=0)), LiveView(FoxgloveConfig(live=True, port=0))
+    async with a, b, aiohttp.ClientSession() as http, \
+            http.ws_connect(f"ws://127.0.0.1:{b.port}", protocols=(SUBPROTOCOL,)) as ws:
+        assert a.port != b.port
+        a.tap("/scene/program", 1, json.dumps(scene).encode())  # latched in a only
+        viewer = Viewer(ws)
+        await viewer.subscribe(["/scene/program", "/log"])
+        b.tap("/scene/diagnostics", 2, json.dumps(scene).encode())  # not subscribed: must not arrive
+        b.tap("/scene/program", 3, json.dumps(scene).encode())
+        await viewer.until(lambda: bool(viewer.got["/scene/program"]), timeout_s=10.0)
+    # (b's own message may come twice: live, and again as the latched copy if it raced the subscription)
+    assert {m[0] for m in viewer.got["/scene/program"]} == {3} and "/scene/diagnostics" not in viewer.got
