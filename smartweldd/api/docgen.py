@@ -41,7 +41,7 @@ _TOPIC_ROWS = [
 
 def _type(s: dict[str, Any]) -> str:
     if "$ref" in s:
-        return s["$ref"].rsplit("/", 1)[-1]
+        return str(s["$ref"]).rsplit("/", 1)[-1]
     if "const" in s:
         return json.dumps(s["const"])
     if "enum" in s:
