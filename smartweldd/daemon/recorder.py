@@ -69,6 +69,13 @@ def _wrap_s(ms: int, ms0: int) -> float:
     return ((ms - ms0) % (1 << 32)) / 1000.0
 
 
+def _tcp_mm(q: tuple[float, ...], reported: Sequence[float] | None, model: RobotModel) -> list[float]:
+    """The TCP (mm) of a sample: the controller's own, else FK of ``q``."""
+    if reported is not None:
+        return [float(x) for x in reported]
+    return [float(x) for x in fk_pose(np.asarray(q)[None], model)[0][0]]
+
+
 class Recorder:
     """Start, stop and cancel a recording; feed it samples; finish its file. ``written`` fires per file."""
 
@@ -167,7 +174,7 @@ class Recorder:
             if self.writer.error is not None and self._told_error is not self.writer:
                 self._file_failed(self.writer)
         if self.api is not None and self._decimator.keep(t_s):
-            self.api.publish_path(t_s, self._tcp_mm(q, j.tcp_pos_mm), demo_id=self.demo.demo_id)
+            self.api.publish_path(t_s, _tcp_mm(q, j.tcp_pos_mm, self.model), demo_id=self.demo.demo_id)
 
     def log_transition(self, from_state: str, to_state: str, event: str, reason: str | None) -> None:
         """A state change into the open file (on the demonstration's clock), else to the live view."""
@@ -175,11 +182,6 @@ class Recorder:
             self.writer.add_transition(from_state, to_state, event, reason, t_s=self.demo_t())
         elif self.live is not None:
             self.live.publish_transition(from_state, to_state, event, reason)
-
-    def _tcp_mm(self, q: tuple[float, ...], reported: Sequence[float] | None) -> list[float]:
-        if reported is not None:
-            return [float(x) for x in reported]
-        return [float(x) for x in fk_pose(np.asarray(q)[None], self.model)[0][0]]
 
     def demo_t(self, ctrl_ms: int | None = None) -> float | None:
         """Seconds on the demonstration's clock for an event at ``ctrl_ms`` (default: the last sample)."""
