@@ -25,6 +25,12 @@ MODULE SmartWeldMotion
   VAR num swSpeed{SW_MAX_MOVES};
   VAR num swZoneMm{SW_MAX_MOVES};
   VAR num swNMoves := 0;
+  ! -- the weld data of each move (MOVE arc, job, wire_feed_m_min, voltage_v) and its workpiece
+  VAR bool swArc{SW_MAX_MOVES};
+  VAR num swJob{SW_MAX_MOVES};
+  VAR num swWire{SW_MAX_MOVES};
+  VAR num swVolt{SW_MAX_MOVES};
+  VAR num swWp{SW_MAX_MOVES};
   ! -- the upload in progress
   VAR bool swUploading := FALSE;
   VAR num swUpN := 0;
@@ -51,6 +57,30 @@ MODULE SmartWeldMotion
   ! the TRAPs build their frames here: a TRAP may run between a SwPack* into swTx and its SwSend
   VAR rawbytes swTxTrap;
   VAR num swLtErrno := 0;
+  ! -- the weld process of the running list (EXECUTE process and schedule in s), the arc, and the weld
+  ! signals (AliasIO from the names in SmartWeldConfig.sys; docs/welding.md)
+  VAR num swProcess := 0;
+  VAR num swPreflowS := 0;
+  VAR num swArcTimeoutS := 1;
+  VAR num swCraterS := 0;
+  VAR num swBurnbackS := 0;
+  VAR num swPostflowS := 0;
+  VAR bool swArcLit := FALSE;
+  VAR bool swArcLate := FALSE;
+  ! where the running move started (CRobT in SwTrapStarted): an arc fault says how far along it stopped
+  VAR pos swMoveStart;
+  VAR intnum swIntArcLost;
+  VAR errnum ERR_SW_ARC := -1;
+  VAR bool swArcBooked := FALSE;
+  VAR bool swHaveWeld := FALSE;
+  VAR signaldo swDoTorch;
+  VAR signaldo swDoGas;
+  VAR signalgo swGoJob;
+  VAR signalao swAoWire;
+  VAR signalao swAoVolt;
+  VAR signaldi swDiArcOk;
+  ! swExitReason of an arc lost mid-seam (the AbortReason values are below 100)
+  CONST num SW_EXIT_ARC_LOST := 101;
 
   PROC main()
     SwMotionInit;
@@ -96,6 +126,11 @@ MODULE SmartWeldMotion
     IF SW_EGM_STREAM THEN
       %"SwEgmStart"%;
     ENDIF
+    IF NOT swArcBooked THEN
+      BookErrNo ERR_SW_ARC;
+      swArcBooked := TRUE;
+    ENDIF
+    SwWeldAlias;
   ENDPROC
 
   ! One connection: runs until the link fails; the handler closes the client socket and returns to main,
@@ -246,6 +281,11 @@ MODULE SmartWeldMotion
       [m.t_cf1, m.t_cf4, m.t_cf6, m.t_cfx], [9E9, 9E9, 9E9, 9E9, 9E9, 9E9]];
     swTgt{i1}.rot := NOrient(swTgt{i1}.rot);
     swVia{i1} := swTgt{i1};
+    swArc{i1} := m.arc = 1;
+    swJob{i1} := m.job;
+    swWire{i1} := m.wire_feed_m_min;
+    swVolt{i1} := m.voltage_v;
+    swWp{i1} := m.workpiece;
     IF m.code = SW_CODE_MOVEC THEN
       swVia{i1} := [[m.c_x, m.c_y, m.c_z], [m.c_q1, m.c_q2, m.c_q3, m.c_q4],
         [m.c_cf1, m.c_cf4, m.c_cf6, m.c_cfx], [9E9, 9E9, 9E9, 9E9, 9E9, 9E9]];
@@ -315,6 +355,12 @@ MODULE SmartWeldMotion
       SwRefuse code;
       RETURN;
     ENDIF
+    swProcess := m.process;
+    swPreflowS := m.preflow_ms / 1000;
+    swArcTimeoutS := m.arc_timeout_ms / 1000;
+    swCraterS := m.crater_fill_ms / 1000;
+    swBurnbackS := m.burnback_ms / 1000;
+    swPostflowS := m.postflow_ms / 1000;
     SwSendAck SW_ACK_OK, 0;
     SwRunList m.from_index;
     SwAfterMotion;
@@ -361,6 +407,17 @@ MODULE SmartWeldMotion
       ! the uploaded speed is the TCP speed; orientation and external-axis speeds as ABB's v100 family
       v := [swSpeed{i1}, SW_V_ORI_DEG_S, 5000, 1000];
       z := SwZone(swZoneMm{i1});
+      ! the weld process: the arc starts and ends at rest, on the start point of the first arc move of a
+      ! run and on the end point of its last (SwArcStart, SwArcEnd); a dry run leaves every output alone
+      IF swProcess = SW_PROC_ARC THEN
+        IF swArc{i1} AND NOT swArcLit THEN
+          WaitRob \InPos;
+          SwArcStart k;
+        ELSEIF NOT swArc{i1} AND swArcLit THEN
+          WaitRob \InPos;
+          SwArcEnd k - 1;
+        ENDIF
+      ENDIF
       TEST swCode{i1}
       CASE SW_CODE_MOVEL:
         TriggL swTgt{i1}, v, swTgStarted \T2:=swTgDone, z, tSmartWeldTorch \WObj:=wobj0;
@@ -372,6 +429,7 @@ MODULE SmartWeldMotion
       k := k + 1;
     ENDWHILE
     WaitRob \InPos;
+    IF swArcLit SwArcEnd swNMoves - 1;
     ! the last move's DONE TRAP runs as the robot arrives; wait for it so PROGRESS comes before EXEC_DONE
     WaitUntil swDoneIdx >= swNMoves \MaxTime:=1;
     swExecuting := FALSE;
@@ -385,7 +443,15 @@ MODULE SmartWeldMotion
     ENDIF
     swExecuting := FALSE;
     swMotionKind := 0;
+    SwWeldOff;
     IF ERRNO = ERR_SOCK_CLOSED OR ERRNO = ERR_SOCK_TIMEOUT OR ERRNO = ERR_SW_LINK RAISE;
+    IF ERRNO = ERR_SW_ARC THEN
+      ! SwArcStart has reported it (ARC NO_IGNITION, ERROR ARC_IGNITION): the list ends here
+      swCurMove := -1;
+      SwSendExecDone SW_EXEC_ERROR;
+      SkipWarn;
+      RETURN;
+    ENDIF
     SwReportMotionError ERRNO, swCurMove;
     SwSendExecDone SW_EXEC_ERROR;
     swCurMove := -1;
@@ -464,8 +530,16 @@ MODULE SmartWeldMotion
     swExecuting := FALSE;
     swMotionKind := 0;
     swCurMove := -1;
+    ! whatever left the move, the weld stops with it
+    SwWeldOff;
     IF swExitReason = SW_ABORT_LINK_LOST OR NOT swUp THEN
       SwLinkLost;
+      RETURN;
+    ENDIF
+    IF swExitReason = SW_EXIT_ARC_LOST THEN
+      ! SwTrapArcLost has reported where (ARC ARC_LOST, ERROR ARC_LOST)
+      SwSendExecDone SW_EXEC_ERROR;
+      SwAfterMotion;
       RETURN;
     ENDIF
     IF kind = SW_KIND_HOME THEN
@@ -478,6 +552,151 @@ MODULE SmartWeldMotion
     SkipWarn;
     SwLinkLost;
     RETURN;
+  ENDPROC
+
+  ! ---------------------------------------------------------------------------------------- the weld process
+  ! What export-rapid's ArcStart / ArcEnd / ArcLost do (docs/welding.md), driven by the uploaded arc flags
+  ! and EXECUTE's schedule; the sim does the same (smartweldd/sim/arc.py, docs/protocol.md rows A1-A5).
+
+  ! Map the weld signal names onto this task's signals. One missing: no arc can be struck, and a list with
+  ! process ARC stops at its first weld with NO_IGNITION (a dry run still runs).
+  PROC SwWeldAlias()
+    swHaveWeld := FALSE;
+    AliasIO SW_SIG_WELD_TORCH, swDoTorch;
+    AliasIO SW_SIG_WELD_GAS, swDoGas;
+    AliasIO SW_SIG_WELD_JOB, swGoJob;
+    AliasIO SW_SIG_WIRE_FEED, swAoWire;
+    AliasIO SW_SIG_WELD_VOLTAGE, swAoVolt;
+    AliasIO SW_SIG_ARC_OK, swDiArcOk;
+    swHaveWeld := TRUE;
+  ERROR
+    TPWrite "SmartWeld: a weld signal is missing, no arc can be struck";
+    SkipWarn;
+    RETURN;
+  ENDPROC
+
+  ! At rest on the start point of move k: weld data, gas, pre-flow, trigger, then the arc-established input
+  ! within the timeout. No arc: trigger and gas off, ARC NO_IGNITION + ERROR ARC_IGNITION, and ERR_SW_ARC
+  ! ends the list (SwRunList's handler sends EXEC_DONE ERROR).
+  PROC SwArcStart(num k)
+    VAR num i1;
+    i1 := k + 1;
+    swMoveStart := SwTcpNow();
+    IF NOT swHaveWeld THEN
+      SwArcFault swTx, SW_ARC_NO_IGNITION, SW_ERR_ARC_IGNITION, k, 0;
+      RAISE ERR_SW_ARC;
+    ENDIF
+    IF swJob{i1} >= 0 THEN
+      SetGO swGoJob, swJob{i1};
+    ELSE
+      SetAO swAoWire, swWire{i1};
+      SetAO swAoVolt, swVolt{i1};
+    ENDIF
+    SetDO swDoGas, 1;
+    SwSendArc swTx, SW_ARC_GAS_ON, k, 0;
+    WaitTime swPreflowS;
+    SetDO swDoTorch, 1;
+    WaitDI swDiArcOk, 1 \MaxTime:=swArcTimeoutS \TimeFlag:=swArcLate;
+    IF swArcLate THEN
+      SetDO swDoTorch, 0;
+      SetDO swDoGas, 0;
+      SwArcFault swTx, SW_ARC_NO_IGNITION, SW_ERR_ARC_IGNITION, k, 0;
+      RAISE ERR_SW_ARC;
+    ENDIF
+    swArcLit := TRUE;
+    SwSendArc swTx, SW_ARC_ARC_ON, k, 0;
+    IDelete swIntArcLost;
+    CONNECT swIntArcLost WITH SwTrapArcLost;
+    ISignalDI swDiArcOk, 0, swIntArcLost;
+  ENDPROC
+
+  ! At rest on the end point of move k, the last of the weld: crater fill with the arc on, trigger off,
+  ! burnback, post-flow, gas off. The interrupt goes first: the arc going out now is not a fault.
+  PROC SwArcEnd(num k)
+    IDelete swIntArcLost;
+    WaitTime swCraterS;
+    SetDO swDoTorch, 0;
+    swArcLit := FALSE;
+    SwSendArc swTx, SW_ARC_ARC_OFF, k, SwAlong();
+    WaitTime swBurnbackS;
+    WaitTime swPostflowS;
+    SetDO swDoGas, 0;
+    SwSendArc swTx, SW_ARC_GAS_OFF, k, SwAlong();
+  ENDPROC
+
+  ! Trigger and gas off, no interrupt: after any stop (abort, lost link, a motion error, an arc fault).
+  PROC SwWeldOff()
+    IDelete swIntArcLost;
+    swArcLit := FALSE;
+    IF NOT swHaveWeld RETURN;
+    SetDO swDoTorch, 0;
+    SetDO swDoGas, 0;
+  ENDPROC
+
+  ! The TCP position now, with the torch (CRobT).
+  FUNC pos SwTcpNow()
+    VAR robtarget r;
+    r := CRobT(\Tool:=tSmartWeldTorch \WObj:=wobj0);
+    RETURN r.trans;
+  ENDFUNC
+
+  ! The straight distance from the running move's start point to the TCP now (mm).
+  FUNC num SwAlong()
+    RETURN Distance(SwTcpNow(), swMoveStart);
+  ENDFUNC
+
+  ! ARC(event, move k, its workpiece, mm along it, the TCP position, the wire clock), built in raw.
+  PROC SwSendArc(VAR rawbytes raw, num event, num k, num along)
+    VAR SwArc a;
+    VAR pos p;
+    VAR num i1;
+    i1 := k + 1;
+    p := SwTcpNow();
+    a.event := event;
+    a.move_index := k;
+    a.workpiece := swWp{i1};
+    a.along_mm := along;
+    a.x := p.x;
+    a.y := p.y;
+    a.z := p.z;
+    a.t_ms := SwWireMs();
+    SwPackArc raw, swTxSeq, a;
+    SwSendFrom raw;
+  ENDPROC
+
+  ! An arc fault: ARC(event) with where, then ERROR(code, move k, value = mm along), and the event log.
+  PROC SwArcFault(VAR rawbytes raw, num event, num code, num k, num along)
+    VAR SwError e;
+    SwSendArc raw, event, k, along;
+    e.code := code;
+    e.rapid_errno := 0;
+    e.move_index := k;
+    e.joint := 0;
+    e.value := along;
+    SwPackError raw, swTxSeq, e;
+    SwSendFrom raw;
+    ErrWrite "SmartWeld: arc fault", "no arc or arc lost at move " + NumToStr(k, 0) + ", "
+      + NumToStr(along, 1) + " mm along it";
+  ENDPROC
+
+  ! The arc-established input dropped while the torch moved with the arc on: stop on the path, trigger and
+  ! gas off, report where (the move the robot is on and how far along it), and leave the move.
+  TRAP SwTrapArcLost
+    IF NOT swArcLit OR swMotionKind <> SW_KIND_LIST RETURN;
+    StopMove;
+    SetDO swDoTorch, 0;
+    SetDO swDoGas, 0;
+    swArcLit := FALSE;
+    SwArcLostReport;
+    SwExit SW_EXIT_ARC_LOST;
+  ENDTRAP
+
+  ! The report of SwTrapArcLost, in the TRAP's own buffer; a socket that fails here is a lost link.
+  PROC SwArcLostReport()
+    SwArcFault swTxTrap, SW_ARC_ARC_LOST, SW_ERR_ARC_LOST, swStartIdx - 1, SwAlong();
+  ERROR
+    SkipWarn;
+    SwExit SW_ABORT_LINK_LOST;
   ENDPROC
 
   ! ------------------------------------------------------------------------------------------------ helpers
@@ -518,6 +737,7 @@ MODULE SmartWeldMotion
 
   ! The robot starts move swStartIdx (TriggInt \Start on its Trigg instruction).
   TRAP SwTrapStarted
+    swMoveStart := SwTcpNow();
     SwTrapProgress swStartIdx, SW_PHASE_STARTED;
     swStartIdx := swStartIdx + 1;
   ENDTRAP

@@ -29,6 +29,7 @@ from smartweldd.protocol.constants import (
     TRAILER_SIZE,
     AbortReason,
     AckStatus,
+    ArcEvent,
     Button,
     Channel,
     Colour,
@@ -41,6 +42,7 @@ from smartweldd.protocol.constants import (
     OpMode,
     ProgressPhase,
     Role,
+    WeldProcess,
     upload_checksum,
 )
 from smartweldd.protocol.messages import (
@@ -54,6 +56,7 @@ from smartweldd.protocol.messages import (
     ExecDone,
     Execute,
     Heartbeat,
+    ArcReport,
     Hello,
     Home,
     HomeDone,
@@ -73,12 +76,12 @@ T1 = RobTarget((500.0, -12.5, 100.25), (0.0, 1.0, 0.0, 0.0), (-1, 0, -2, 1))
 T2 = RobTarget((510.0, 0.0, 100.0), (0.5, 0.5, -0.5, 0.5), (0, 0, 1, 0))
 
 
-def _hdr(t: int, n: int, seq: int, version: int = 2) -> bytes:
+def _hdr(t: int, n: int, seq: int, version: int = 3) -> bytes:
     return struct.pack("<HBBHH", 0x5753, version, t, n, seq)
 
 
-def _frame(t: int, payload: bytes, seq: int, version: int = 2) -> bytes:
-    """A whole v2 frame written out by hand: header, payload, CRC-16/CCITT-FALSE trailer (little-endian)."""
+def _frame(t: int, payload: bytes, seq: int, version: int = 3) -> bytes:
+    """A whole v3 frame written out by hand: header, payload, CRC-16/CCITT-FALSE trailer (little-endian)."""
     body = _hdr(t, len(payload), seq, version) + payload
     return body + struct.pack("<H", binascii.crc_hqx(body, 0xFFFF))
 
@@ -92,21 +95,22 @@ _RT = "fffffffhhhhffffff"
 
 # (message, type code, literal payload format, payload values) for every message type
 TABLE: list[tuple[Message, int, str, tuple[float | int, ...]]] = [
-    (Hello(Role.DAEMON, Channel.COMMAND, 0, 500, 2000), 0x01, "<HBBHHH", (2, 1, 1, 0, 500, 2000)),
+    (Hello(Role.DAEMON, Channel.COMMAND, 0, 500, 2000), 0x01, "<HBBHHH", (3, 1, 1, 0, 500, 2000)),
     (Heartbeat(123456), 0x02, "<I", (123456,)),
     (LeadThrough(True), 0x10, "<B", (1,)),
     (UploadBegin(2), 0x11, "<H", (2,)),
-    (UploadMove(0, MoveCode.MOVEL, 8.5, T1, None, MoveRole.WELD, 3, 0), 0x12, "<HBBBHf" + _RT + _RT,
-     (0, 1, 1, 0, 3, 8.5, *_rt(T1), *_ZERO_RT)),
-    (UploadMove(1, MoveCode.MOVEC, 12.0, T2, T1, MoveRole.APPROACH, 1, 5), 0x12, "<HBBBHf" + _RT + _RT,
-     (1, 2, 0, 5, 1, 12.0, *_rt(T2), *_rt(T1))),
+    (UploadMove(0, MoveCode.MOVEL, 8.5, T1, None, MoveRole.WELD, 3, 0, True, 14), 0x12,
+     "<HBBBHf" + _RT + _RT + "Bhff", (0, 1, 1, 0, 3, 8.5, *_rt(T1), *_ZERO_RT, 1, 14, 0.0, 0.0)),
+    (UploadMove(1, MoveCode.MOVEC, 12.0, T2, T1, MoveRole.APPROACH, 1, 5, False, -1, 8.0, 21.5), 0x12,
+     "<HBBBHf" + _RT + _RT + "Bhff", (1, 2, 0, 5, 1, 12.0, *_rt(T2), *_rt(T1), 0, -1, 8.0, 21.5)),
     (UploadEnd(2, 4321), 0x13, "<HH", (2, 4321)),
-    (Execute(0), 0x14, "<H", (0,)),
+    (Execute(0), 0x14, "<HBHHHHH", (0, 0, 0, 0, 0, 0, 0)),
+    (Execute(4, WeldProcess.ARC, 300, 2000, 400, 100, 500), 0x14, "<HBHHHHH", (4, 1, 300, 2000, 400, 100, 500)),
     (Abort(AbortReason.OPERATOR), 0x15, "<B", (1,)),
     (Home(-1), 0x16, "<b", (-1,)),
     (Light(Colour.YELLOW, True), 0x17, "<BB", (2, 1)),
     (StreamControl(True, 4), 0x18, "<BB", (1, 4)),
-    (Hello(Role.CONTROLLER, Channel.STREAM, 500, 500, 2000), 0x01, "<HBBHHH", (2, 2, 2, 500, 500, 2000)),
+    (Hello(Role.CONTROLLER, Channel.STREAM, 500, 500, 2000), 0x01, "<HBBHHH", (3, 2, 2, 500, 500, 2000)),
     (Ack(MsgType.UPLOAD_END, AckStatus.OK, 7, 2), 0x40, "<BBHi", (0x13, 0, 7, 2)),
     (Joints(41, 99000, (1.0, -2.5, 30.0, 0.0, 60.0, -180.0)), 0x41, "<IIB" + "f" * 13,
      (41, 99000, 0, 1.0, -2.5, 30.0, 0.0, 60.0, -180.0, *(0.0,) * 7)),
@@ -121,6 +125,8 @@ TABLE: list[tuple[Message, int, str, tuple[float | int, ...]]] = [
     (ControllerError(ErrorCode.JOINT_LIMIT, 5, 6, 271.5, 50027), 0x46, "<Hihbf",
      (1, 50027, 5, 6, 271.5)),
     (HomeDone(ExecStatus.OK, 180.0), 0x47, "<Bf", (0, 180.0)),
+    (ArcReport(ArcEvent.ARC_LOST, 7, 2, 12.5, (520.0, -3.25, 110.5), 4242), 0x48, "<BhHffffI",
+     (6, 7, 2, 12.5, 520.0, -3.25, 110.5, 4242)),
 ]
 
 
@@ -162,7 +168,7 @@ def test_exact_bytes_to_message(msg: Message, code: int, fmt: str, values: tuple
     frames = b""
     seq = 0
     if not isinstance(msg, Hello):
-        frames += _frame(0x01, struct.pack("<HBBHHH", 2, int(sender_role), 1, 0, 0, 0), 0)
+        frames += _frame(0x01, struct.pack("<HBBHHH", 3, int(sender_role), 1, 0, 0, 0), 0)
         seq = 1
     if isinstance(msg, UploadMove):
         frames += _frame(0x11, struct.pack("<H", msg.index + 1), seq)
@@ -194,8 +200,9 @@ def test_upload_bytes_and_checksum() -> None:
     stream = d.send(Hello(Role.DAEMON, Channel.COMMAND)) + b"".join(d.send(m) for m in msgs)
     f = HEADER_SIZE + TRAILER_SIZE
     first = f + 10 + f + 2  # after HELLO and UPLOAD_BEGIN
-    offsets = [first + k * (f + 131) for k in range(3)]
-    move_payloads = [stream[o + HEADER_SIZE:o + HEADER_SIZE + 131] for o in offsets]
+    n = PAYLOAD_SIZE[MsgType.MOVE]
+    offsets = [first + k * (f + n) for k in range(3)]
+    move_payloads = [stream[o + HEADER_SIZE:o + HEADER_SIZE + n] for o in offsets]
     assert all(p[2] == code for p, code in zip(move_payloads, (3, 1, 2), strict=True))
     expected = binascii.crc_hqx(b"".join(move_payloads), 0xFFFF)  # one CRC over the whole list, in order
     end = msgs[-1]
@@ -261,7 +268,7 @@ def test_clean_close_and_close_mid_frame() -> None:
     (lambda b: b"XX" + b[2:], "bad magic"),
     (lambda b: b[:3] + bytes([0x7F]) + b[4:], "unknown message type"),
     (lambda b: b[:4] + struct.pack("<H", 5) + b[6:], "payload length"),
-    (lambda b: _frame(b[2], b[8:-2], 9), "seq 9, expected 1"),
+    (lambda b: _frame(b[3], b[8:-2], 9), "seq 9, expected 1"),
     (lambda b: b[:6] + struct.pack("<H", 9) + b[8:], "CRC"),
     (lambda b: b[:-1] + bytes([b[-1] ^ 0x01]), "CRC"),
 ])
@@ -278,7 +285,7 @@ def test_bad_header_is_a_protocol_error_and_sticks(mutate, match) -> None:
 def test_version_mismatch_is_clear() -> None:
     c = Connection(Role.CONTROLLER)
     c.receive_data(struct.pack("<HBBHH", 0x5753, 1, 1, 10, 0) + struct.pack("<HBBHHH", 1, 1, 1, 0, 0, 0))
-    with pytest.raises(VersionMismatchError, match="v1, this side speaks v2"):
+    with pytest.raises(VersionMismatchError, match="v1, this side speaks v3"):
         c.next_event()
 
 
@@ -321,7 +328,7 @@ def test_bad_enum_and_nan_payloads() -> None:
         (struct.pack("<IIB", 0, 0, 0) + struct.pack("<f", float("nan")) + b"\0" * 48, 0x41, "not finite"),
     ]:
         d = Connection(Role.DAEMON)
-        d.receive_data(_frame(1, struct.pack("<HBBHHH", 2, 2, 2, 0, 0, 0), 0) + _frame(code, payload, 1))
+        d.receive_data(_frame(1, struct.pack("<HBBHHH", 3, 2, 2, 0, 0, 0), 0) + _frame(code, payload, 1))
         assert isinstance(d.next_event(), Hello)
         with pytest.raises(ProtocolError, match=match):
             d.next_event()
@@ -364,7 +371,8 @@ def test_upload_transition_table_every_pair() -> None:
                 d.send(UploadBegin(1))
             msg = samples[t]
             if t == MsgType.UPLOAD_END:
-                payload = struct.pack("<HBBBHf" + _RT + _RT, 0, 1, 1, 0, 1, 5.0, *_rt(T1), *_ZERO_RT)
+                payload = struct.pack("<HBBBHf" + _RT + _RT + "Bhff", 0, 1, 1, 0, 1, 5.0, *_rt(T1), *_ZERO_RT,
+                                      0, -1, 0.0, 0.0)
                 if state == UploadState.UPLOADING:
                     d.send(samples[MsgType.MOVE])
                 msg = UploadEnd(1, upload_checksum([payload]))

@@ -439,7 +439,7 @@ async def test_k4_hello_of_another_version_is_answered_then_closed() -> None:
         body = struct.pack("<HBBHH", 0x5753, 1, 1, 10, 0) + struct.pack("<HBBHHH", 1, 1, 1, 0, HB_MS, TIMEOUT_MS)
         w.write(body)
         data = await asyncio.wait_for(r.read(4096), 3.0)
-        assert data[:4] == struct.pack("<HBB", 0x5753, 2, 1)  # a v2 HELLO
+        assert data[:4] == struct.pack("<HBB", 0x5753, 3, 1)  # a v3 HELLO
         assert await asyncio.wait_for(r.read(4096), 3.0) == b""
         w.close()
 
@@ -447,15 +447,16 @@ async def test_k4_hello_of_another_version_is_answered_then_closed() -> None:
 # ----------------------------------------------------------------------------------------- the table
 DOC = Path(__file__).resolve().parents[1] / "docs" / "protocol.md"
 RAPID_DIR = Path(__file__).resolve().parents[1] / "rapid"
-#: rows tested elsewhere: M7 through the proxy, M8 in test_link_sim
+#: rows tested elsewhere: M7 through the proxy, M8 in test_link_sim, the weld process (A) in test_arc
 ELSEWHERE = {"M7": "tests/test_cable_pull.py", "M8": "tests/test_link_sim.py",
              # the EGM position stream over real UDP
-             "E1": "tests/test_egm.py", "E2": "tests/test_egm.py", "E3": "tests/test_egm.py", "E4": "tests/test_egm.py"}
+             "E1": "tests/test_egm.py", "E2": "tests/test_egm.py", "E3": "tests/test_egm.py", "E4": "tests/test_egm.py",
+             **{f"A{i}": "tests/test_arc.py" for i in range(1, 6)}}
 
 
 def _rows() -> list[str]:
     table = DOC.read_text(encoding="utf-8").split("### Controller behaviour", 1)[1]
-    return [line for line in table.splitlines() if re.match(r"\| [CSMKE]\d+ \|", line)]
+    return [line for line in table.splitlines() if re.match(r"\| [CSMKEA]\d+ \|", line)]
 
 
 def test_the_table_points_at_the_routines() -> None:
@@ -476,6 +477,6 @@ def test_every_row_has_its_test() -> None:
     for rid in ids:
         if rid in ELSEWHERE:
             other = DOC.parents[1] / ELSEWHERE[rid]
-            assert other.is_file() and (not rid.startswith("E") or f"[{rid}]" in other.read_text("utf-8")), rid
+            assert other.is_file() and (rid[0] not in "EA" or f"[{rid}]" in other.read_text("utf-8")), rid
         else:
             assert f"[{rid}]" in tests, f"row {rid} has no test"

@@ -65,7 +65,7 @@ async def test_handshake() -> None:
 
 async def test_version_mismatch_is_fatal_and_clear() -> None:
     async with cell(Faults(hello_version=1)) as (_sim, link):
-        with pytest.raises(IncompatibleControllerError, match="v1, this side speaks v2"):
+        with pytest.raises(IncompatibleControllerError, match="v1, this side speaks v3"):
             await link.connected(3.0)
         down = await wait_for(link, LinkDown)
         assert isinstance(down, LinkDown) and down.fatal

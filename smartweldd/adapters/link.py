@@ -54,7 +54,16 @@ from smartweldd.errors import CommandRefusedError, LinkError
 from smartweldd.movelist import MoveList
 from smartweldd.protocol.codec import upload_messages
 from smartweldd.protocol.constants import AbortReason, AckStatus, Channel, Colour
-from smartweldd.protocol.messages import Abort, ControllerError, ExecDone, HomeDone, LeadThrough, Light, StreamControl
+from smartweldd.protocol.messages import (
+    Abort,
+    ControllerError,
+    ExecDone,
+    Execute,
+    HomeDone,
+    LeadThrough,
+    Light,
+    StreamControl,
+)
 
 __all__ = ["ControllerLink", "LinkDown", "LinkEvent", "LinkStats", "LinkUp"]
 
@@ -106,9 +115,11 @@ class ControllerLink(LinkConnection):
         return await self.replies.upload(lambda: self._chan(Channel.COMMAND), msgs, timeout_s,
                                          self.cfg.command_timeout_s)
 
-    async def execute(self, from_index: int = 0) -> None:
-        """Start the uploaded list; returns once the controller accepted. Then ``wait_exec_done``."""
-        await self.replies.execute(self._chan(Channel.COMMAND), from_index, self.cfg.command_timeout_s)
+    async def execute(self, from_index: int = 0, *, command: Execute | None = None) -> None:
+        """Start the uploaded list; returns once the controller accepted. Then ``wait_exec_done``.
+        ``command`` is the whole EXECUTE with the weld process (``codec.execute_message``)."""
+        await self.replies.execute(self._chan(Channel.COMMAND), command if command is not None else
+                                   Execute(from_index), self.cfg.command_timeout_s)
 
     async def wait_exec_done(self, timeout_s: float) -> ExecDone:
         """The EXEC_DONE of the list started by ``execute`` (status OK, ABORTED or ERROR)."""

@@ -132,12 +132,12 @@ class Replies:
                            self.endpoint)
         return ack.value
 
-    async def execute(self, ch: LinkChannel, from_index: int, timeout_s: float) -> None:
-        """EXECUTE, accepted; its EXEC_DONE comes to :meth:`wait_exec_done`."""
+    async def execute(self, ch: LinkChannel, command: Execute, timeout_s: float) -> None:
+        """EXECUTE (with its weld process), accepted; its EXEC_DONE comes to :meth:`wait_exec_done`."""
         self._exec_fut = asyncio.get_running_loop().create_future()
         self._motion_busy = True
         try:
-            await self.request(ch, Execute(from_index), timeout_s)
+            await self.request(ch, command, timeout_s)
         except BaseException:
             self._motion_busy = False
             self._exec_fut = None

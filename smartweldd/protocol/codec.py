@@ -45,6 +45,7 @@ from smartweldd.protocol.constants import (
     MoveRole,
     MsgType,
     Role,
+    WeldProcess,
     crc16,
     upload_checksum,
 )
@@ -52,6 +53,7 @@ from smartweldd.protocol.messages import (
     MESSAGE_CLASSES,
     ConnectionClosed,
     Event,
+    Execute,
     Hello,
     Message,
     UploadBegin,
@@ -336,18 +338,51 @@ class Connection:
         return self._send_seq
 
 
+def _weld_data(movelist: MoveList) -> tuple[dict[str, Any], dict[int, dict[str, Any]]]:
+    """The move list's ``weld`` entry and its per-segment weld data by segment index ({} without a process)."""
+    weld = movelist.extras.get("weld")
+    if not isinstance(weld, dict):
+        return {}, {}
+    segs = weld.get("segments")
+    by_seg = {int(d["segment"]): d for d in (segs if isinstance(segs, list) else [])
+              if isinstance(d, dict) and "segment" in d}
+    return weld, by_seg
+
+
 def upload_messages(movelist: MoveList, *, zone_mm: int = 0) -> list[Message]:
     """The UPLOAD_BEGIN, MOVE... and UPLOAD_END messages that upload ``movelist`` (checksum included).
 
     Every move goes with zone ``fine`` unless it carries ``zone_mm`` in its extras (thesis 3.2: fine at
-    segment ends so the torch stops on each corner).
+    segment ends so the torch stops on each corner). With a weld process each move carries its ``arc`` flag
+    and the weld data of its segment (a synergic job, or wire feed and voltage), as ``export-rapid``'s
+    ``ArcStart`` does.
     """
+    _weld, by_seg = _weld_data(movelist)
     moves: list[Message] = []
     payloads: list[bytes] = []
     for i, m in enumerate(movelist.moves):
         speed = float(m.extras.get("speed_mm_s", movelist.speed_mm_s))
+        seg = by_seg.get(int(m.extras["segment"])) if m.extras.get("segment") is not None else None
+        d = seg or {}
         um = UploadMove(i, MoveCode(CODES[m.kind]), speed, m.target, m.via if m.kind == "MoveC" else None,
-                        MoveRole[m.role.upper()], int(m.workpiece), int(m.extras.get("zone_mm", zone_mm)))
+                        MoveRole[m.role.upper()], int(m.workpiece), int(m.extras.get("zone_mm", zone_mm)),
+                        bool(m.extras.get("arc", False)), int(d.get("job", -1)),
+                        float(d.get("wire_feed_m_min", 0.0)), float(d.get("voltage_v", 0.0)))
         moves.append(um)
         payloads.append(encode_payload(um))
     return [UploadBegin(len(moves)), *moves, UploadEnd(len(moves), upload_checksum(payloads))]
+
+
+def _ms(weld: dict[str, Any], key: str) -> int:
+    return min(65535, max(0, round(float(weld.get(key, 0.0)) * 1000)))
+
+
+def execute_message(movelist: MoveList | None, from_index: int = 0) -> Execute:
+    """EXECUTE for ``movelist``: its weld process (none, arc or dry run) and schedule in ms."""
+    weld, _ = _weld_data(movelist) if movelist is not None else ({}, {})
+    process = {"arc": WeldProcess.ARC, "dry_run": WeldProcess.DRY_RUN}.get(str(weld.get("process")),
+                                                                         WeldProcess.NONE)
+    if process == WeldProcess.NONE:
+        return Execute(from_index)
+    return Execute(from_index, process, _ms(weld, "preflow_s"), max(1, _ms(weld, "arc_start_timeout_s")),
+                   _ms(weld, "crater_fill_s"), _ms(weld, "burnback_s"), _ms(weld, "postflow_s"))

@@ -24,7 +24,9 @@ from enum import IntEnum
 MAGIC = 0x5753
 #: Bumped on any incompatible change of this file. Both peers send it in HELLO and in every header.
 #: v2: a CRC-16 trailer on every frame and a CRC-16 upload checksum (v1 had neither, issue 9).
-PROTOCOL_VERSION = 2
+#: v3: the weld process (issue 14): MOVE carries the arc flag and the weld data, EXECUTE the process and its
+#: schedule, ARC frames report the arc sequence, ERROR ARC_IGNITION / ARC_LOST say where the weld broke off.
+PROTOCOL_VERSION = 3
 #: RAPID ``rawbytes`` holds at most 1024 bytes; no frame is longer.
 MAX_FRAME_BYTES = 1024
 #: Move list capacity of the controller (size of the RAPID arrays in the motion task).
@@ -99,6 +101,7 @@ class MsgType(IntEnum):
     EXEC_DONE = 0x45  #: the move list ended (ok, aborted, error)
     ERROR = 0x46  #: a controller-side error with the move index (motion errors, refused commands)
     HOME_DONE = 0x47  #: homing ended
+    ARC = 0x48  #: a step of the weld process (gas, arc on, arc off) or an arc fault, with where on the seam
 
 
 class Role(IntEnum):
@@ -172,6 +175,10 @@ MESSAGES: dict[MsgType, MessageSpec] = {
             ("speed_mm_s", "FLOAT4"),  # TCP speed v_tcp; RAPID builds speeddata [v, 500, 5000, 1000]
             *_robtarget("t"),  # the target (ToPoint)
             *_robtarget("c"),  # the circle point of a MoveC; all zero (and ignored) for MoveL/MoveJ
+            ("arc", "USINT"),  # 1: the arc burns while the torch moves to this target (EXECUTE process ARC)
+            ("job", "INT"),  # synergic job number for the group output, -1: none (wire feed and voltage)
+            ("wire_feed_m_min", "FLOAT4"),  # wire feed for the analogue output (m/min), with job -1
+            ("voltage_v", "FLOAT4"),  # arc voltage for the analogue output (V), with job -1
         )),
         MessageSpec(MsgType.UPLOAD_END, Direction.TO_CONTROLLER, (Channel.COMMAND,), (
             ("n_moves", "UINT"),  # must equal UPLOAD_BEGIN.n_moves and the MOVE frames received
@@ -179,6 +186,12 @@ MESSAGES: dict[MsgType, MessageSpec] = {
         )),
         MessageSpec(MsgType.EXECUTE, Direction.TO_CONTROLLER, (Channel.COMMAND,), (
             ("from_index", "UINT"),  # first move to run (0 = the whole list)
+            ("process", "USINT"),  # WeldProcess: NONE (no weld output), ARC, DRY_RUN (the arc off)
+            ("preflow_ms", "UINT"),  # gas on this long before the torch trigger
+            ("arc_timeout_ms", "UINT"),  # the arc-established input must come this soon after the trigger
+            ("crater_fill_ms", "UINT"),  # at rest with the arc on at the end of a weld
+            ("burnback_ms", "UINT"),  # after the trigger drops, before the post-flow
+            ("postflow_ms", "UINT"),  # gas on after the burnback
         )),
         MessageSpec(MsgType.ABORT, Direction.TO_CONTROLLER, _BOTH_CHANNELS, (
             ("reason", "USINT"),  # AbortReason
@@ -243,6 +256,14 @@ MESSAGES: dict[MsgType, MessageSpec] = {
         MessageSpec(MsgType.HOME_DONE, Direction.TO_DAEMON, (Channel.COMMAND,), (
             ("status", "USINT"),  # ExecStatus
             ("j6_deg", "FLOAT4"),  # J6 reached
+        )),
+        MessageSpec(MsgType.ARC, Direction.TO_DAEMON, (Channel.COMMAND,), (
+            ("event", "USINT"),  # ArcEvent
+            ("move_index", "INT"),  # the arc move it happened on (the first of the weld for GAS_ON, ARC_ON)
+            ("workpiece", "UINT"),  # that move's workpiece
+            ("along_mm", "FLOAT4"),  # straight distance from the move's start point to the TCP (CRobT)
+            ("x", "FLOAT4"), ("y", "FLOAT4"), ("z", "FLOAT4"),  # CRobT(\Tool:=torch) pos when it happened, mm
+            ("t_ms", "UDINT"),  # wire clock
         )),
     )
 }
@@ -323,6 +344,25 @@ class ExecStatus(IntEnum):
     ERROR = 2  #: an ERROR frame with the move index came first
 
 
+class WeldProcess(IntEnum):
+    """EXECUTE.process: what the controller does with the MOVE arc flags."""
+
+    NONE = 0  #: no weld process: the thesis's torch mock-up (arc flags ignored)
+    ARC = 1  #: strike the arc on every run of arc moves (pre-flow, trigger, wait for the arc, crater, burnback)
+    DRY_RUN = 2  #: the same motion with every weld output left off (a first test on a new part)
+
+
+class ArcEvent(IntEnum):
+    """ARC.event: the steps of one weld, then the two faults (each followed by ERROR and EXEC_DONE(ERROR))."""
+
+    GAS_ON = 1  #: weld data set, gas on: the pre-flow starts (at rest on the first weld point)
+    ARC_ON = 2  #: trigger on and the arc-established input came: the torch starts moving
+    ARC_OFF = 3  #: crater fill done at rest, trigger off: the burnback starts
+    GAS_OFF = 4  #: burnback and post-flow done, gas off
+    NO_IGNITION = 5  #: the arc-established input did not come within arc_timeout_ms: trigger and gas off
+    ARC_LOST = 6  #: the arc-established input dropped during a weld move: the robot stopped there
+
+
 class ErrorCode(IntEnum):
     """Controller-side error codes in ERROR frames (RAPID maps its ERRNO to one of these)."""
 
@@ -337,6 +377,8 @@ class ErrorCode(IntEnum):
     COLLISION = 9  #: motion supervision / collision detection tripped
     LEADTHROUGH = 10  #: the lead-through switch failed
     LEADTHROUGH_ON = 11  #: EXECUTE or HOME while the arm is in lead-through (it must be switched off first)
+    ARC_IGNITION = 12  #: no arc-established input within arc_timeout_ms of the trigger; value = mm along
+    ARC_LOST = 13  #: the arc-established input dropped during a weld move; value = mm along the move
     INTERNAL = 99  #: anything else; errno holds the RAPID ERRNO
 
 

@@ -28,6 +28,7 @@ from smartweldd.protocol.constants import (
     PROTOCOL_VERSION,
     AbortReason,
     AckStatus,
+    ArcEvent,
     Button,
     Channel,
     Colour,
@@ -39,6 +40,7 @@ from smartweldd.protocol.constants import (
     OpMode,
     ProgressPhase,
     Role,
+    WeldProcess,
 )
 
 Vec3 = tuple[float, float, float]
@@ -217,7 +219,11 @@ def _target_from(prefix: str, values: dict[str, Any]) -> RobTarget:
 
 @dataclass(frozen=True)
 class UploadMove(Message):
-    """One move of an upload. ``via`` is the circle point of a MoveC (None for MoveL/MoveJ)."""
+    """One move of an upload. ``via`` is the circle point of a MoveC (None for MoveL/MoveJ).
+
+    ``arc``: the arc burns while the torch moves to this target (with EXECUTE process ARC); ``job`` (-1 =
+    none) or ``wire_feed_m_min`` and ``voltage_v`` are the weld data the controller sets when a weld starts
+    on this move."""
 
     TYPE: ClassVar[MsgType] = MsgType.MOVE
     index: int
@@ -228,24 +234,34 @@ class UploadMove(Message):
     role: MoveRole = MoveRole.WELD
     workpiece: int = 1
     zone_mm: int = 0
+    arc: bool = False
+    job: int = -1
+    wire_feed_m_min: float = 0.0
+    voltage_v: float = 0.0
 
     def check(self) -> None:
         code = _enum(MoveCode, self.code, "code")
         if (code == MoveCode.MOVEC) != (self.via is not None):
             raise ValueError(f"move {self.index}: a MoveC needs a via point, other moves must not have one")
+        if not -1 <= self.job <= 255:
+            raise ValueError(f"move {self.index}: job {self.job} is not -1 (none) or 0..255")
 
     def wire_values(self) -> dict[str, Any]:
         return {"index": self.index, "code": int(self.code), "role": int(_enum(MoveRole, self.role, "role")),
                 "zone_mm": self.zone_mm, "workpiece": self.workpiece,
                 "speed_mm_s": _real(self.speed_mm_s, "speed_mm_s"),
-                **_target_values("t", self.target), **_target_values("c", self.via)}
+                **_target_values("t", self.target), **_target_values("c", self.via),
+                "arc": int(bool(self.arc)), "job": int(self.job),
+                "wire_feed_m_min": _real(self.wire_feed_m_min, "wire_feed_m_min"),
+                "voltage_v": _real(self.voltage_v, "voltage_v")}
 
     @classmethod
     def from_wire(cls, v: dict[str, Any]) -> UploadMove:
         code = _enum(MoveCode, v["code"], "code")
         via = _target_from("c", v) if code == MoveCode.MOVEC else None
         return cls(v["index"], code, _real(v["speed_mm_s"], "speed_mm_s"), _target_from("t", v), via,
-                   _enum(MoveRole, v["role"], "role"), v["workpiece"], v["zone_mm"])
+                   _enum(MoveRole, v["role"], "role"), v["workpiece"], v["zone_mm"], _bool(v["arc"], "arc"),
+                   v["job"], _real(v["wire_feed_m_min"], "wire_feed_m_min"), _real(v["voltage_v"], "voltage_v"))
 
 
 @dataclass(frozen=True)
@@ -258,8 +274,20 @@ class UploadEnd(Message):
 
 @dataclass(frozen=True)
 class Execute(Message):
+    """Run the uploaded list from ``from_index``, with the weld process and its schedule (ms)."""
+
     TYPE: ClassVar[MsgType] = MsgType.EXECUTE
     from_index: int = 0
+    process: WeldProcess = WeldProcess.NONE
+    preflow_ms: int = 0
+    arc_timeout_ms: int = 0
+    crater_fill_ms: int = 0
+    burnback_ms: int = 0
+    postflow_ms: int = 0
+
+    def check(self) -> None:
+        if self.process == WeldProcess.ARC and self.arc_timeout_ms <= 0:
+            raise ValueError("arc_timeout_ms: must be > 0 with process ARC (the wait for the arc needs a bound)")
 
 
 
@@ -417,6 +445,8 @@ class ControllerError(Message):
         s = f"controller error {self.code.name}"
         if self.move_index >= 0:
             s += f" at move {self.move_index}"
+        if self.code in (ErrorCode.ARC_IGNITION, ErrorCode.ARC_LOST):
+            s += f", {self.value:.1f} mm along it"
         if self.joint:
             s += f" on J{self.joint} ({self.value:.1f} deg)"
         if self.errno:
@@ -432,9 +462,44 @@ class HomeDone(Message):
 
 
 
+@dataclass(frozen=True)
+class ArcReport(Message):
+    """A step of the weld process, or an arc fault, with where on the seam it happened: the move and its
+    workpiece, the straight distance from the move's start point, and the TCP position (CRobT, mm)."""
+
+    TYPE: ClassVar[MsgType] = MsgType.ARC
+    event: ArcEvent
+    move_index: int
+    workpiece: int = 0
+    along_mm: float = 0.0
+    pos_mm: Vec3 = (0.0, 0.0, 0.0)
+    t_ms: int = 0
+
+    def wire_values(self) -> dict[str, Any]:
+        x, y, z = _reals(self.pos_mm, 3, "pos_mm")
+        return {"event": int(_enum(ArcEvent, self.event, "event")), "move_index": self.move_index,
+                "workpiece": self.workpiece, "along_mm": _real(self.along_mm, "along_mm"),
+                "x": x, "y": y, "z": z, "t_ms": self.t_ms}
+
+    @classmethod
+    def from_wire(cls, v: dict[str, Any]) -> ArcReport:
+        pos = _reals((v["x"], v["y"], v["z"]), 3, "pos")
+        return cls(_enum(ArcEvent, v["event"], "event"), v["move_index"], v["workpiece"],
+                   _real(v["along_mm"], "along_mm"), pos, v["t_ms"])  # type: ignore[arg-type]
+
+    @property
+    def is_fault(self) -> bool:
+        return self.event in (ArcEvent.NO_IGNITION, ArcEvent.ARC_LOST)
+
+    def describe(self) -> str:
+        x, y, z = self.pos_mm
+        return (f"{self.event.name.lower().replace('_', ' ')} at move {self.move_index} (workpiece "
+                f"{self.workpiece}), {self.along_mm:.1f} mm along it, TCP at ({x:.1f}, {y:.1f}, {z:.1f}) mm")
+
+
 #: message class per type code; the codec dispatches on it
 MESSAGE_CLASSES: dict[MsgType, type[Message]] = {
     c.TYPE: c for c in (Hello, Heartbeat, LeadThrough, UploadBegin, UploadMove, UploadEnd, Execute, Abort,
                         Home, Light, StreamControl, Ack, Joints, ButtonEdge, ControllerState, Progress,
-                        ExecDone, ControllerError, HomeDone)
+                        ExecDone, ControllerError, HomeDone, ArcReport)
 }

@@ -57,6 +57,8 @@ ENUM_PREFIX: dict[str, str] = {
     "ProgressPhase": "SW_PHASE",
     "ExecStatus": "SW_EXEC",
     "ErrorCode": "SW_ERR",
+    "WeldProcess": "SW_PROC",
+    "ArcEvent": "SW_ARC",
 }
 
 #: payload field names that would shadow a RAPID predefined name (ERRNO is the current error number).

@@ -19,6 +19,7 @@ from smartweldd.errors import ProtocolError, VersionMismatchError
 from smartweldd.protocol.codec import Connection
 from smartweldd.protocol.constants import MAGIC, MAX_MOVES, Channel, Colour, MsgType, Role
 from smartweldd.protocol.messages import (
+    ArcReport,
     ConnectionClosed,
     ControllerError,
     ExecDone,
@@ -81,7 +82,8 @@ class ChannelServer:
         if channel == Channel.COMMAND:
             if not self.program_running:
                 return  # the motion task is stopped: it writes nothing
-            if self._motion is not None and not isinstance(msg, Progress | ExecDone | HomeDone | ControllerError):
+            if self._motion is not None and not isinstance(msg, Progress | ExecDone | HomeDone | ControllerError
+                                                            | ArcReport):
                 return  # inside a move RAPID writes only from its trigger TRAPs (PROGRESS), then the end
         p.write(msg)
 

@@ -42,6 +42,7 @@ from smartweldd.protocol.constants import STREAM_PERIOD_MIN_MS, AbortReason, Cha
 from smartweldd.protocol.messages import ButtonEdge, ControllerError, ExecDone, Message, UploadMove
 from smartweldd.sim.channels import ChannelServer, Peer
 from smartweldd.sim.dispatch import Dispatch
+from smartweldd.sim.arc import SimArc
 from smartweldd.sim.egm import SimEgmStream
 from smartweldd.sim.faults import FaultInjection, Faults
 from smartweldd.sim.motion import Trajectory
@@ -92,6 +93,8 @@ class SimController(ChannelServer, Dispatch, UploadHandlers, MotionHandlers, Ser
         self.autostart_scenario = autostart_scenario
         self.record_paths = record_paths
         self.log = SimLog()
+        #: the weld process and its signals (sim/arc.py)
+        self.arc = SimArc()
         self.lead_through = False
         #: the ring blinks red until a daemon says otherwise (RAPID main: SwSetLight SW_COLOUR_RED, 1)
         self.light: tuple[int, bool] = (int(Colour.RED), True)

@@ -35,6 +35,10 @@ class Faults:
     home_error: ErrorCode | None = None
     #: the raw RAPID ERRNO an INTERNAL home error carries (SwReportMotionError sends it only for INTERNAL)
     home_errno: int = 0
+    #: the power source never establishes the arc for the weld that starts on this move (sim/arc.py)
+    arc_no_ignition_move: int | None = None
+    #: the arc-established input drops on move ``[0]`` once the TCP is ``[1]`` mm from the move's start
+    arc_lost_at: tuple[int, float] | None = None
 
 
 class FaultInjection:
@@ -111,6 +115,7 @@ class FaultInjection:
         if self._motion is None or not self.program_running:
             return
         self.log.link_stops += 1
+        self.arc.stopped(self.t_sim)
         self._motion = None
         self._abort = None
         self._deferred.clear()

@@ -146,6 +146,7 @@ class MotionHandlers:
             self._refuse(Channel.COMMAND, code, msg.TYPE, seq)
             return
         self._ack(Channel.COMMAND, msg.TYPE, seq)
+        self.arc.begin(msg)
         self.active_tool = "torch"
         self.log.move_end_q.clear()
         self.log.paths.clear()
@@ -238,10 +239,19 @@ class MotionHandlers:
             # RAPID SwTrapAbort -> SwExit: StopMove, ClearPath, ExitCycle (the move is left, never resumed);
             # the arm stays where it is and main reports EXEC_DONE / HOME_DONE (ABORTED)
             self._abort = None
+            self.arc.stopped(self.t_sim)
             self._finish_motion(ExecStatus.ABORTED)
             return
         while True:
             if m.traj is None:
+                if m.kind == "list":
+                    # the weld process (sim/arc.py): the arc starts and ends at rest between moves
+                    if m.index >= len(m.moves):
+                        if self.arc.at_end(self, m):
+                            self._finish_motion(ExecStatus.OK)
+                        return
+                    if not self.arc.before_move(self, m):
+                        return
                 try:
                     m.traj = self._plan(m)
                 except MotionError as exc:
@@ -251,9 +261,12 @@ class MotionHandlers:
                     return
                 if m.kind == "list":
                     self._send(Channel.COMMAND, Progress(m.index, ProgressPhase.STARTED, int(m.t0 * 1000) % (1 << 32)))
+                    self.arc.move_started(self)
             t = self.t_sim - m.t0
             if t < m.traj.duration_s:
                 self.q_deg = m.traj.at(t)
+                if m.kind == "list":
+                    self.arc.during_move(self, m)  # the arc lost: the robot stops here, the run ends
                 return
             self.q_deg = m.traj.q_deg[-1].copy()
             if m.kind == "home":
@@ -268,9 +281,6 @@ class MotionHandlers:
             m.n_done += 1
             m.index += 1
             m.traj = None
-            if m.index >= len(m.moves):
-                self._finish_motion(ExecStatus.OK)
-                return
 
 
 def precheck(program: list[UploadMove], from_index: int, q_deg: NDArray[np.float64],
