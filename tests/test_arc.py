@@ -23,7 +23,7 @@ from smartweldd.pipeline.pattern import Pattern
 from smartweldd.pipeline.program import build_program
 from smartweldd.pipeline.weld import weld_program, with_walked_conf
 from smartweldd.protocol.codec import execute_message
-from smartweldd.protocol.constants import ArcEvent, Channel, ErrorCode, ExecStatus, ProgressPhase, WeldProcess
+from smartweldd.protocol.constants import ArcEvent, Channel, ErrorCode, ProgressPhase, WeldProcess
 from smartweldd.protocol.messages import (
     ArcReport,
     ControllerError,
