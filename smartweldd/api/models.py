@@ -131,6 +131,18 @@ class Progress(ApiModel):
         return self.move / self.moves
 
 
+class SeamStop(ApiModel):
+    """Where on the seam an arc fault stopped the robot, enough to resume there: ``move_index`` is the move
+    list's (0-based, EXECUTE's ``from_index``), ``along_mm`` the straight distance from that move's start."""
+
+    event: Literal["no_ignition", "arc_lost"] = Field(
+        description="no_ignition: the arc never came at the start of a weld; arc_lost: it went out mid-seam")
+    move_index: int = Field(ge=0, description="the move (0-based index into the move list's moves)")
+    workpiece: int = Field(ge=0, description="that move's workpiece, as in the move list")
+    along_mm: Finite = Field(ge=0, description="straight distance from the move's start point to the TCP (mm)")
+    pos_mm: Vec3 = Field(description="TCP position [x, y, z] where the robot stopped (mm, robot base frame)")
+
+
 class Status(ApiModel):
     """The cell's state. Published on ``<prefix>/<cell>/status`` on every change and every
     ``zenoh.status_heartbeat_s`` (the heartbeat refreshes ``stamp`` and ``age_s``; an HMI that sees no
@@ -159,6 +171,12 @@ class Status(ApiModel):
                                          description="the last failure (why the cell is in fault), "
                                          "kept until the next cycle starts")
     has_movelist: bool = Field(default=False, description="a move list exists (`get_movelist` returns it)")
+    weld_process: Literal["none", "arc", "dry_run"] | None = Field(
+        default=None, description="the weld process of the move list, which is what runs (or ran): none = "
+        "the torch mock-up, arc = welding, dry_run = the same motion with the arc off; null without a move list")
+    stopped_at: SeamStop | None = Field(
+        default=None, description="where on the seam the last arc fault stopped the robot (null otherwise), "
+        "kept until the next execution starts")
     alerts: list[str] = Field(default_factory=list, max_length=16,
                               description="what is wrong on the cell's keys, for people: another session "
                               "holding its liveliness token, a foreign publisher or queryable (docs/security.md)")

@@ -18,8 +18,11 @@ from smartweldd.cell import machine as m
 from smartweldd.config import DaemonConfig
 from smartweldd.daemon.demo import DemoState
 from smartweldd.daemon.tasks import BackgroundTasks
+from smartweldd.daemon.weldrun import WeldRun
 from smartweldd.errors import LinkError
+from smartweldd.protocol.codec import execute_message
 from smartweldd.protocol.constants import Colour, ExecStatus
+from smartweldd.protocol.messages import ExecDone
 
 log = get_logger("smartweldd.daemon")
 
@@ -35,6 +38,9 @@ class RobotCommander:
         self.cfg, self.demo, self.machine, self.tasks, self.dispatch = cfg, demo, machine, tasks, dispatch
         #: the controller link while the daemon runs (set by the daemon)
         self.link: ControllerLink | None = None
+        #: the weld process of the executing program: its run log and where an arc fault stopped it (set by
+        #: the daemon)
+        self.weld: WeldRun | None = None
         self._motion_gen = 0
         self._queue: asyncio.Queue[tuple[int, list[m.Action]]] = asyncio.Queue()
 
@@ -78,7 +84,11 @@ class RobotCommander:
                 n = await link.upload(self.demo.movelist)
                 log.info("movelist_uploaded", moves=n)
             case m.Execute():
-                await link.execute()
+                ml = self.demo.movelist
+                if self.weld is not None and ml is not None:
+                    self.weld.started(ml, self.demo.demo_id)
+                # EXECUTE carries the move list's weld process (none, arc, dry run) and its schedule
+                await link.execute(command=execute_message(ml))
                 self.tasks.spawn(self._watch_execution(link, self._motion_gen), "robot-execution")
             case m.Home():
                 self.tasks.spawn(self._home(link, self._motion_gen), "robot-home")
@@ -95,6 +105,13 @@ class RobotCommander:
                     await link.abort()
                 self.dispatch(m.MotionError(str(exc)))
             return
+        try:
+            self._execution_ended(done, link, gen)
+        finally:
+            if self.weld is not None:  # after the transition, so the run log has the fault reason too
+                self.weld.close(f"{done.status.name} after {done.n_done} moves")
+
+    def _execution_ended(self, done: ExecDone, link: ControllerLink, gen: int) -> None:
         if gen != self._motion_gen or self.machine.state is not m.State.EXECUTING:
             return
         if done.status == ExecStatus.OK:
@@ -103,6 +120,9 @@ class RobotCommander:
         else:
             err = link.last_controller_error
             detail = err.describe() if err is not None else "no error detail"
+            where = self.weld.fault_detail() if self.weld is not None else None
+            if where is not None:
+                detail += f" ({where})"  # an arc fault: where on the seam the robot stopped
             what = f"execution {done.status.name.lower()} after {done.n_done} moves"
             self.dispatch(m.MotionError(f"{what}: {detail}"))
 

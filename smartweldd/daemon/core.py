@@ -50,6 +50,7 @@ from smartweldd.daemon.processing import ProcessingRunner
 from smartweldd.daemon.recorder import Recorder
 from smartweldd.daemon.status import StatusBoard
 from smartweldd.daemon.tasks import BackgroundTasks, Signal
+from smartweldd.daemon.weldrun import WeldRun
 from smartweldd.errors import ConfigError, LinkError, SmartweldError, StateError
 from smartweldd.pipeline.pattern import Pattern
 
@@ -106,6 +107,7 @@ class Daemon:
         self.runner = ProcessingRunner(cfg, self.demo, self.recorder, self.metrics, self.tasks,
                                        self.try_dispatch, refusal=lambda: result_refusal(self.demo, self.machine))
         self.commander = RobotCommander(cfg.daemon, self.demo, self.machine, self.tasks, self.try_dispatch)
+        self.weld = self.commander.weld = WeldRun(self.recorder, self.board, self.tasks)
         self.link: ControllerLink | None = None
         self.api: ZenohApi | None = None
         #: set once shutdown began: commands are refused from then on
@@ -239,6 +241,7 @@ class Daemon:
         if after is not before:
             reason = self.board.on_transition(before, event, error_code)
             self.recorder.log_transition(before.value, after.value, event.name, reason)
+            self.weld.on_transition(before.value, after.value, event.name, reason)
             log.info("state_changed", from_state=before.value, to_state=after.value, cell_event=event.name,
                      reason=reason)
         self._carry_out(actions)

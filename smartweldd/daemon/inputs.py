@@ -34,7 +34,7 @@ from smartweldd.errors import BadInputError, StateError
 from smartweldd.kinematics import fk
 from smartweldd.pipeline.pattern import Pattern, first_off_table
 from smartweldd.protocol.constants import AbortReason, Button, Colour
-from smartweldd.protocol.messages import ButtonEdge, ControllerError, Joints
+from smartweldd.protocol.messages import ArcReport, ButtonEdge, ControllerError, Joints
 from smartweldd.protocol.messages import Progress as LinkProgress
 
 if TYPE_CHECKING:
@@ -81,6 +81,9 @@ class LinkInput:
                 log.warning("controller_error", error=ev.describe())
                 if d.recorder.writer is not None:
                     d.recorder.writer.add_log("error", f"controller error: {ev.describe()}")
+                d.weld.on_error(ev)
+            case ArcReport():
+                d.weld.on_arc(ev)
 
     def _foreign_motion(self, link: ControllerLink) -> None:
         """The controller's first STATE says it is moving a program this daemon did not start (e.g. one it

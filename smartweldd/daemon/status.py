@@ -8,9 +8,10 @@ from datetime import UTC, datetime
 from smartweldd.adapters.logging import CellLogContext
 from smartweldd.adapters.sdnotify import Notifier
 from smartweldd.adapters.zenoh_api import ZenohApi
-from smartweldd.api.models import ErrorCode, ErrorInfo, Progress, Status
+from smartweldd.api.models import ErrorCode, ErrorInfo, Progress, SeamStop, Status
 from smartweldd.cell import machine as m
 from smartweldd.daemon.demo import DemoState
+from smartweldd.daemon.weldrun import weld_process
 from smartweldd.protocol.messages import Progress as LinkProgress
 
 
@@ -25,6 +26,8 @@ class StatusBoard:
         self.api: ZenohApi | None = None
         self.last_error: ErrorInfo | None = None
         self.progress: Progress | None = None
+        #: where the last arc fault stopped the robot (daemon/weldrun.py)
+        self.stopped_at: SeamStop | None = None
         self._since = datetime.now(UTC)
         self._since_mono = time.monotonic()
 
@@ -69,7 +72,8 @@ class StatusBoard:
         return Status(cell_id=self.cell_id, state=self.machine.state.value, since=self._since,
                       age_s=max(0.0, time.monotonic() - self._since_mono), demo_id=self.demo.demo_id,
                       controller_link="up" if ctx.link_up else "down", progress=self.progress,
-                      last_error=self.last_error, has_movelist=self.demo.movelist is not None)
+                      last_error=self.last_error, has_movelist=self.demo.movelist is not None,
+                      weld_process=weld_process(self.demo.movelist), stopped_at=self.stopped_at)
 
     def update_log_context(self) -> None:
         self.log_ctx.update(state=self.machine.state.value, demo_id=self.demo.demo_id, cell_id=self.cell_id)

@@ -177,6 +177,10 @@ class DemoWriter:
         body.update(extra or {})
         self._put("json", ("/demo/processing", None, body))  # made JSON-able in the writer thread
 
+    def add_arc(self, event: Mapping[str, Any], t_s: float | None = None) -> None:
+        """A step of the weld process or an arc fault, with where on the seam (smartweld.ArcEvent)."""
+        self._put("json", ("/cell/arc", self.elapsed_s() if t_s is None else t_s, dict(event)))
+
     def add_movelist(self, movelist: Mapping[str, Any]) -> None:
         self._put("movelist", movelist)
 
