@@ -174,3 +174,27 @@ def test_plots_draw_a_welded_move_list(tmp_path) -> None:  # type: ignore[no-unt
     written = write_plots(plot_data_for_movelist(_program(cfg), cfg, "weld"), tmp_path, "w")
     assert (tmp_path / "w.trajectory.png") in written
     assert (tmp_path / "w.trajectory.png").stat().st_size > 10_000
+
+
+def test_the_hmi_view_draws_beads_gaps_arc_starts_and_the_weave() -> None:
+    """The HMI's program panel (smartweldd/hmi/view.py): each move says whether the arc burns (a stitch gap is
+    a weld move with it off) and which moves are weave points; the panel names the process."""
+    from smartweldd.hmi.view import program_view
+
+    cfg = _cfg(process="dry_run", stitch_bead_mm=15.0, stitch_gap_mm=10.0,
+               segments=[{"segment": 2, "weave": {"pattern": "zigzag", "width_mm": 4.0, "frequency_hz": 1.0}}])
+    ml = _program(cfg)
+    v = program_view(ml, cfg, "demo-1")
+    assert v["weld_process"] == "dry_run" and v["weld"]["weave_segments"] == [2]
+    assert 0 in v["weld"]["stitch_segments"]
+    drawn = v["moves"]
+    assert [d["arc"] for d in drawn] == [bool(m.extras.get("arc")) for m in ml.moves]
+    gaps = [d for d in drawn if d["role"] == "weld" and d["kind"] != "MoveJ" and not d["arc"]]
+    weave = [d for d in drawn if d["weave"]]
+    assert gaps and weave and all(d["arc"] for d in weave)
+    starts = sum(1 for a, b in itertools.pairwise([False] + [d["arc"] for d in drawn]) if b and not a)
+    # every bead starts the arc: the first of each of the two welds, and one after each gap that is not the
+    # segment's last piece
+    assert 3 <= starts <= len(gaps) + 2
+    plain = program_view(build_program(open_l(), Pattern.single(), _cfg()), _cfg(), None)
+    assert plain["weld_process"] == "none" and "arc" not in plain["moves"][0]

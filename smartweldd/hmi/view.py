@@ -87,8 +87,15 @@ def program_view(ml: MoveList, cfg: Config, demo_id: str | None) -> dict[str, An
     j6_lo, j6_hi = report.j6_range_deg
     by_wp = {str(wp): round(float(min(a - lo, hi - b)), 1) for wp, (a, b) in report.j6_range_by_workpiece.items()}
     margin = float(min(j6_lo - lo, hi - j6_hi))
+    weld = ml.extras.get("weld")
+    process = weld.get("process") if isinstance(weld, dict) else None
+    welding = process in ("arc", "dry_run")
+    # with a weld process: whether the arc burns on each move (a stitch gap is a weld move with it off) and
+    # which moves are generated weave points, so the page draws beads, gaps, arc starts and the weave
     moves = [{"index": p.index, "kind": p.kind, "role": p.role, "workpiece": p.workpiece,
-              "points_mm": _xy(p.points_mm)} for p in paths]
+              "points_mm": _xy(p.points_mm),
+              **({"arc": bool(ml.moves[p.index].extras.get("arc", False)),
+                  "weave": bool(ml.moves[p.index].extras.get("weave"))} if welding else {})} for p in paths]
     weld_mm = sum(float(np.sum(np.linalg.norm(np.diff(np.asarray(p.points_mm), axis=0), axis=1)))
                   for p in paths if p.role == "weld")
     return {
@@ -107,4 +114,14 @@ def program_view(ml: MoveList, cfg: Config, demo_id: str | None) -> dict[str, An
         "review": review_entries(ml),
         "weld_length_mm": round(weld_mm, 1),
         "weld_time_s": round(weld_mm / ml.speed_mm_s, 1),
+        "weld_process": process if welding else "none",
+        "weld": _weld_summary(weld) if welding and isinstance(weld, dict) else None,
     }
+
+
+def _weld_summary(weld: dict[str, Any]) -> dict[str, Any]:
+    """The schedule line of the program panel, and which segments stitch or weave."""
+    segs = weld.get("segments") if isinstance(weld.get("segments"), list) else []
+    return {"preflow_s": weld.get("preflow_s"), "crater_fill_s": weld.get("crater_fill_s"),
+            "stitch_segments": [d.get("segment") for d in segs if isinstance(d, dict) and "stitch" in d],
+            "weave_segments": [d.get("segment") for d in segs if isinstance(d, dict) and "weave" in d]}

@@ -103,6 +103,18 @@ function renderHeader() {
   d.title = hmi.daemonDetail || "";
   $("link").textContent = "controller: " + (st ? st.controller_link : "-");
   const h = $("hmi-link"); h.dataset.ws = hmi.wsState; h.textContent = "HMI: " + hmi.wsState;
+  // which weld process runs: a dry run moves the torch with the arc off, and says so while it runs
+  const wm = $("weld-mode"), proc = st ? st.weld_process : null;
+  wm.hidden = !proc || proc === "none";
+  wm.dataset.process = proc || "none";
+  wm.textContent = proc === "dry_run" ? "DRY RUN: the arc stays off" : proc === "arc" ? "WELDING: arc on at every weld" : "";
+  const where = $("fault-where"), sa = st ? st.stopped_at : null;
+  where.hidden = !sa;
+  if (sa) {
+    where.textContent = (sa.event === "arc_lost" ? "Arc lost" : "No ignition") + " at move " + sa.move_index +
+      " (workpiece " + sa.workpiece + "), " + sa.along_mm.toFixed(1) + " mm along it, TCP at (" +
+      sa.pos_mm.map((v) => v.toFixed(1)).join(", ") + ") mm: resume from move " + sa.move_index;
+  }
   const fault = $("fault");
   const err = st && st.last_error && (st.state === "fault" || st.last_error.code === "infeasible") ? st.last_error : null;
   fault.hidden = !err;
@@ -176,6 +188,11 @@ function renderProgram() {
   $("p-moves").textContent = p.moves.length + " (" + Object.entries(p.kinds).filter(([, n]) => n).map(([k, n]) => n + " " + k).join(", ") + ")";
   $("p-direction").textContent = p.direction || "-";
   $("p-demo").textContent = p.demo_id || "-";
+  const w = p.weld;
+  $("p-weld").textContent = { arc: "arc", dry_run: "dry run (arc off)", none: "none (torch mock-up)" }[p.weld_process || "none"] +
+    (w ? ", pre-flow " + w.preflow_s + " s, crater " + w.crater_fill_s + " s" +
+      (w.stitch_segments.length ? ", stitch on segment " + w.stitch_segments.join(", ") : "") +
+      (w.weave_segments.length ? ", weave on segment " + w.weave_segments.join(", ") : "") : "");
   const probs = $("p-problems");
   probs.hidden = p.feasible; probs.textContent = p.feasible ? "" : "Infeasible: " + p.problems.join("; ");
   $("p-review").hidden = !p.review.length;
@@ -281,21 +298,36 @@ function drawNow() {
   const p = hmi.program;
   if (p) {
     const cur = hmi.status && hmi.status.state === "executing" && hmi.progress ? hmi.progress.move - 1 : -1;
+    let prevArc = false;
     for (const mv of p.moves) {
       const isCur = mv.index === cur;
+      // with a weld process: a weld move with the arc off is a stitch gap (dotted), weave points thinner
+      const gap = mv.arc === false && mv.role === "weld" && mv.kind !== "MoveJ";
       g.strokeStyle = COLORS[mv.kind];
-      g.lineWidth = isCur ? 9 : mv.role === "weld" ? 4 : 2;
-      g.setLineDash(mv.kind === "MoveJ" ? [8, 6] : []);
+      g.lineWidth = isCur ? 9 : mv.role === "weld" && !gap ? (mv.weave ? 2.5 : 4) : 2;
+      g.setLineDash(mv.kind === "MoveJ" ? [8, 6] : gap ? [2, 5] : []);
       if (isCur) { g.shadowColor = "#ffd21f"; g.shadowBlur = 16; }
       g.beginPath(); mv.points_mm.forEach((pt, i) => { const q = P(pt); i ? g.lineTo(q[0], q[1]) : g.moveTo(q[0], q[1]); }); g.stroke();
       g.shadowBlur = 0;
+      if (mv.arc === true && !prevArc && mv.points_mm.length) drawArcStart(g, P(mv.points_mm[0]));
+      prevArc = mv.arc === true;
     }
     g.setLineDash([]);
+    const sa = hmi.status && hmi.status.stopped_at;
+    if (sa) drawStop(g, P([sa.pos_mm[0], sa.pos_mm[1]]));
     for (const mk of p.marks) drawMark(g, P, mk, s);
   }
   drawScale(g, s, W, H);
 }
 
+function drawArcStart(g, q) {   // a triangle where the arc strikes
+  g.fillStyle = "#d9480f"; g.beginPath();
+  g.moveTo(q[0], q[1] - 9); g.lineTo(q[0] - 8, q[1] + 6); g.lineTo(q[0] + 8, q[1] + 6); g.closePath(); g.fill();
+}
+function drawStop(g, q) {       // a red cross where an arc fault stopped the robot
+  g.strokeStyle = "#e00"; g.lineWidth = 5; g.setLineDash([]); g.beginPath();
+  g.moveTo(q[0] - 12, q[1] - 12); g.lineTo(q[0] + 12, q[1] + 12); g.moveTo(q[0] + 12, q[1] - 12); g.lineTo(q[0] - 12, q[1] + 12); g.stroke();
+}
 function drawMark(g, P, mk, s) {
   // the workpiece number in a disc at the seam start, and an arrow the way the torch welds
   const a = P(mk.at_mm);
