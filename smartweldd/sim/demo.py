@@ -98,6 +98,24 @@ def _rng(family: str, seed: int, skill: str, rate_hz: float, operator: str = "A"
     return np.random.default_rng(key if operator == "A" else [*key, 0xB])
 
 
+#: with a tipped torch, a closed seam is demonstrated as its first part, turning at most this much (deg)
+TORCH_TURN_MAX_DEG = 150.0
+
+
+def open_part(prims: list[Prim]) -> list[Prim]:
+    """The leading primitives of the closed chain ``prims`` whose travel direction turns at most
+    TORCH_TURN_MAX_DEG in all (corners and arc sweeps), as an open seam."""
+    turns = junction_turns_deg(prims, False)
+    out = [prims[0]]
+    total = abs(math.degrees(prims[0]["sweep"])) if prims[0]["type"] == "arc" else 0.0
+    for p, turn in zip(prims[1:], turns, strict=False):
+        total += abs(turn) + (abs(math.degrees(p["sweep"])) if p["type"] == "arc" else 0.0)
+        if total > TORCH_TURN_MAX_DEG:
+            break
+        out.append(p)
+    return out
+
+
 def _reachable(P: Array) -> bool:
     r = np.hypot(P[:, 0], P[:, 1])
     return bool(np.all((r >= REACH_R_MM[0]) & (r <= REACH_R_MM[1]) & (np.abs(P[:, 1]) <= REACH_Y_MM)))
@@ -205,8 +223,20 @@ def make_case(family: str, seed: int, skill: str = "novice", rate_hz: float = 10
         raise ValueError(f"unknown operator model {operator!r}; known: {', '.join(OPERATORS)}")
     rng = _rng(family, seed, skill, rate_hz, operator)
     lo, hi = np.asarray(model.lower_deg), np.asarray(model.upper_deg)
+    closed_skipped = 0
     for _attempt in range(40):
         local, closed = make_shape(family, rng)
+        if closed and torch_angles:
+            # a closed seam cannot be led round with a constant deliberate work angle on this robot: the torch
+            # axis sweeps a cone about the vertical wider than the forearm's angle to it (J5 = 13-43 deg with
+            # the torch down over the table), so J4 would have to turn a full 360 deg (range +-180 deg). A
+            # welder does such a seam in parts; the demonstration is the first part, up to TORCH_TURN_MAX_DEG of
+            # travel-direction turning
+            local = open_part(rotate_start(local, int(rng.integers(len(local)))))
+            closed_skipped += 1
+            closed = False
+            if len(local) < 2:
+                continue
         if closed and rng.random() < 0.5:
             local = reverse_prims(local)  # cw
         placed = _place(local, rng)
