@@ -121,7 +121,8 @@ def program_view(ml: MoveList, cfg: Config, demo_id: str | None) -> dict[str, An
 
 def _weld_summary(weld: dict[str, Any]) -> dict[str, Any]:
     """The schedule line of the program panel, and which segments stitch or weave."""
-    segs = weld.get("segments") if isinstance(weld.get("segments"), list) else []
+    raw = weld.get("segments")
+    segs: list[Any] = raw if isinstance(raw, list) else []
     return {"preflow_s": weld.get("preflow_s"), "crater_fill_s": weld.get("crater_fill_s"),
             "stitch_segments": [d.get("segment") for d in segs if isinstance(d, dict) and "stitch" in d],
             "weave_segments": [d.get("segment") for d in segs if isinstance(d, dict) and "weave" in d]}

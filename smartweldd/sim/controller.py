@@ -40,9 +40,9 @@ from smartweldd.config import Config, LinkConfig
 from smartweldd.kinematics import fk_pose
 from smartweldd.protocol.constants import STREAM_PERIOD_MIN_MS, AbortReason, Channel, Colour
 from smartweldd.protocol.messages import ButtonEdge, ControllerError, ExecDone, Message, UploadMove
+from smartweldd.sim.arc import SimArc
 from smartweldd.sim.channels import ChannelServer, Peer
 from smartweldd.sim.dispatch import Dispatch
-from smartweldd.sim.arc import SimArc
 from smartweldd.sim.egm import SimEgmStream
 from smartweldd.sim.faults import FaultInjection, Faults
 from smartweldd.sim.motion import Trajectory
