@@ -116,6 +116,21 @@ def open_part(prims: list[Prim]) -> list[Prim]:
     return out
 
 
+def _draw_shape(family: str, rng: np.random.Generator, torch_angles: bool) -> tuple[list[Prim], bool] | None:
+    """A seam of ``family`` in its own frame and whether it is closed; None when it is unusable."""
+    local, closed = make_shape(family, rng)
+    if closed and torch_angles:
+        # a closed seam cannot be led round with a constant deliberate work angle on this robot: the torch
+        # axis sweeps a cone about the vertical wider than the forearm's angle to it (J5 = 13-43 deg with the
+        # torch down over the table), so J4 would have to turn a full 360 deg (range +-180 deg). A welder does
+        # such a seam in parts; the demonstration is the first part, up to TORCH_TURN_MAX_DEG of turning
+        local = open_part(rotate_start(local, int(rng.integers(len(local)))))
+        return (local, False) if len(local) >= 2 else None
+    if closed and rng.random() < 0.5:
+        local = reverse_prims(local)  # cw
+    return local, closed
+
+
 def _reachable(P: Array) -> bool:
     r = np.hypot(P[:, 0], P[:, 1])
     return bool(np.all((r >= REACH_R_MM[0]) & (r <= REACH_R_MM[1]) & (np.abs(P[:, 1]) <= REACH_Y_MM)))
@@ -223,22 +238,11 @@ def make_case(family: str, seed: int, skill: str = "novice", rate_hz: float = 10
         raise ValueError(f"unknown operator model {operator!r}; known: {', '.join(OPERATORS)}")
     rng = _rng(family, seed, skill, rate_hz, operator)
     lo, hi = np.asarray(model.lower_deg), np.asarray(model.upper_deg)
-    closed_skipped = 0
     for _attempt in range(40):
-        local, closed = make_shape(family, rng)
-        if closed and torch_angles:
-            # a closed seam cannot be led round with a constant deliberate work angle on this robot: the torch
-            # axis sweeps a cone about the vertical wider than the forearm's angle to it (J5 = 13-43 deg with
-            # the torch down over the table), so J4 would have to turn a full 360 deg (range +-180 deg). A
-            # welder does such a seam in parts; the demonstration is the first part, up to TORCH_TURN_MAX_DEG of
-            # travel-direction turning
-            local = open_part(rotate_start(local, int(rng.integers(len(local)))))
-            closed_skipped += 1
-            closed = False
-            if len(local) < 2:
-                continue
-        if closed and rng.random() < 0.5:
-            local = reverse_prims(local)  # cw
+        drawn = _draw_shape(family, rng, torch_angles)
+        if drawn is None:
+            continue
+        local, closed = drawn
         placed = _place(local, rng)
         if placed is None:
             continue
