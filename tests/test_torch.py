@@ -199,3 +199,15 @@ def test_the_tipped_operator_holds_the_planned_angles_and_keeps_the_heading() ->
         w, p = angles_from_tool(Tt[sel, :3, :3], t)
         np.testing.assert_allclose(np.degrees(w), plan.work_deg[k], atol=1e-6)
         np.testing.assert_allclose(np.degrees(p), plan.push_deg[k], atol=1e-6)
+
+
+def test_the_whole_chain_keeps_a_demonstrated_angle_on_the_program_and_its_rotated_copy() -> None:
+    """One simulated tipped lead-through through process(): the program's robtargets hold the operator's
+    angles within 3 deg on the demonstrated workpiece and on the copy turned by 90 deg (docs/welding.md has
+    the 76-program table from ``python -m smartweldd.sim.torch_accuracy``)."""
+    from smartweldd.sim.torch_accuracy import run_case
+
+    r = run_case("open", 2, "expert", "B", "rot90")
+    assert r.infeasible is None
+    assert {wp for wp, _seg in r.errors} == {1, 2}
+    assert max(r.errors.values()) <= 3.0, r.errors
