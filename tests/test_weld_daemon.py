@@ -28,7 +28,7 @@ REPO = Path(__file__).resolve().parents[1]
 def _cfg(tmp_path: Path, process: str = "arc") -> Config:
     cfg = load_config(REPO / "config" / "sim.toml", environ={})
     return cfg.model_copy(update={
-        "sim": cfg.sim.model_copy(update={"family": "open", "seed": 1, "speed_factor": 4.0}),
+        "sim": cfg.sim.model_copy(update={"family": "open", "seed": 1, "speed_factor": 8.0}),
         "daemon": cfg.daemon.model_copy(update={"data_dir": str(tmp_path), "pattern_file": None,
                                                 "write_plots": False}),
         "weld": cfg.weld.model_copy(update={"process": process, "job": 7, "preflow_s": 0.2,
