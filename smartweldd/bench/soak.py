@@ -179,14 +179,39 @@ def verdict(samples: list[Sample]) -> str:
             f"data_dir {samples[-1].disk_mb:.1f} MB")
 
 
+def plot_csv(csv: Path, png: Path) -> None:
+    """The soak curve: daemon and worker RSS, and open fds, over time, from a ``--csv`` file (matplotlib)."""
+    from smartweldd.diagnostics.plots import pyplot
+
+    plt = pyplot()
+    rows = [line.split(",") for line in csv.read_text().splitlines()[1:] if line]
+    t = [float(r[0]) / 60 for r in rows]
+    fig, (a, b) = plt.subplots(2, 1, figsize=(8, 5), sharex=True)
+    a.plot(t, [float(r[2]) for r in rows], label="daemon RSS")
+    a.plot(t, [float(r[3]) for r in rows], label="pipeline worker (+ plot child) RSS")
+    ends = [i for i in range(len(rows)) if i and rows[i][1] != rows[i - 1][1]]
+    a.plot([t[i] for i in ends], [float(rows[i][2]) for i in ends], "o", label="daemon, end of a cycle")
+    if ends:
+        ref = float(rows[ends[0]][2])
+        a.axhspan(ref * 0.9, ref * 1.1, alpha=0.15, label="first cycle +-10 %")
+    a.set_ylabel("MB")
+    a.legend(fontsize=7)
+    b.plot(t, [int(r[4]) for r in rows], drawstyle="steps-post")
+    b.set_ylabel("daemon fds")
+    b.set_xlabel("minutes")
+    fig.tight_layout()
+    fig.savefig(png, dpi=90)
+
+
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(prog="python -m smartweldd.bench.soak", description=__doc__.split("\n\n")[0])
     ap.add_argument("--minutes", type=float, default=5.0, help="how long to run cycles (default 5)")
     ap.add_argument("--every", type=float, default=30.0, metavar="S", help="sample every S seconds (default 30)")
     ap.add_argument("--speed", type=float, default=8.0,
-                    help="simulated seconds per real second (default 8); the stream stays 250 frames/s of wall time")
+                    help="simulated seconds per real second (default 8); the stream stays 100 frames/s of wall time")
     ap.add_argument("--data-dir", metavar="DIR", help="the daemon's data_dir (default: a temporary folder)")
     ap.add_argument("--csv", metavar="FILE", help="also write the samples here")
+    ap.add_argument("--plot", metavar="PNG", help="with --csv: also draw the curve (needs matplotlib)")
     ap.add_argument("--verbose", action="store_true", help="show the daemon's log")
     args = ap.parse_args(argv)
     samples: list[Sample] = []
@@ -202,6 +227,8 @@ def main(argv: list[str] | None = None) -> int:
                     f"{s.t_s:.0f},{s.cycles},{s.rss_mb:.1f},{s.worker_rss_mb:.1f},{s.fds},{s.disk_mb:.1f}\n"
                     for s in samples))
     print(verdict(samples))
+    if args.plot and args.csv:
+        plot_csv(Path(args.csv), Path(args.plot))
     return 0
 
 
