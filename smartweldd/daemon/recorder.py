@@ -172,7 +172,7 @@ class Recorder:
         if self.writer is not None:
             self.writer.add_joints(t_s, q, ctrl_ms=j.t_ms)
             if self.writer.error is not None and self._told_error is not self.writer:
-                self._file_failed(self.writer)
+                _file_failed(self, self.writer)
         if self.api is not None and self._decimator.keep(t_s):
             self.api.publish_path(t_s, _tcp_mm(q, j.tcp_pos_mm, self.model), demo_id=self.demo.demo_id)
 
@@ -209,15 +209,6 @@ class Recorder:
         w, self.writer = self.writer, None
         return None if w is None else await self.finish(w)
 
-    def _file_failed(self, writer: DemoWriter) -> None:
-        self._told_error = writer
-        err = writer.error
-        why = err.strerror if isinstance(err, OSError) and err.strerror else str(err)
-        reason = (f"the recording file {writer.part_path} could not be written: {why}; the recording goes on "
-                  "in memory, the file keeps what reached the disk")
-        log.error("recording_file_failed", error=reason)
-        self.on_file_error(reason)
-
     async def finish(self, writer: DemoWriter) -> Path:
         """Finish ``writer``'s file (off the loop); its final path, or its ``.part`` path if it could not be
         written (the HMI is told; the ``.part`` keeps what reached the disk and is recovered at start-up)."""
@@ -225,7 +216,7 @@ class Recorder:
             path = await asyncio.to_thread(writer.finish)
         except RecordingError:
             if self._told_error is not writer:
-                self._file_failed(writer)
+                _file_failed(self, writer)
             return writer.part_path
         self.metrics.demos.append(path)
         log.info("mcap_written", path=str(path), samples=writer.samples)
@@ -250,3 +241,14 @@ class Recorder:
         """Every finished file, once there are at least ``n``."""
         await self.written.wait_until(lambda: len(self.metrics.demos) >= n, timeout_s)
         return list(self.metrics.demos)
+
+
+def _file_failed(rec: Recorder, writer: DemoWriter) -> None:
+    """Tell the HMI, once per file, that ``writer`` could not write (ENOSPC, EIO), naming the file."""
+    rec._told_error = writer
+    err = writer.error
+    why = err.strerror if isinstance(err, OSError) and err.strerror else str(err)
+    reason = (f"the recording file {writer.part_path} could not be written: {why}; the recording goes on "
+              "in memory, the file keeps what reached the disk")
+    log.error("recording_file_failed", error=reason)
+    rec.on_file_error(reason)
