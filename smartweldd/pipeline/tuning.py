@@ -8,7 +8,9 @@ properties of the method or of how people lead a torch (tremor, wander, dwell ha
 changed per cell.
 
 Held-out discipline (issue 8): these values were tuned on operator model A (:mod:`smartweldd.sim.operator`)
-with bench seed 1 and the seven bench-public recordings only. Operator model B (:mod:`smartweldd.sim.operator_b`)
+with bench seed 1 and the seven bench-public recordings only; the review classifier (``review_weights``,
+``review_bias``, ``review_p``) was fitted on model A bench seeds 1-4 (:mod:`smartweldd.bench.review_calibration`).
+Operator model B (:mod:`smartweldd.sim.operator_b`)
 is the held-out check and was never used to choose a value here.
 """
 
