@@ -292,3 +292,16 @@ async def test_a_recording_through_egm_is_sampled_every_4_ms_in_the_mcap(tmp_pat
     assert np.all(d_ms % 4 == 0) and np.all(d_ms > 0)
     assert int(np.sum(d_ms // 4 - 1)) <= stats.lost
     assert isinstance(daemon.status(), Status)
+
+
+def test_the_descriptor_numbers_are_protobufs_own() -> None:
+    # protocol/egm.py spells FieldDescriptorProto's label and type numbers out, so that importing it (every
+    # daemon does) needs no protobuf until EGM is used
+    from google.protobuf import descriptor_pb2
+
+    from smartweldd.protocol import egm
+
+    f = descriptor_pb2.FieldDescriptorProto
+    assert (egm._OPT, egm._REQ, egm._REP) == (f.LABEL_OPTIONAL, f.LABEL_REQUIRED, f.LABEL_REPEATED)
+    assert (egm._DOUBLE, egm._UINT64, egm._UINT32, egm._MSG, egm._ENUM) == (
+        f.TYPE_DOUBLE, f.TYPE_UINT64, f.TYPE_UINT32, f.TYPE_MESSAGE, f.TYPE_ENUM)

@@ -20,12 +20,10 @@ serialised, so a wrong field number here fails a test.
 
 from __future__ import annotations
 
+import functools
 import math
 from dataclasses import dataclass
 from typing import Any
-
-from google.protobuf import descriptor_pb2, descriptor_pool, message_factory
-from google.protobuf.message import DecodeError, EncodeError
 
 from smartweldd.errors import EgmDecodeError
 
@@ -42,9 +40,9 @@ MSGTYPE_DATA = 2
 MOTORS_ON, MOTORS_OFF = 1, 2
 RAPID_STOPPED, RAPID_RUNNING = 1, 2
 
-_F = descriptor_pb2.FieldDescriptorProto
-_OPT, _REQ, _REP = _F.LABEL_OPTIONAL, _F.LABEL_REQUIRED, _F.LABEL_REPEATED
-_DOUBLE, _UINT32, _UINT64, _ENUM, _MSG = _F.TYPE_DOUBLE, _F.TYPE_UINT32, _F.TYPE_UINT64, _F.TYPE_ENUM, _F.TYPE_MESSAGE
+# FieldDescriptorProto's label and type numbers (descriptor.proto): fixed by protobuf itself
+_OPT, _REQ, _REP = 1, 2, 3
+_DOUBLE, _UINT64, _UINT32, _MSG, _ENUM = 1, 4, 13, 11, 14
 
 #: the subset of ABB's egm.proto (proto2, package abb.egm) that position feedback uses: message -> fields
 #: (name, number, label, type, type name). Everything else in an EgmRobot (planned, mciState, testSignals,
@@ -76,7 +74,11 @@ _ENUMS: dict[str, tuple[str, list[tuple[str, int]]]] = {
 }
 
 
-def _build_robot_class() -> Any:
+@functools.cache
+def _robot_class() -> Any:
+    """The EgmRobot message class, built on first use: protobuf is imported only when EGM is used."""
+    from google.protobuf import descriptor_pb2, descriptor_pool, message_factory
+
     fd = descriptor_pb2.FileDescriptorProto(name="smartweldd/egm_subset.proto", package="abb.egm", syntax="proto2")
     for name, fields in _MESSAGES.items():
         msg = fd.message_type.add(name=name)
@@ -93,8 +95,6 @@ def _build_robot_class() -> Any:
     pool.Add(fd)
     return message_factory.GetMessageClass(pool.FindMessageTypeByName("abb.egm.EgmRobot"))
 
-
-_EgmRobot = _build_robot_class()
 
 
 @dataclass(frozen=True)
@@ -128,7 +128,9 @@ def decode_robot(data: bytes) -> EgmFeedback:
     nothing else) for anything that is not position feedback we can use."""
     if len(data) > MAX_DATAGRAM:
         raise EgmDecodeError(f"EGM datagram of {len(data)} bytes is over {MAX_DATAGRAM}")
-    msg = _EgmRobot()
+    from google.protobuf.message import DecodeError
+
+    msg = _robot_class()()
     try:
         msg.ParseFromString(data)
     except (DecodeError, RuntimeWarning, ValueError) as exc:  # proto2 required fields missing -> DecodeError
@@ -157,7 +159,9 @@ def decode_robot(data: bytes) -> EgmFeedback:
 
 def encode_robot(fb: EgmFeedback) -> bytes:
     """The EgmRobot datagram a controller sends for ``fb`` (the simulator's side of :func:`decode_robot`)."""
-    msg = _EgmRobot()
+    from google.protobuf.message import EncodeError
+
+    msg = _robot_class()()
     msg.header.seqno = fb.seqno % (1 << 32)
     msg.header.tm = fb.tm_ms % (1 << 32)
     msg.header.mtype = MSGTYPE_DATA
