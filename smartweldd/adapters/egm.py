@@ -32,6 +32,9 @@ from smartweldd.protocol.messages import Joints
 
 __all__ = ["EgmReceiver", "EgmStats", "joints_from_feedback"]
 
+#: the EGM socket's receive buffer asked for: about 8 s of datagrams (the kernel caps it at rmem_max)
+RCVBUF_BYTES = 4 << 20
+
 
 @dataclass
 class EgmStats:
@@ -88,6 +91,12 @@ class EgmReceiver:
             self._peer_ips = frozenset(str(i[4][0]) for i in infos)
             self._transport, _ = await loop.create_datagram_endpoint(
                 lambda: _Protocol(self), local_addr=(self.cfg.egm_bind, self.cfg.egm_port), family=socket.AF_INET)
+            # 250 datagrams a second: a default receive buffer (212 KB, about 0.8 s of them on Linux) overflows
+            # when the event loop stalls for longer, and the samples are lost; ask for more (the kernel caps it
+            # at net.core.rmem_max)
+            sock = self._transport.get_extra_info("socket")
+            if sock is not None:
+                sock.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, RCVBUF_BYTES)
         except OSError as exc:
             raise ConnectError(f"cannot bind the EGM UDP port {self.endpoint} (link.egm_bind, link.egm_port): "
                                f"{exc.strerror or exc}", endpoint=self.endpoint, channel="egm") from exc
