@@ -23,7 +23,7 @@ from smartweldd.adapters.mcap_log import read_demo
 from smartweldd.api.models import Status
 from smartweldd.commands.demo_cycle import sim_cell
 from smartweldd.config import Config, load_config, parse_config
-from smartweldd.errors import ConfigError, EgmDecodeError
+from smartweldd.errors import ConfigError, ConnectError, EgmDecodeError
 from smartweldd.protocol.egm import EgmFeedback, SeqTracker, decode_robot, encode_robot
 from smartweldd.protocol.messages import Joints
 from smartweldd.sim.controller import SimController
@@ -305,3 +305,16 @@ def test_the_descriptor_numbers_are_protobufs_own() -> None:
     assert (egm._OPT, egm._REQ, egm._REP) == (f.LABEL_OPTIONAL, f.LABEL_REQUIRED, f.LABEL_REPEATED)
     assert (egm._DOUBLE, egm._UINT64, egm._UINT32, egm._MSG, egm._ENUM) == (
         f.TYPE_DOUBLE, f.TYPE_UINT64, f.TYPE_UINT32, f.TYPE_MESSAGE, f.TYPE_ENUM)
+
+
+async def test_a_port_in_use_is_a_failed_connect_naming_the_keys() -> None:
+    # bound before the link is reported up: the cell never sees a session that drops at once
+    cfg = _egm_cfg()
+    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as squatter:
+        squatter.bind(("127.0.0.1", cfg.link.egm_port))
+        async with SimController(cfg, None, ports=(0, 0)) as sim, ControllerLink(sim.link_config()) as link:
+            with pytest.raises(ConnectError):
+                await link.connected(timeout_s=1.5)
+            assert link.stats.sessions == 0
+    reason = link.last_down_reason or ""
+    assert "cannot bind the EGM UDP port" in reason and "link.egm_port" in reason, reason
