@@ -318,3 +318,16 @@ async def test_a_port_in_use_is_a_failed_connect_naming_the_keys() -> None:
             assert link.stats.sessions == 0
     reason = link.last_down_reason or ""
     assert "cannot bind the EGM UDP port" in reason and "link.egm_port" in reason, reason
+
+
+def test_the_transport_section_survives_a_bench_rewrite() -> None:
+    from smartweldd.bench.transport import SECTION, carry_section, put_section
+
+    doc = "# Accuracy\n\n## Per rate\n\n| r |\n\n## Per family\n\nx\n"
+    sec = f"{SECTION}\n\nfigures 1\n"
+    once = put_section(doc, sec)
+    assert once.index("## Per rate") < once.index(SECTION) < once.index("## Per family")
+    assert put_section(once, f"{SECTION}\n\nfigures 2\n").count(SECTION) == 1
+    fresh = "# Accuracy\n\n## Per rate\n\n| r2 |\n\n## Per family\n\ny\n"
+    kept = carry_section(once, fresh)
+    assert "figures 1" in kept and "| r2 |" in kept and "| r |" not in kept

@@ -14,9 +14,11 @@ from __future__ import annotations
 
 import argparse
 import asyncio
+import os
 import time
 from collections.abc import Sequence
 from dataclasses import dataclass
+from pathlib import Path
 
 import numpy as np
 
@@ -117,15 +119,75 @@ def _summary(rows: list[Row]) -> list[str]:
     return out
 
 
+#: the heading of this benchmark's section in docs/accuracy.md; ``smartweldd bench`` carries it over
+SECTION = "## Through the wire: the 100 Hz socket stream and the 250 Hz EGM stream"
+#: the section it follows
+AFTER = "## Per rate"
+
+
+def _split(doc: str, heading: str) -> tuple[str, str, str]:
+    """(before, the section from ``heading`` up to the next ``## `` heading, after); section "" if absent."""
+    i = doc.find(heading + "\n")
+    if i < 0:
+        return doc, "", ""
+    j = doc.find("\n## ", i + len(heading))
+    j = len(doc) if j < 0 else j + 1
+    return doc[:i], doc[i:j], doc[j:]
+
+
+def put_section(doc: str, section: str) -> str:
+    """``doc`` with :data:`SECTION` replaced by ``section``, or inserted after the per-rate section."""
+    before, old, after = _split(doc, SECTION)
+    if old:
+        return before + section + after
+    before, rate, after = _split(doc, AFTER)
+    if not rate:
+        return doc.rstrip("\n") + "\n\n" + section
+    return before + rate + section + after
+
+
+def carry_section(old_doc: str, new_doc: str) -> str:
+    """``new_doc`` (a fresh ``smartweldd bench`` report) with the transport section of ``old_doc`` kept."""
+    section = _split(old_doc, SECTION)[1]
+    return put_section(new_doc, section) if section else new_doc
+
+
+def section_markdown(rows: list[Row], command: str, wall_s: float, load: str) -> str:
+    return "\n".join([
+        SECTION, "",
+        f"Reproduce with `{command}` (wall {wall_s:.0f} s, load average {load} on 2 cores). Model A cases at "
+        "250 Hz, each played through the simulated controller twice and received by the daemon's link over "
+        "real sockets on 127.0.0.1: the JOINTS frames of the socket stream (TCP, 10 ms, float32 joints) and "
+        "the EgmRobot datagrams of EGM (UDP, 4 ms, float64 joints). The samples between the two Down presses "
+        "go through the pipeline and the benchmark's scoring; \"no wire\" is the 250 Hz case itself.", "",
+        *_summary(rows), "",
+        "Per case: " + "; ".join(
+            f"{r.case} " + "/".join(f"{r.results[k].max_dev_mm:.3f}" + ("" if r.results[k].correct else " WRONG")
+                                    for k in ("ref", "socket", "egm"))
+            for r in rows) + " (max path deviation in mm: no wire / socket / EGM).", "",
+    ]) + "\n"
+
+
 def main(argv: Sequence[str] | None = None) -> int:
     ap = argparse.ArgumentParser(prog="python -m smartweldd.bench.transport", description=__doc__.split("\n")[0])
     ap.add_argument("--cases", type=int, default=12)
     ap.add_argument("--seed", type=int, default=1)
     ap.add_argument("--socket-speed", type=float, default=2.5,
                     help="the socket sim's speed factor (10 ms of simulated time per 4 ms tick at 2.5)")
+    ap.add_argument("--out", default="docs/accuracy.md", help="write the section into this file ('-' for none)")
     a = ap.parse_args(argv)
+    t0 = time.perf_counter()
     rows = asyncio.run(run(a.cases, a.seed, a.socket_speed))
-    print("\n".join(_summary(rows)))
+    load = "/".join(f"{x:.1f}" for x in os.getloadavg())
+    cmd = f"python -m smartweldd.bench.transport --cases {a.cases} --seed {a.seed} --socket-speed {a.socket_speed:g}"
+    md = section_markdown(rows, cmd, time.perf_counter() - t0, load)
+    print(md)
+    if a.out != "-":
+        out = Path(a.out)
+        doc = out.read_text(encoding="utf-8") if out.exists() else ""
+        tmp = out.with_suffix(out.suffix + ".part")
+        tmp.write_text(put_section(doc, md), encoding="utf-8")
+        tmp.replace(out)
     return 0
 
 

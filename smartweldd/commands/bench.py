@@ -23,6 +23,7 @@ import numpy as np
 
 from smartweldd.bench.cases import build_case, case_specs
 from smartweldd.bench.runner import CaseResult, report_markdown, run_cases, run_public, summary_lines
+from smartweldd.bench.transport import carry_section
 from smartweldd.commands.arguments import bench_arguments as add_arguments  # noqa: F401  (the parser)
 from smartweldd.config import load_config
 from smartweldd.errors import BadInputError
@@ -83,6 +84,8 @@ def run(args: argparse.Namespace) -> int:
         out = Path(args.out)
         out.parent.mkdir(parents=True, exist_ok=True)
         tmp = out.with_suffix(out.suffix + ".part")
+        if out.exists():  # bench.transport's section is measured separately: keep it
+            md = carry_section(out.read_text(encoding="utf-8"), md)
         tmp.write_text(md, encoding="utf-8")
         tmp.replace(out)
     return 0
