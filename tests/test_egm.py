@@ -24,8 +24,9 @@ from smartweldd.api.models import Status
 from smartweldd.commands.demo_cycle import sim_cell
 from smartweldd.config import Config, load_config, parse_config
 from smartweldd.errors import ConfigError, ConnectError, EgmDecodeError
+from smartweldd.protocol.constants import Button
 from smartweldd.protocol.egm import EgmFeedback, SeqTracker, decode_robot, encode_robot
-from smartweldd.protocol.messages import Joints
+from smartweldd.protocol.messages import ButtonEdge, Joints
 from smartweldd.sim.controller import SimController
 from smartweldd.sim.egm import free_udp_port
 
@@ -331,3 +332,35 @@ def test_the_transport_section_survives_a_bench_rewrite() -> None:
     fresh = "# Accuracy\n\n## Per rate\n\n| r2 |\n\n## Per family\n\ny\n"
     kept = carry_section(once, fresh)
     assert "figures 1" in kept and "| r2 |" in kept and "| r |" not in kept
+
+
+async def test_samples_sent_before_a_button_come_before_it_after_a_stalled_loop() -> None:
+    """The loop reads UDP a datagram per turn but TCP a buffer at a time: after a stall, the samples sent
+    before a press must still come before it (bench.transport once started a demonstration 1.3 s early)."""
+    async with SimController(_egm_cfg(peer_timeout_s=5.0, heartbeat_s=0.5), None, ports=(0, 0)) as sim, \
+            ControllerLink(sim.link_config()) as link:
+        await link.connected()
+        await _samples(link, 5)
+        assert sim.egm is not None
+        sim.egm.silence()
+        await asyncio.sleep(0.05)  # simulated time passing: the silenced sim's last datagrams are through
+        while not link._events.empty():
+            link._events.get_nowait()
+        first = sim.egm.seqno + 10
+        with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as tx:
+            # the loop is blocked from here to the await below: 200 samples, then a press, as a controller
+            # sends them while the daemon's loop is stalled
+            for i in range(200):
+                tx.sendto(encode_robot(EgmFeedback(first + i, i * 4, (float(i),) * 6)),
+                          ("127.0.0.1", sim.cfg.link.egm_port))
+            sim._button(Button.DOWN, True)
+            await asyncio.sleep(0)
+            order: list[str] = []
+            async with asyncio.timeout(5.0):
+                while "button" not in order:
+                    ev = await link.next_event(5.0)
+                    if isinstance(ev, Joints):
+                        order.append("sample")
+                    elif isinstance(ev, ButtonEdge):
+                        order.append("button")
+    assert order.count("sample") == 200, order.count("sample")

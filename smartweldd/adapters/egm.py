@@ -27,7 +27,7 @@ from typing import NoReturn
 
 from smartweldd.config import LinkConfig
 from smartweldd.errors import ConnectError, EgmDecodeError, PeerSilentError
-from smartweldd.protocol.egm import EgmFeedback, SeqTracker, decode_robot
+from smartweldd.protocol.egm import MAX_DATAGRAM, EgmFeedback, SeqTracker, decode_robot
 from smartweldd.protocol.messages import Joints
 
 __all__ = ["EgmReceiver", "EgmStats", "joints_from_feedback"]
@@ -82,6 +82,7 @@ class EgmReceiver:
         self._last_alive = 0.0
         self._peer_ips: frozenset[str] = frozenset()
         self._transport: asyncio.DatagramTransport | None = None
+        self._sock: socket.socket | None = None
         self.endpoint = f"{cfg.egm_bind}:{cfg.egm_port}"
 
     async def __aenter__(self) -> EgmReceiver:
@@ -89,14 +90,20 @@ class EgmReceiver:
         try:
             infos = await loop.getaddrinfo(self.cfg.host, None, family=socket.AF_INET, type=socket.SOCK_DGRAM)
             self._peer_ips = frozenset(str(i[4][0]) for i in infos)
-            self._transport, _ = await loop.create_datagram_endpoint(
-                lambda: _Protocol(self), local_addr=(self.cfg.egm_bind, self.cfg.egm_port), family=socket.AF_INET)
-            # 250 datagrams a second: a default receive buffer (212 KB, about 0.8 s of them on Linux) overflows
-            # when the event loop stalls for longer, and the samples are lost; ask for more (the kernel caps it
-            # at net.core.rmem_max)
-            sock = self._transport.get_extra_info("socket")
-            if sock is not None:
+            # our own socket, so that drain() can read it directly
+            sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+            try:
+                # 250 datagrams a second: a default receive buffer (212 KB, about 0.8 s of them on Linux)
+                # overflows when the event loop stalls for longer, and the samples are lost; ask for more (the
+                # kernel caps it at net.core.rmem_max)
                 sock.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, RCVBUF_BYTES)
+                sock.setblocking(False)
+                sock.bind((self.cfg.egm_bind, self.cfg.egm_port))
+            except OSError:
+                sock.close()
+                raise
+            self._sock = sock
+            self._transport, _ = await loop.create_datagram_endpoint(lambda: _Protocol(self), sock=sock)
         except OSError as exc:
             raise ConnectError(f"cannot bind the EGM UDP port {self.endpoint} (link.egm_bind, link.egm_port): "
                                f"{exc.strerror or exc}", endpoint=self.endpoint, channel="egm") from exc
@@ -105,8 +112,28 @@ class EgmReceiver:
     async def __aexit__(self, exc_type: type[BaseException] | None, exc: BaseException | None,
                         tb: TracebackType | None) -> None:
         if self._transport is not None:
-            self._transport.close()
+            self._transport.close()  # closes the socket too
             self._transport = None
+            self._sock = None
+
+    def drain(self) -> None:
+        """Handle every datagram already waiting in the socket, now.
+
+        The event loop reads a UDP socket one datagram per turn but a TCP socket a buffer at a time, so after a
+        stalled loop a BUTTON frame would be handled before hundreds of samples the controller sent before it,
+        and a recording would start that much early (seen: 1.3 s of the approach in a demonstration). The link
+        calls this before each event of the stream channel, so samples and events keep the controller's order,
+        as JOINTS and BUTTON on one TCP channel do."""
+        sock = self._sock
+        while sock is not None:
+            try:
+                data, addr = sock.recvfrom(MAX_DATAGRAM + 1)
+            except (BlockingIOError, InterruptedError):
+                return
+            except OSError as exc:  # an ICMP error queued on the socket; the next read goes on
+                self.stats.last_garbage = f"socket error: {exc!r}"
+                continue
+            self.on_datagram(data, str(addr[0]))
 
     @property
     def port(self) -> int:

@@ -106,6 +106,7 @@ class LinkConnection:
         self._fatal: LinkError | None = None
         self._fatal_event = asyncio.Event()
         self._session: LinkSession | None = None
+        self._egm: EgmReceiver | None = None
         self._session_no = 0
         self._stream_wanted = False
         #: the controller's HELLO on the command channel of the current session
@@ -187,6 +188,8 @@ class LinkConnection:
         return s.chans[channel]
 
     def _dispatch(self, channel: Channel, msg: Message) -> None:
+        if self._egm is not None and channel == Channel.STREAM and not isinstance(msg, Joints):
+            self._egm.drain()  # the samples sent before this event come first (EgmReceiver.drain)
         if isinstance(msg, Joints):
             self.stats.on_sample(msg)
         if self.replies.on_message(channel, msg):
@@ -231,6 +234,7 @@ class LinkConnection:
         self.stats.sessions += 1
         self.stats.reset_stream()
         self._session = s
+        self._egm = egm
         self.controller_hello = s.cmd_hello
         self.replies.controller_executing = s.state.executing
         self._up.set()
@@ -251,6 +255,7 @@ class LinkConnection:
         finally:
             self._up.clear()
             self._session = None
+            self._egm = None
             self.last_down_reason = reason
             if egm is not None:
                 await egm.__aexit__(None, None, None)
