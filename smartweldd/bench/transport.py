@@ -22,10 +22,11 @@ from pathlib import Path
 
 import numpy as np
 
-from smartweldd.adapters.link import ControllerLink
+from smartweldd.adapters.link import ControllerLink, LinkDown
 from smartweldd.bench.cases import build_case, case_specs
 from smartweldd.bench.runner import MethodResult, run_ours
 from smartweldd.config import Config
+from smartweldd.errors import LinkError
 from smartweldd.pipeline.recording import Recording, validate_recording
 from smartweldd.protocol.constants import Button
 from smartweldd.protocol.messages import ButtonEdge, Joints
@@ -42,8 +43,10 @@ class Received:
 
 async def receive_demo(cfg: Config, scenario: Scenario, stream: str, speed: float) -> Received:
     """Play ``scenario`` on a sim and record what the link delivers between the two Down presses."""
+    # generous liveness: this measures what arrives, not how fast a loss is noticed, and a loaded machine
+    # stalls the one loop that runs the sim and the link for seconds
     link_cfg = cfg.link.model_copy(update={"stream": stream, "egm_port": free_udp_port(), "egm_bind": "127.0.0.1",
-                                           "peer_timeout_s": 5.0, "heartbeat_s": 0.5})
+                                           "peer_timeout_s": 30.0, "heartbeat_s": 1.0, "connect_timeout_s": 10.0})
     scfg = cfg.model_copy(update={"link": link_cfg})
     t: list[int] = []
     q: list[tuple[float, ...]] = []
@@ -55,7 +58,9 @@ async def receive_demo(cfg: Config, scenario: Scenario, stream: str, speed: floa
         sim.start_scenario()
         async with asyncio.timeout(scenario.duration_s / speed + 60.0):
             while downs < 2:
-                ev = await link.next_event(10.0)
+                ev = await link.next_event(30.0)
+                if isinstance(ev, LinkDown):  # a press may be lost with the link: this play is not usable
+                    raise LinkError(f"the link went down during the {stream} play: {ev.reason}")
                 if isinstance(ev, ButtonEdge) and ev.button == Button.DOWN and ev.pressed:
                     downs += 1
                 elif isinstance(ev, Joints) and downs == 1 and (not t or ev.t_ms > t[-1]):
@@ -88,8 +93,15 @@ async def run(n: int, seed: int, socket_speed: float) -> list[Row]:
         case = build_case(spec)
         sc = Scenario(case.recording)
         t0 = time.perf_counter()
-        sock, egm = await asyncio.gather(receive_demo(cfg, sc, "socket", socket_speed),
-                                         receive_demo(cfg, sc, "egm", 1.0))
+        for attempt in (1, 2):
+            try:
+                sock, egm = await asyncio.gather(receive_demo(cfg, sc, "socket", socket_speed),
+                                                 receive_demo(cfg, sc, "egm", 1.0))
+                break
+            except (LinkError, TimeoutError) as exc:
+                if attempt == 2:
+                    raise
+                print(f"{spec.name}: played again ({exc!r})", flush=True)
         wall = time.perf_counter() - t0
         got = {"socket": sock, "egm": egm}
         res = {"ref": await asyncio.to_thread(run_ours, case.recording, case.truth, cfg)}
