@@ -276,10 +276,13 @@ class Daemon:
             match a:
                 case m.StartRecording():
                     self.recorder.start()
+                    self.runner.recording_started()
                 case m.StopRecording():
                     self.recorder.stop()
+                    self.runner.recording_stopped()
                 case m.CancelRecording():
                     self.recorder.cancel()
+                    self.runner.recording_stopped(cancelled=True)
                 case m.Process(params=params):
                     self.runner.start(dict(params))
                 case m.DiscardMoveList():

@@ -5,11 +5,18 @@ not share the event loop's GIL). A reprocess writes a new MCAP file ``<demo>-r<n
 a replay of that file reproduces its list; the first processing of a demonstration writes into the
 demonstration's own file, which keeps logging buttons and transitions until this job ends. Only the latest job's
 result counts: an older one still running when a reprocess starts is logged as stale and changes nothing.
+
+While the operator records, the samples go to the worker in batches (:meth:`ProcessingRunner.recording_started`),
+where :mod:`smartweldd.pipeline.incremental` runs the pipeline on the recording so far whenever the torch comes
+to rest; at the stop press the worker then redoes only what the end of the recording changed (issue 10: the
+move list at the HMI 100 ms after the press). The result is the one :func:`~smartweldd.pipeline.process.process`
+gives for the whole recording.
 """
 
 from __future__ import annotations
 
 import asyncio
+import contextlib
 import time
 from collections.abc import Callable
 from dataclasses import dataclass
@@ -31,11 +38,16 @@ from smartweldd.daemon.metrics import Metrics
 from smartweldd.daemon.recorder import Recorder
 from smartweldd.daemon.tasks import BackgroundTasks
 from smartweldd.errors import BadInputError, MissingDependencyError, SmartweldError
+from smartweldd.pipeline.incremental import session_feed, session_finish
 from smartweldd.pipeline.pattern import Pattern
 from smartweldd.pipeline.process import ProcessInfeasibleError, ProcessResult, process
 from smartweldd.pipeline.recording import check_joint_limits, validate_recording
 
 log = get_logger("smartweldd.daemon")
+
+#: the recording goes to the worker in batches of at least this (s): a 250 Hz stream sample by sample would
+#: cost a pickle and a pipe round trip per sample
+FEED_PERIOD_S = 0.1
 
 #: feeds one event to the state machine (with the error code a fault gets); False if rejected
 TryDispatch = Callable[..., bool]
@@ -69,6 +81,51 @@ class ProcessingRunner:
         self._task: asyncio.Task[Any] | None = None
         #: why the running job was cancelled on purpose (an abort), so it ends as a failure, not silently
         self._cancel_reason: str | None = None
+        #: the incremental session of the recording in progress (its key in the worker) and its feeder
+        self._session_key: str | None = None
+        self._sessions = 0
+        self._feeder: asyncio.Task[Any] | None = None
+        self._recording_over = asyncio.Event()
+
+    def recording_started(self) -> None:
+        """A recording began: feed its samples to the worker as they come, so it processes most of the
+        demonstration before the stop press (:mod:`smartweldd.pipeline.incremental`)."""
+        self._recording_over.set()  # a feeder of an earlier recording stops
+        self._session_key = None
+        if not self.worker.in_process:
+            return  # in a thread it would compete with the event loop for the GIL while the samples stream
+        self._sessions += 1
+        key = f"{self.demo.demo_id}#{self._sessions}"
+        self._session_key = key
+        self._recording_over = over = asyncio.Event()
+        self._feeder = self.tasks.spawn(self._feed(key, over), f"feed-{self._sessions}")
+
+    def recording_stopped(self, *, cancelled: bool = False) -> None:
+        self._recording_over.set()
+        if cancelled:
+            self._session_key = None
+
+    async def _feed(self, key: str, over: asyncio.Event) -> None:
+        sent = 0
+        try:
+            while not over.is_set():
+                with contextlib.suppress(TimeoutError):
+                    async with asyncio.timeout(FEED_PERIOD_S):
+                        await over.wait()
+                n = self.recorder.sample_count
+                if over.is_set() or n <= sent:
+                    continue
+                t, q = self.recorder.samples_since(sent)
+                first = sent == 0
+                fed = await self.worker.run(session_feed, key, t, q, sent, self.cfg if first else None,
+                                            self.pattern if first else None,
+                                            timeout_s=self.cfg.daemon.processing_timeout_s)
+                sent += len(t)
+                if not fed:  # the worker was restarted: the stop press processes the recording in one go
+                    log.info("incremental_session_lost", samples=sent)
+                    return
+        except (WorkerTimeoutError, WorkerCrashedError, SmartweldError) as exc:
+            log.warning("incremental_feed_failed", error=str(exc))
 
     def pipeline_cfg(self, params: dict[str, Any]) -> Config:
         """The config with ``params`` over ``[pipeline]``; BadInputError names an unknown or invalid key."""
@@ -113,7 +170,12 @@ class ProcessingRunner:
             return
         cfg = self.pipeline_cfg(params)
         pattern = self.pattern
-        out = await self._compute(writer, cfg, pattern)
+        # the first processing of a recording fed while it was recorded: the worker holds most of the result
+        session, self._session_key = (self._session_key if not params else None), None
+        if session is not None and self._feeder is not None:
+            with contextlib.suppress(Exception):
+                await self._feeder  # its last batch is in (or it failed: the session then says so)
+        out = await self._compute(writer, cfg, pattern, session)
         if job != self._job:
             log.info("processing_result_stale", job=job)
         else:
@@ -140,7 +202,7 @@ class ProcessingRunner:
             await asyncio.to_thread(_copy_samples, writer, t, q)
         return writer, demo_id
 
-    async def _compute(self, writer: DemoWriter, cfg: Config, pattern: Pattern) -> Outcome:
+    async def _compute(self, writer: DemoWriter, cfg: Config, pattern: Pattern, session: str | None) -> Outcome:
         t, q = self.demo.t_s, self.demo.q_deg
         t0 = time.perf_counter()
         result = infeasible = None
@@ -151,8 +213,11 @@ class ProcessingRunner:
             rec = validate_recording(t, q, source=str(writer.part_path))
             # before any heavy work: joints outside the limits (a unit mix-up) fault at once, naming the joint
             check_joint_limits(rec, cfg.robot.joint_min_deg, cfg.robot.joint_max_deg)
-            result = await self.worker.run(process, rec, pattern, cfg,
-                                           timeout_s=self.cfg.daemon.processing_timeout_s)
+            timeout_s = self.cfg.daemon.processing_timeout_s
+            if session is not None:
+                result = await self.worker.run(session_finish, session, rec, pattern, cfg, timeout_s=timeout_s)
+            else:
+                result = await self.worker.run(process, rec, pattern, cfg, timeout_s=timeout_s)
         except asyncio.CancelledError:
             reason = self._cancel_reason
             task = asyncio.current_task()

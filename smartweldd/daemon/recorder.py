@@ -154,6 +154,15 @@ class Recorder:
         self.demo.forget_recording()
         self.tasks.spawn(self.close(), "mcap-finish")
 
+    @property
+    def sample_count(self) -> int:
+        """Samples of the recording in progress (0 once it stopped)."""
+        return len(self._samples)
+
+    def samples_since(self, n: int) -> tuple[np.ndarray[Any, Any], np.ndarray[Any, Any]]:
+        """(t_s, q_deg) of the recording in progress after its first ``n`` samples (copies)."""
+        return self._samples.since(n)
+
     def on_joints(self, j: Joints) -> None:
         self._last_ctrl_ms = j.t_ms
         if self.live is not None and not (self.recording and self.writer is not None):

@@ -48,6 +48,10 @@ class SampleBuffer:
     def arrays(self) -> tuple[Array, Array]:
         return self._t[: self._n].copy(), self._q[: self._n].copy()
 
+    def since(self, n: int) -> tuple[Array, Array]:
+        """Copies of the samples after the first ``n`` (what the incremental pipeline has not had yet)."""
+        return self._t[n: self._n].copy(), self._q[n: self._n].copy()
+
     def clear(self) -> None:
         """Empty, and give back a large buffer's memory (the next recording starts small again)."""
         self._t, self._q, self._n = np.empty(self._capacity0), np.empty((self._capacity0, 6)), 0

@@ -109,10 +109,12 @@ class ToolTrack:
         return np.asarray(self.filtered_mm[self.last_moving, :2])
 
 
-def track_tool(rec: Recording, tun: Tuning, model: RobotModel) -> ToolTrack:
-    """FK of every sample, the low-passed path, its speed and the moving mask (dwells excluded)."""
+def track_tool(rec: Recording, tun: Tuning, model: RobotModel, tool: flt.ToolPath | None = None) -> ToolTrack:
+    """FK of every sample, the low-passed path, its speed and the moving mask (dwells excluded).
+
+    ``tool``: the FK of ``rec`` computed already (the incremental driver does it while the operator records)."""
     t = rec.t_s
-    tp = flt.tool_path(rec.q_deg, model)
+    tp = flt.tool_path(rec.q_deg, model) if tool is None else tool
     pf = flt.smooth(tp.pos_mm, t, tun.filter_window_s)
     vel = np.gradient(pf, t, axis=0)
     moving = flt.moving_mask(pf, t, dwell_speed_mm_s=tun.dwell_speed_mm_s, min_dwell_s=tun.min_dwell_s,

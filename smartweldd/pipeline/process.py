@@ -9,6 +9,9 @@ from __future__ import annotations
 import time
 from dataclasses import dataclass, field, replace
 
+import numpy as np
+from numpy.typing import NDArray
+
 from smartweldd.config import Config
 from smartweldd.errors import InfeasibleError
 from smartweldd.kinematics import RobotModel
@@ -67,6 +70,22 @@ def program_for_seam(seam: Seam, pattern: Pattern, cfg: Config,
                         "walks_reused": float(cache.hits), "walks_solved": float(cache.misses)}
 
 
+def program_for_demo(seam: Seam, q_deg: NDArray[np.float64], pattern: Pattern, cfg: Config,
+                     model: RobotModel) -> tuple[Seam, MoveList, FeasibilityReport, dict[str, float]]:
+    """Everything :func:`process` does after the extraction: the torch angles, then plan, build and check.
+
+    The torch angles (vertical: unchanged, the thesis's torch) come before planning, so the plan and the
+    feasibility check see the tilted torch. Returns the seam with its torch angles; does not raise on problems.
+    """
+    t0 = time.perf_counter()
+    seam, fits = torch_for_seam(seam, q_deg, cfg.torch, model)
+    t1 = time.perf_counter()
+    ml, report, timings = program_for_seam(seam, pattern, cfg, model)
+    if cfg.torch.mode != "vertical":
+        ml = replace(ml, extras={**ml.extras, "torch": torch_summary(seam, cfg.torch, fits)})
+    return seam, ml, report, {"torch_s": t1 - t0, **timings}
+
+
 def process(rec: Recording, pattern: Pattern, cfg: Config) -> ProcessResult:
     """extract_seam -> plan and build for every workpiece -> full feasibility check.
 
@@ -76,15 +95,14 @@ def process(rec: Recording, pattern: Pattern, cfg: Config) -> ProcessResult:
     model = cfg.robot.model()
     t0 = time.perf_counter()
     seam = extract_seam(rec, cfg.pipeline, model)
-    # the torch angles (vertical: unchanged, the thesis's torch) before planning, so the plan and the
-    # feasibility check see the tilted torch
-    seam, fits = torch_for_seam(seam, rec.q_deg, cfg.torch, model)
     t1 = time.perf_counter()
-    ml, report, timings = program_for_seam(seam, pattern, cfg, model)
-    if cfg.torch.mode != "vertical":
-        ml = replace(ml, extras={**ml.extras, "torch": torch_summary(seam, cfg.torch, fits)})
+    seam, ml, report, timings = program_for_demo(seam, rec.q_deg, pattern, cfg, model)
     timings = {"extract_s": t1 - t0, **timings, "total_s": time.perf_counter() - t0}
-    result = ProcessResult(seam, ml, report, timings)
-    if not report.ok:
+    return checked_result(ProcessResult(seam, ml, report, timings))
+
+
+def checked_result(result: ProcessResult) -> ProcessResult:
+    """``result``, or ProcessInfeasibleError carrying it when its program failed the check."""
+    if not result.report.ok:
         raise ProcessInfeasibleError(result)
     return result

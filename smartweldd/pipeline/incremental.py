@@ -1,0 +1,363 @@
+"""Incremental processing: most of the pipeline runs while the operator records, the stop press only checks.
+
+Issue 10: the operator presses stop and waits for the program; extracting, planning and checking a minute
+of recording with three workpieces takes 0.2-0.35 s of CPU, and the HMI should have the move list 100 ms
+after the press. The work is therefore moved before the press, into the pipeline worker, which is idle
+while the operator records:
+
+- **FK as the samples arrive.** :class:`IncrementalSession` computes the tool pose of every sample when it
+  comes in (the FK of one sample does not depend on any other), so the stop press never pays for it.
+- **A snapshot at every settled dwell.** Whenever the torch has come to rest (a corner, or the end of the
+  seam), the stages of :func:`smartweldd.pipeline.extract.extract_seam` run on the recording so far, and when
+  that seam is closed, its program is planned and checked too (:func:`process.program_for_demo`).
+- **A program is planned once per seam.** Planning and checking depend on nothing but the seam (with its torch
+  angles), the pattern and the config, so a seam equal to one planned before takes that program.
+- **At the stop press, only what the end of the recording changes is redone.** The stages read the track
+  only up to its last moving sample (the samples of the end dwell only enter the end anchor of an open seam).
+  So when the full recording's track is bit-for-bit the snapshot's up to its last moving sample, and nothing
+  moves after it, the snapshot's stretches and segmentation are the batch ones; a closed seam's whole result
+  is too (only its diagnostics, which cover every sample, are rebuilt). Otherwise the open tail is redone from
+  the snapshot's segmentation (an open seam's end anchor), or everything from the cached FK.
+
+The result is the batch :func:`process.process` result, not an approximation of it: every reuse is taken only
+after an exact comparison of its inputs, and ``tests/test_incremental.py`` checks that the two give the same
+move list on a demonstration of every seam family. Pure: no I/O; the daemon's worker process holds one
+session (:func:`session_feed`, :func:`session_finish`).
+"""
+
+from __future__ import annotations
+
+import copy
+import time
+from dataclasses import dataclass, replace
+
+import numpy as np
+from numpy.typing import NDArray
+
+from smartweldd.config import Config
+from smartweldd.errors import SmartweldError
+from smartweldd.kinematics import fk
+from smartweldd.movelist import MoveList
+from smartweldd.pipeline import filtering as flt
+from smartweldd.pipeline.extract import (
+    SeamModel,
+    Segmentation,
+    SegmentGeometry,
+    ToolTrack,
+    _review_inputs,
+    build_seam,
+    check_seam_finite,
+    cut_stretches,
+    fit_seam_model,
+    seam_geometry,
+    segment_stretches,
+    track_tool,
+)
+from smartweldd.pipeline.feasibility import FeasibilityReport
+from smartweldd.pipeline.pattern import Pattern
+from smartweldd.pipeline.pieces import Stretch
+from smartweldd.pipeline.process import ProcessResult, checked_result, process, program_for_demo
+from smartweldd.pipeline.recording import Recording, validate_recording
+from smartweldd.pipeline.review import review_seam
+from smartweldd.pipeline.seam import ReviewItem, Seam
+from smartweldd.pipeline.torch import torch_for_seam, torch_summary
+from smartweldd.pipeline.tuning import tuning_from_config
+
+Array = NDArray[np.float64]
+
+#: the ToolTrack fields the stages read up to the last moving sample (``pos_mm`` is the FK: equal anyway)
+_TRACK_FIELDS = ("pos_mm", "filtered_mm", "vel_mm_s", "speed_mm_s", "heading_rad", "tilt_deg")
+
+
+class IncrementalFK:
+    """The FK of a growing recording, one chunk at a time; :meth:`tool_path` equals ``flt.tool_path``."""
+
+    def __init__(self, model: object) -> None:
+        self.model = model
+        self._pos = np.empty((0, 3))
+        self._xy = np.empty((0, 2))   # the tool x axis in the table plane
+        self._tz = np.empty(0)        # the tool z axis's z component
+        self._n = 0
+
+    def __len__(self) -> int:
+        return self._n
+
+    def add(self, q_deg: Array) -> None:
+        q = np.atleast_2d(q_deg)
+        if self._n + len(q) > len(self._tz):
+            cap = max(4096, 2 * (self._n + len(q)))
+            self._pos = _grown(self._pos, cap, self._n)
+            self._xy = _grown(self._xy, cap, self._n)
+            self._tz = _grown(self._tz, cap, self._n)
+        for a in range(0, len(q), flt.FK_CHUNK):
+            T = fk(q[a:a + flt.FK_CHUNK], self.model)  # type: ignore[arg-type]
+            b = self._n + a
+            m = len(T)
+            self._pos[b:b + m] = T[:, :3, 3]
+            self._xy[b:b + m] = T[:, :2, 0]
+            self._tz[b:b + m] = T[:, 2, 2]
+        self._n += len(q)
+
+    def tool_path(self, n: int | None = None) -> flt.ToolPath:
+        """The tool path of the first ``n`` samples (all by default), exactly as ``flt.tool_path`` gives it."""
+        n = self._n if n is None else n
+        xy = self._xy[:n]
+        heading = np.unwrap(np.arctan2(xy[:, 1], xy[:, 0]))
+        tilt = np.degrees(np.arccos(np.clip(-self._tz[:n], -1.0, 1.0)))
+        return flt.ToolPath(pos_mm=self._pos[:n].copy(), heading_rad=heading, tilt_deg=tilt)
+
+    def recent_pos(self, k: int) -> Array:
+        return self._pos[max(0, self._n - k):self._n]
+
+
+def _grown(a: Array, cap: int, n: int) -> Array:
+    out = np.empty((cap, *a.shape[1:]))
+    out[:n] = a[:n]
+    return out
+
+
+@dataclass
+class Extraction:
+    """The stages' results for one recording: the track, the stretches and the segmentation before fitting
+    (the fit edits its pieces in place, so a copy is kept for a redo of the tail), the fitted model, the seam."""
+
+    track: ToolTrack
+    stretches: list[Stretch]
+    segmentation: Segmentation
+    fitted: tuple[list[Stretch], Segmentation, SeamModel, list[SegmentGeometry], list[ReviewItem]]
+    seam: Seam
+
+
+def extract_stages(rec: Recording, cfg: Config, tr: ToolTrack, reuse: Extraction | None = None, *,
+                   refit: bool = True) -> Extraction:
+    """:func:`extract.extract_seam`'s stages in its order from the track ``tr``.
+
+    ``reuse``: an extraction whose track is ``tr`` up to the last moving sample (:func:`settled_equal`); its
+    stretches and segmentation are taken instead of computed, and with ``refit`` False its fitted model too
+    (valid for a closed seam: the fit reads the track after the last moving sample only for an open seam's
+    end anchor). Only the seam is then rebuilt, for its diagnostics of every sample.
+    """
+    tun = tuning_from_config(cfg.pipeline)
+    if reuse is None:
+        st = cut_stretches(tr, tun, rec.source)
+        seg0 = segment_stretches(tr, st, tun)
+    else:
+        st, seg0 = reuse.stretches, reuse.segmentation
+    if reuse is not None and not refit:
+        fitted = reuse.fitted
+    else:
+        st_fit, seg = copy.deepcopy((st, seg0))  # the fit edits the pieces (and may edit stretches) in place
+        mdl = fit_seam_model(tr, st_fit, seg, tun)
+        geo = seam_geometry(st_fit, mdl)
+        review = review_seam(_review_inputs(tr, seg, mdl, geo), st_fit, tun)
+        fitted = (st_fit, seg, mdl, geo, review)
+    seam = check_seam_finite(build_seam(rec, tr, *fitted), rec.source)
+    return Extraction(tr, st, seg0, fitted, seam)
+
+
+def settled_equal(a: ToolTrack, b: ToolTrack) -> bool:
+    """True when the two tracks agree bit for bit up to their (common) last moving sample and neither moves
+    after it: the stages then see the same demonstration, except for an open seam's end dwell."""
+    if not (a.moving.any() and b.moving.any()):
+        return False
+    lm = a.last_moving
+    if b.last_moving != lm:
+        return False
+    n = lm + 2  # the heading is interpolated between a stretch's last sample and the next
+    if len(a.t_s) < n or len(b.t_s) < n:
+        return False
+    if not (np.array_equal(a.moving[:n], b.moving[:n]) and np.array_equal(a.t_s[:n], b.t_s[:n])):
+        return False
+    return all(np.array_equal(getattr(a, f)[:n], getattr(b, f)[:n]) for f in _TRACK_FIELDS)
+
+
+#: a seam's program: the seam with its torch angles, the move list, its check, the timings
+Program = tuple[Seam, MoveList, FeasibilityReport, dict[str, float]]
+
+
+@dataclass
+class Snapshot:
+    """The extraction of the recording up to sample ``n`` (and how long it took, with the planning, if any)."""
+
+    n: int
+    extraction: Extraction
+    duration_s: float
+
+
+#: how long after the torch came to rest (``settle_s`` already past) a snapshot is looked for, s
+_LOOKS_S = (0.0, 0.1, 0.25, 0.5, 1.0)
+
+
+class IncrementalSession:
+    """One demonstration, fed while it is recorded: :meth:`add` the samples, then :meth:`finish` at the stop.
+
+    :meth:`add` takes a snapshot (:class:`Snapshot`) when the torch has been at rest for ``settle_s`` and the
+    track changed since the last one. ``settle_s`` is past the chord-speed half window (0.2 s) of the dwell
+    detector, so the last moving sample's speed no longer depends on samples still to come.
+    """
+
+    def __init__(self, cfg: Config, pattern: Pattern, *, settle_s: float = 0.3, still_mm: float = 0.5) -> None:
+        self.cfg, self.pattern = cfg, pattern
+        self.model = cfg.robot.model()
+        self.tun = tuning_from_config(cfg.pipeline)
+        self.settle_s, self.still_mm = settle_s, still_mm
+        self.fk = IncrementalFK(self.model)
+        self._t = np.empty(0)
+        self._q = np.empty((0, 6))
+        self._n = 0
+        self.snapshot: Snapshot | None = None
+        #: snapshots taken, and the seconds they took (the work moved before the stop press)
+        self.snapshots = 0
+        self.snapshot_s = 0.0
+        #: when the current rest began (sample time), and how often it was looked at since
+        self._rest_from: float | None = None
+        self._looks = 0
+        #: the last two seams planned (with their torch summaries) and their programs
+        self._programs: list[tuple[Seam, object, Program]] = []
+
+    def __len__(self) -> int:
+        return self._n
+
+    def add(self, t_s: Array, q_deg: Array) -> bool:
+        """Append samples (their FK now); True when a snapshot was taken."""
+        self._append(np.asarray(t_s, dtype=float), np.asarray(q_deg, dtype=float).reshape(-1, 6))
+        return self._maybe_snapshot()
+
+    def _append(self, t: Array, q: Array) -> None:
+        if self._n + len(t) > len(self._t):
+            cap = max(4096, 2 * (self._n + len(t)))
+            self._t, self._q = _grown(self._t, cap, self._n), _grown(self._q, cap, self._n)
+        self._t[self._n:self._n + len(t)] = t
+        self._q[self._n:self._n + len(t)] = q
+        self._n += len(t)
+        self.fk.add(q)
+
+    def _at_rest(self) -> bool:
+        """A cheap look at the raw TCP before the full track: has it stayed within ``still_mm`` lately?"""
+        if self._n < 2:
+            return False
+        dt = float(np.median(np.diff(self._t[max(0, self._n - 64):self._n])))
+        k = round(self.settle_s / dt) if dt > 0 else 0
+        if k < 2 or self._n < 4 * k:
+            return False
+        p = self.fk.recent_pos(k)
+        return bool(np.max(np.linalg.norm(p - p.mean(axis=0), axis=1)) < self.still_mm)
+
+    def _maybe_snapshot(self) -> bool:
+        if not self._at_rest():
+            self._rest_from = None
+            return False
+        # while the torch rests, look again a few times (a later look can move the last moving sample: a
+        # fidget at the end of a dwell is only known as one once it is over), then wait until it moves
+        t_now = float(self._t[self._n - 1])
+        if self._rest_from is None:
+            self._rest_from, self._looks = t_now, 0
+        if self._looks >= len(_LOOKS_S) or t_now - self._rest_from < _LOOKS_S[self._looks]:
+            return False
+        try:
+            rec = validate_recording(self._t[:self._n], self._q[:self._n], "<recording so far>", copy=False)
+        except SmartweldError:
+            return False
+        tool = self.fk.tool_path(self._n)
+        tr = track_tool(rec, self.tun, self.model, tool)
+        if not tr.moving.any():
+            return False
+        dt = float(np.median(np.diff(rec.t_s)))
+        if tr.t_s[-1] - tr.t_s[tr.last_moving] < self.settle_s - dt / 2:
+            # still moving as the dwell detector sees it: the rest (and the looks) start once it settles
+            self._rest_from = float(tr.t_s[tr.last_moving]) + self.settle_s
+            return False
+        self._looks += 1
+        snap = self.snapshot
+        if snap is not None and settled_equal(snap.extraction.track, tr):
+            return False  # the same dwell: nothing new since the last snapshot
+        t0 = time.perf_counter()
+        try:
+            ex = extract_stages(rec, self.cfg, tr)
+        except SmartweldError:
+            return False  # too little seam so far; the stop press will say what is wrong, if anything
+        if ex.seam.closed:  # an open seam's end anchor is the end dwell: its program is planned at the stop
+            self._program(ex.seam, rec.q_deg)
+        dur = time.perf_counter() - t0
+        self.snapshot = Snapshot(self._n, ex, dur)
+        self.snapshots += 1
+        self.snapshot_s += dur
+        return True
+
+    def matches(self, rec: Recording) -> bool:
+        """True when ``rec`` starts with the samples fed so far."""
+        n = self._n
+        return len(rec.t_s) >= n and np.array_equal(rec.t_s[:n], self._t[:n]) and \
+            np.array_equal(rec.q_deg[:n], self._q[:n])
+
+    def finish(self, rec: Recording) -> ProcessResult:
+        """The batch result for the whole recording ``rec`` (which must start with the samples fed; else it
+        is processed from scratch), reusing whatever the last snapshot proves unchanged."""
+        t0 = time.perf_counter()
+        if not self.matches(rec):
+            return process(rec, self.pattern, self.cfg)
+        if len(rec.t_s) > self._n:
+            self._append(rec.t_s[self._n:], rec.q_deg[self._n:])
+        tool = self.fk.tool_path(len(rec.t_s))
+        tr = track_tool(rec, self.tun, self.model, tool)
+        snap = self.snapshot
+        reuse = snap is not None and settled_equal(snap.extraction.track, tr)
+        closed = snap is not None and reuse and snap.extraction.seam.closed
+        ex = extract_stages(rec, self.cfg, tr, reuse=snap.extraction if snap is not None and reuse else None,
+                            refit=not closed)
+        t1 = time.perf_counter()
+        (seam, ml, report, timings), planned_before = self._program(ex.seam, rec.q_deg)
+        if planned_before:
+            seam = replace(seam, diagnostics=ex.seam.diagnostics)  # the diagnostics cover every sample
+            timings = {"extract_s": t1 - t0, "plan_s": 0.0, "check_s": 0.0, "planned_before_s":
+                       timings.get("plan_s", 0.0) + timings.get("check_s", 0.0)}
+        else:
+            timings = {"extract_s": t1 - t0, **timings}
+        timings.update({"incremental": 2.0 if closed else float(reuse), "snapshots": float(self.snapshots),
+                        "snapshots_s": self.snapshot_s, "total_s": time.perf_counter() - t0})
+        return checked_result(ProcessResult(seam, ml, report, timings))
+
+    def _program(self, seam: Seam, q_deg: Array) -> tuple[Program, bool]:
+        """:func:`process.program_for_demo` of ``seam``, or the program planned earlier for the same seam with
+        the same torch angles (a program depends on nothing else); True when it was planned earlier."""
+        seam_t, fits = torch_for_seam(seam, q_deg, self.cfg.torch, self.model)
+        summary = None if self.cfg.torch.mode == "vertical" else torch_summary(seam_t, self.cfg.torch, fits)
+        for prev_seam, prev_summary, prog in self._programs:
+            if prev_seam == seam_t and prev_summary == summary:
+                return prog, True
+        prog = program_for_demo(seam, q_deg, self.pattern, self.cfg, self.model)
+        self._programs = [(prog[0], summary, prog), *self._programs[:1]]
+        return prog, False
+
+
+# ------------------------------------------------------------------------------------------ the worker's session
+# The daemon's pipeline worker (a child process) holds the session of the demonstration being recorded, between
+# the jobs that feed it; module state because the worker runs plain functions. One session at a time: a new
+# demonstration replaces it, the stop press ends it.
+_session: tuple[str, IncrementalSession] | None = None
+
+
+def session_feed(key: str, t_s: Array, q_deg: Array, n_before: int, cfg: Config | None = None,
+                 pattern: Pattern | None = None) -> bool:
+    """Feed the samples after the first ``n_before`` of demonstration ``key`` (the first call, with
+    ``n_before`` 0, brings ``cfg`` and ``pattern``). False when the worker lost the session (restarted):
+    then there is nothing to feed and the stop press processes the recording in one go."""
+    global _session
+    if n_before == 0:
+        if cfg is None or pattern is None:
+            raise ValueError("the first feed of a session brings its config and pattern")
+        _session = (key, IncrementalSession(cfg, pattern))
+    if _session is None or _session[0] != key or len(_session[1]) != n_before:
+        return False
+    _session[1].add(t_s, q_deg)
+    return True
+
+
+def session_finish(key: str, rec: Recording, pattern: Pattern, cfg: Config) -> ProcessResult:
+    """The stop press: the result of :func:`process.process` for ``rec``, from the session when it is this
+    demonstration's with the same config and pattern, else computed from scratch. Ends the session."""
+    global _session
+    held, _session = _session, None
+    if held is None or held[0] != key or held[1].cfg != cfg or held[1].pattern != pattern:
+        return process(rec, pattern, cfg)
+    return held[1].finish(rec)

@@ -1,0 +1,133 @@
+"""Incremental processing (issue 10): the samples fed while recording, the stop press gives the batch result.
+
+Every seam family once, as the daemon's worker sees a demonstration: 100 Hz, in batches of 0.1 s, three
+workpieces. The move list from :meth:`IncrementalSession.finish` must be the one :func:`process` gives for the
+whole recording, and the snapshot must really have been used (else the test proves nothing about it).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from smartweldd.config import Config, TorchConfig
+from smartweldd.pipeline import filtering as flt
+from smartweldd.pipeline.incremental import IncrementalFK, IncrementalSession, session_feed, session_finish
+from smartweldd.pipeline.pattern import Pattern
+from smartweldd.pipeline.process import ProcessInfeasibleError, ProcessResult, process
+from smartweldd.pipeline.recording import Recording, validate_recording
+from smartweldd.sim.demo import make_case
+from smartweldd.sim.seams import FAMILIES
+
+CFG = Config()
+BATCH = 10  # samples per feed: 0.1 s at the daemon's 100 Hz stream
+
+
+def _case(family: str, seed: int = 3, rate_hz: float = 100.0) -> tuple[Recording, Pattern]:
+    c = make_case(family, seed, "novice", rate_hz, pattern="mixed3")
+    return c.recording, Pattern.from_dict({"workpieces": c.truth["pattern"]})
+
+
+def _either(fn: object, *args: object) -> ProcessResult:
+    try:
+        return fn(*args)  # type: ignore[operator, no-any-return]
+    except ProcessInfeasibleError as exc:
+        return exc.result
+
+
+def _fed(rec: Recording, pattern: Pattern, cfg: Config = CFG, upto: int | None = None) -> IncrementalSession:
+    s = IncrementalSession(cfg, pattern)
+    n = len(rec.t_s) if upto is None else upto
+    for a in range(0, n, BATCH):
+        b = min(n, a + BATCH)
+        s.add(rec.t_s[a:b], rec.q_deg[a:b])
+    return s
+
+
+def test_incremental_fk_is_the_batch_tool_path_bit_for_bit() -> None:
+    rec, _ = _case("slot")
+    fk = IncrementalFK(CFG.robot.model())
+    for a, b in ((0, 7), (7, 4200), (4200, 4201), (4201, len(rec.t_s))):
+        fk.add(rec.q_deg[a:b])
+    want = flt.tool_path(rec.q_deg, CFG.robot.model())
+    got = fk.tool_path()
+    for f in ("pos_mm", "heading_rad", "tilt_deg"):
+        assert np.array_equal(getattr(got, f), getattr(want, f)), f
+
+
+@pytest.mark.parametrize("family", FAMILIES)
+def test_incremental_gives_the_batch_move_list(family: str) -> None:
+    rec, pattern = _case(family)
+    batch = _either(process, rec, pattern, CFG)
+    s = _fed(rec, pattern)
+    assert s.snapshots >= 1, "no snapshot while recording"
+    got = _either(s.finish, rec)
+    assert got.movelist.to_dict() == batch.movelist.to_dict()
+    assert got.report.ok == batch.report.ok
+    assert got.report.problems == batch.report.problems
+    assert got.seam == batch.seam
+    # the diagnostics cover the whole recording, not the snapshot's part of it
+    assert len(got.seam.diagnostics["t_s"]) == len(rec.t_s)
+    # a closed seam's program was planned before the stop press; an open seam's end dwell is redone
+    assert got.timings["incremental"] == (1.0 if family == "open" else 2.0)
+    if family != "open":
+        assert got.timings["plan_s"] == 0.0
+
+
+def test_demonstrated_torch_angles_also_give_the_batch_move_list() -> None:
+    cfg = CFG.model_copy(update={"torch": TorchConfig(mode="demonstrated")})
+    rec, pattern = _case("rounded_rect")
+    batch = _either(process, rec, pattern, cfg)
+    got = _either(_fed(rec, pattern, cfg).finish, rec)
+    assert got.movelist.to_dict() == batch.movelist.to_dict()
+    assert "torch" in got.movelist.extras
+
+
+def test_a_stop_in_mid_motion_is_processed_from_the_fed_fk() -> None:
+    # no end dwell: the last snapshot (at a corner) proves nothing, the whole seam is extracted at the stop
+    full, pattern = _case("polygon")
+    rec = validate_recording(full.t_s[: len(full.t_s) * 2 // 3], full.q_deg[: len(full.t_s) * 2 // 3])
+    s = _fed(rec, pattern)
+    got = _either(s.finish, rec)
+    assert got.timings["incremental"] == 0.0
+    assert got.movelist.to_dict() == _either(process, rec, pattern, CFG).movelist.to_dict()
+
+
+def test_samples_that_differ_from_the_fed_ones_are_processed_from_scratch() -> None:
+    rec, pattern = _case("lshape")
+    s = _fed(rec, pattern, upto=len(rec.t_s) // 2)
+    q = rec.q_deg.copy()
+    q[5, 2] += 0.01  # not the recording that was fed
+    other = validate_recording(rec.t_s, q)
+    got = _either(s.finish, other)
+    assert "incremental" not in got.timings
+    assert got.movelist.to_dict() == _either(process, other, pattern, CFG).movelist.to_dict()
+
+
+def test_the_worker_session_feeds_in_order_and_ends_at_the_stop() -> None:
+    rec, pattern = _case("kinks")
+    assert session_feed("demo#1", rec.t_s[:BATCH], rec.q_deg[:BATCH], 0, CFG, pattern)
+    # a batch that does not follow the last one (a lost batch): refused, the stop press starts afresh
+    assert not session_feed("demo#1", rec.t_s[2 * BATCH:3 * BATCH], rec.q_deg[2 * BATCH:3 * BATCH], 2 * BATCH)
+    assert not session_feed("other#2", rec.t_s[BATCH:2 * BATCH], rec.q_deg[BATCH:2 * BATCH], BATCH)
+    with pytest.raises(ValueError, match="config and pattern"):
+        session_feed("demo#1", rec.t_s[:BATCH], rec.q_deg[:BATCH], 0)
+    for a in range(0, len(rec.t_s), BATCH):
+        assert session_feed("demo#2", rec.t_s[a:a + BATCH], rec.q_deg[a:a + BATCH], a,
+                            CFG if a == 0 else None, pattern if a == 0 else None)
+    got = _either(session_finish, "demo#2", rec, pattern, CFG)
+    assert got.timings["incremental"] == 2.0
+    # the session ended with that stop: the same key again is processed from scratch, with the same result
+    again = _either(session_finish, "demo#2", rec, pattern, CFG)
+    assert "incremental" not in again.timings
+    assert again.movelist.to_dict() == got.movelist.to_dict()
+
+
+def test_another_config_at_the_stop_is_processed_with_that_config() -> None:
+    rec, pattern = _case("wp2")
+    for a in range(0, len(rec.t_s), BATCH):
+        session_feed("d#3", rec.t_s[a:a + BATCH], rec.q_deg[a:a + BATCH], a, CFG if a == 0 else None,
+                     pattern if a == 0 else None)
+    cfg = CFG.model_copy(update={"pipeline": CFG.pipeline.model_copy(update={"plan_j6_margin_deg": 30.0})})
+    got = _either(session_finish, "d#3", rec, pattern, cfg)
+    assert "incremental" not in got.timings
