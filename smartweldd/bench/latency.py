@@ -1,9 +1,9 @@
 """Stop press -> move list at a Zenoh client, through the daemon and the simulated controller (issue 10).
 
 The measurement of ``smartweldd.commands.demo_cycle --bench``, for any recording: the simulated controller
-streams it at real speed (250 Hz over TCP, speed factor 1), the scripted operator presses the buttons, the
-daemon records, processes and publishes, and a Zenoh client on loopback waits for the move list. Every time is
-on the one ``time.monotonic`` clock of this process:
+streams it over TCP (``sim.stream_rate_hz``), the scripted operator presses the buttons, the daemon records,
+processes and publishes, and a Zenoh client on loopback waits for the move list. Every time is on the one
+``time.monotonic`` clock of this process:
 
 - ``daemon``: the stop press handled -> ``publish`` called (the daemon's own metric);
 - ``zenoh``: ``publish`` called -> the sample reaches the client's Zenoh callback thread;
@@ -13,6 +13,13 @@ Two clients watch every run: one in the daemon's process and event loop, like ``
 keeps that process busy after the publish - the GIL, the loop - delays it too), and one in a separate process,
 as a real HMI is (``python -m smartweldd.bench.latency``, which prints the ``time.monotonic`` of its Zenoh
 thread and of its coroutine; CLOCK_MONOTONIC is one clock for every process of the machine).
+
+**Fast-forward** (``fast_forward`` > 1): the simulated controller runs that many times faster than real time
+until ``real_tail_s`` before the stop press, then at real speed. Its samples are the same (one per stream
+period of *its* clock, which is what the daemon records), only sent sooner, so a minute of demonstration takes
+half a minute. The daemon's incremental work while recording (:mod:`smartweldd.pipeline.incremental`) has the
+real-speed tail to catch up in, and what the stop press costs is measured as in real time. 2.5 is the most
+that keeps one sample per stream period (the controller's servo tick is 4 ms, the stream period 10 ms).
 """
 
 from __future__ import annotations
@@ -21,7 +28,7 @@ import asyncio
 import json
 import sys
 import time
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 
 import zenoh
@@ -31,6 +38,7 @@ from smartweldd.api.models import MoveListMsg, Status
 from smartweldd.commands.demo_cycle import sim_cell
 from smartweldd.config import Config
 from smartweldd.pipeline.recording import Recording
+from smartweldd.sim.controller import SimController
 from smartweldd.sim.scenario import Scenario
 
 
@@ -62,6 +70,9 @@ class Latency:
     external_client_ms: float = float("nan")
     #: why there is no move list (the fault's reason), or ""
     failure: str = ""
+    #: the pipeline's timings of the stop press (``ProcessResult.timings``): ``incremental`` 2 = the program
+    #: was planned before the press, 1 = the end was re-fitted and planned, 0 = all redone
+    timings: dict[str, float] = field(default_factory=dict)
 
 
 def _link_up(e: ClientEvent) -> bool:
@@ -72,11 +83,20 @@ def _movelist_or_fault(e: ClientEvent) -> bool:
     return e.topic == "movelist" or (isinstance(e.payload, Status) and e.payload.state == "fault")
 
 
+async def _real_speed_before_stop(sim: SimController, sc: Scenario, fast_forward: float,
+                                  real_tail_s: float) -> None:
+    """Fast-forward the scenario, then real speed from ``real_tail_s`` before its stop press."""
+    await asyncio.sleep(max(0.0, sc.record_end_s - real_tail_s) / fast_forward)
+    sim.speed_factor = 1.0
+
+
 async def stop_to_movelist(cfg: Config, name: str, rec: Recording, pattern_file: str | None,
-                           data_dir: Path) -> Latency:
+                           data_dir: Path, *, fast_forward: float = 1.0, real_tail_s: float = 8.0) -> Latency:
     """One demonstration streamed, recorded and processed; the times of its move list."""
+    if not 1.0 <= fast_forward <= 2.5:
+        raise ValueError(f"fast_forward must be within [1, 2.5], got {fast_forward}")
     c = cfg.model_copy(update={
-        "sim": cfg.sim.model_copy(update={"speed_factor": 1.0, "recording": None}),
+        "sim": cfg.sim.model_copy(update={"speed_factor": fast_forward, "recording": None}),
         "daemon": cfg.daemon.model_copy(update={"pattern_file": pattern_file, "write_plots": False,
                                                 "auto_confirm": False})})
     sc = Scenario(rec)
@@ -92,7 +112,11 @@ async def stop_to_movelist(cfg: Config, name: str, rec: Recording, pattern_file:
         except TimeoutError:
             ready = b""
         sim.start_scenario()
-        ev = await hmi.wait_for(_movelist_or_fault, timeout_s=sc.duration_s + 120)
+        slow = asyncio.create_task(_real_speed_before_stop(sim, sc, fast_forward, real_tail_s))
+        try:
+            ev = await hmi.wait_for(_movelist_or_fault, timeout_s=sc.duration_s + 120)
+        finally:
+            slow.cancel()
         t_client = time.monotonic()
         try:
             out, _ = await asyncio.wait_for(ext.communicate(), 60.0)
@@ -116,7 +140,8 @@ async def stop_to_movelist(cfg: Config, name: str, rec: Recording, pattern_file:
                        (m.stop_to_movelist_s or nan) * 1e3,
                        (thread - pub) * 1e3 if thread is not None and pub is not None else nan,
                        (t_client - press) * 1e3, (m.processing_s or nan) * 1e3, moves,
-                       (got.get("thread", nan) - press) * 1e3, (got.get("client", nan) - press) * 1e3, failure)
+                       (got.get("thread", nan) - press) * 1e3, (got.get("client", nan) - press) * 1e3, failure,
+                       dict(m.processing_timings))
 
 
 async def _external_client(endpoint: str, cell_id: str, timeout_s: float) -> dict[str, float]:
@@ -135,12 +160,13 @@ async def _external_client(endpoint: str, cell_id: str, timeout_s: float) -> dic
     raise AssertionError("unreachable")
 
 
-def run(cfg: Config, cases: list[tuple[str, Recording, str | None]], data_dir: Path) -> list[Latency]:
+def run(cfg: Config, cases: list[tuple[str, Recording, str | None]], data_dir: Path, *,
+        fast_forward: float = 1.0) -> list[Latency]:
     """Each (name, recording, pattern file or None) in turn, each in a fresh simulated cell."""
     async def all_cases() -> list[Latency]:
         out = []
         for name, rec, pattern_file in cases:
-            out.append(await stop_to_movelist(cfg, name, rec, pattern_file, data_dir))
+            out.append(await stop_to_movelist(cfg, name, rec, pattern_file, data_dir, fast_forward=fast_forward))
         return out
     return asyncio.run(all_cases())
 

@@ -254,8 +254,21 @@ def demo_near(family: str, duration_s: float, seeds: range = range(1, 9)) -> tup
     return best[1], best[2]
 
 
-def latency_item(cfg: Config, out: Path, families: list[str], long_min: list[int], workpieces: list[int]) -> None:
-    """Item 4: stop press -> move list at a Zenoh client, daemon and simulated controller at real speed."""
+def whole_passes(rec: Recording, duration_s: float) -> Recording:
+    """:func:`ping_pong` ending with the first whole pass past ``duration_s``: the operator stops at an end of
+    the seam and rests there before the stop press, as in every demonstration (not in mid-motion)."""
+    n_pass = int(np.ceil(duration_s / rec.duration_s))
+    return ping_pong(rec, n_pass * rec.duration_s)
+
+
+def _incremental(r: Any) -> str:
+    mode = r.timings.get("incremental")
+    return {2.0: "planned before", 1.0: "end re-fitted", 0.0: "all at the stop"}.get(mode, "batch")
+
+
+def latency_item(cfg: Config, out: Path, families: list[str], long_min: list[int], workpieces: list[int],
+                 fast_forward: float) -> None:
+    """Item 4: stop press -> move list at a Zenoh client, daemon and simulated controller."""
     from smartweldd.adapters.logging import configure_logging
     from smartweldd.bench import latency  # zenoh, the daemon and the simulator: only for this item
 
@@ -270,35 +283,40 @@ def latency_item(cfg: Config, out: Path, families: list[str], long_min: list[int
     fam, seed = LONG_BASE
     base = make_case(fam, seed, "novice", 250.0).recording
     for minutes in long_min:
-        rec = ping_pong(base, 60.0 * minutes)
+        rec = whole_passes(base, 60.0 * minutes)
         for n in workpieces:
             cases.append((f"{fam}:{seed} x{minutes} min", rec, pattern3 if n == 3 else None))
-    print("\n### 4. Stop press -> move list at a Zenoh client (daemon + simulated controller, 250 Hz, one run "
-          "each)\n")
-    print("| demonstration | duration, s | samples | workpieces | moves | pipeline, ms | daemon: press -> "
-          "publish, ms | in-process client: publish -> its Zenoh thread, ms | **press -> in-process client**, ms "
-          "| **press -> separate client process**, ms | load |")
+    speed = "real speed" if fast_forward == 1.0 else \
+        f"x{fast_forward:g} until 8 s before the stop press, then real speed"
+    print(f"\n### 4. Stop press -> move list at a Zenoh client (daemon + simulated controller streaming at "
+          f"{cfg.link.stream_rate_hz:g} Hz, {speed}; one run each)\n")
+    print("| demonstration | duration, s | samples | workpieces | moves | at the stop | pipeline at the stop, ms | "
+          "daemon: press -> publish, ms | **press -> separate client process**, ms | press -> in-process client, "
+          "ms | load |")
     print("|---|---|---|---|---|---|---|---|---|---|---|")
     data = out / "latency"
     data.mkdir(parents=True, exist_ok=True)
     rows = []
     for case in cases:
-        r = latency.run(cfg, [case], data)[0]
+        r = latency.run(cfg, [case], data, fast_forward=fast_forward)[0]
         rows.append(r)
-        print(f"| {r.name} | {r.duration_s:.1f} | {r.samples} | {r.workpieces} | {r.moves} | {r.pipeline_ms:.0f} | "
-              f"{r.daemon_ms:.0f} | {r.zenoh_ms:.1f} | "
-              f"**{r.client_ms:.0f}**{'' if r.ok else f' FAILED: {r.failure}'} | "
-              f"**{r.external_client_ms:.0f}** | {load()} |", flush=True)
+        print(f"| {r.name} | {r.duration_s:.1f} | {r.samples} | {r.workpieces} | {r.moves} | {_incremental(r)} | "
+              f"{r.pipeline_ms:.0f} | {r.daemon_ms:.0f} | "
+              f"**{r.external_client_ms:.0f}**{'' if r.ok else f' FAILED: {r.failure}'} | "
+              f"{r.client_ms:.0f} | {load()} |", flush=True)
+    print()
     for n in workpieces:
-        for what, key in (("in-process client", "client_ms"), ("separate client process", "external_client_ms")):
+        for what, key in (("separate client process", "external_client_ms"), ("in-process client", "client_ms")):
             short = [getattr(r, key) for r in rows if r.ok and r.workpieces == n and "min" not in r.name]
+            failed = sum(1 for r in rows if not r.ok and r.workpieces == n and "min" not in r.name)
             if short:
-                print(f"\n{n} workpiece(s), {len(short)} demonstrations of about 60 s, press -> {what}: median "
-                      f"**{statistics.median(short):.0f} ms**, worst **{max(short):.0f} ms**")
+                print(f"- {n} workpiece(s), {len(short)} demonstrations of about 60 s, press -> {what}: median "
+                      f"**{statistics.median(short):.0f} ms**, worst **{max(short):.0f} ms**"
+                      + (f" ({failed} failed)" if failed else ""))
             for minutes in long_min:
                 lr = [getattr(r, key) for r in rows if r.ok and r.workpieces == n and f"x{minutes} min" in r.name]
                 if lr:
-                    print(f"{n} workpiece(s), {minutes} min, press -> {what}: **{max(lr):.0f} ms**")
+                    print(f"- {n} workpiece(s), {minutes} min, press -> {what}: **{max(lr):.0f} ms**")
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -308,8 +326,11 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--skip", default="", help="comma-separated items to skip: " + ",".join(ITEMS))
     ap.add_argument("--only", default="", help="comma-separated items to run (default: all)")
     ap.add_argument("--families", default=",".join(FAMILIES), help="latency: seam families (default: all)")
-    ap.add_argument("--long", default="5,10", help="latency: long demonstrations, minutes ('' for none)")
-    ap.add_argument("--workpieces", default="3,1", help="latency: 1 and/or 3 workpieces")
+    ap.add_argument("--long", default="", help="latency: long demonstrations, minutes, e.g. 10 (default none)")
+    ap.add_argument("--workpieces", default="3", help="latency: 1 and/or 3 workpieces (default 3)")
+    ap.add_argument("--fast-forward", type=float, default=2.5,
+                    help="latency: stream this many times faster than real time until 8 s before each stop "
+                         "press (1 = real speed throughout; at most 2.5)")
     args = ap.parse_args(argv)
     skip = set(filter(None, args.skip.split(",")))
     if args.only:
@@ -375,7 +396,8 @@ def main(argv: list[str] | None = None) -> int:
                   f"{'yes' if results[-1].report.ok else 'no'} | {load()} |", flush=True)
     if "latency" not in skip:
         latency_item(cfg, out, [f for f in args.families.split(",") if f],
-                     [int(x) for x in args.long.split(",") if x], [int(x) for x in args.workpieces.split(",")])
+                     [int(x) for x in args.long.split(",") if x], [int(x) for x in args.workpieces.split(",")],
+                     args.fast_forward)
     print(f"\nload average at end: {load()}")
     return 0
 

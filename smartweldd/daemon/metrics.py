@@ -13,6 +13,8 @@ class Metrics:
     stop_press_mono: float | None = None
     movelist_published_mono: float | None = None
     processing_s: float | None = None
+    #: the pipeline's stage timings of the last move list (``ProcessResult.timings``)
+    processing_timings: dict[str, float] = field(default_factory=dict)
     samples_recorded: int = 0
     rejected_events: int = 0
     demos: list[Path] = field(default_factory=list)

@@ -172,9 +172,6 @@ class ProcessingRunner:
         pattern = self.pattern
         # the first processing of a recording fed while it was recorded: the worker holds most of the result
         session, self._session_key = (self._session_key if not params else None), None
-        if session is not None and self._feeder is not None:
-            with contextlib.suppress(Exception):
-                await self._feeder  # its last batch is in (or it failed: the session then says so)
         out = await self._compute(writer, cfg, pattern, session)
         if job != self._job:
             log.info("processing_result_stale", job=job)
@@ -214,6 +211,10 @@ class ProcessingRunner:
             # before any heavy work: joints outside the limits (a unit mix-up) fault at once, naming the joint
             check_joint_limits(rec, cfg.robot.joint_min_deg, cfg.robot.joint_max_deg)
             timeout_s = self.cfg.daemon.processing_timeout_s
+            if session is not None and self._feeder is not None:
+                # its last batch goes in first (a snapshot it is taking is most of this job); an abort
+                # cancels it with this job, which kills the worker's job
+                await self._feeder
             if session is not None:
                 result = await self.worker.run(session_finish, session, rec, pattern, cfg, timeout_s=timeout_s)
             else:
@@ -259,6 +260,7 @@ class ProcessingRunner:
             self.api.publish_movelist(ml, demo_id)
         self.metrics.movelist_published_mono = time.monotonic()
         self.metrics.processing_s = out.duration_s
+        self.metrics.processing_timings = dict(out.result.timings)
         log.info("movelist_published", moves=len(ml.moves), ms=round(out.duration_s * 1e3, 1),
                  timings=out.result.timings, review=len(ml.review))
         # the confidence verdict travels inside the published move list (MoveListMsg.movelist.review); the
