@@ -1,4 +1,6 @@
-"""Timing benchmark (issues 2 and 10): ``python -m smartweldd.bench.perf [--runs 5] [--only ITEMS]``.
+"""Timing benchmark (issues 2 and 10): ``python -m smartweldd.bench.perf [--runs 5] [--only ITEMS|all]``.
+
+By default it runs items 0, 1b and 4 (the issue-10 figures, about 6 minutes); ``--only all`` runs everything.
 
 Measures, and prints as markdown tables (the figures of ``docs/performance.md``):
 
@@ -11,9 +13,10 @@ Measures, and prints as markdown tables (the figures of ``docs/performance.md``)
 3. ``linear``: ``extract_seam`` and :func:`process` on 1, 5 and 10 min recordings at 250 Hz (a real simulated
    open-seam demonstration of 30 s played forwards, backwards, ... and cut);
 4. ``latency``: stop press to move list at a Zenoh client, through the whole daemon and the simulated controller
-   at real speed (250 Hz over TCP), as ``smartweldd.commands.demo_cycle --bench`` does, for every seam family
-   with 1 and 3 workpieces (``config/pattern-sim.json``), and for the long open-seam recordings. Also split:
-   stop press -> publish in the daemon, publish -> the client's Zenoh thread, -> the client's event loop.
+   (:mod:`smartweldd.bench.latency`; fast-forwarded x2.5 until 8 s before each stop press, ``--fast-forward 1``
+   for real speed throughout), for every seam family with 3 workpieces (``config/pattern-sim.json``; ``--workpieces
+   3,1`` adds one), and ``--long 10`` for a 10-minute open-seam recording. Also split: stop press -> publish
+   in the daemon, and how the stop press was processed (``incremental``).
 
 This is a benchmark, not a test: it reports the load average (the VM's 2 cores are shared) with the figures.
 """
@@ -221,6 +224,25 @@ def help_item(runs: int) -> None:
           f"{statistics.median(cpus) * 1e3:.0f} | {load()} |", flush=True)
 
 
+def cli_item(cases: list[CaseFiles], runs: int) -> None:
+    """Item 1: ``smartweldd process`` as a subprocess, and the imports alone."""
+    print("\n### 1. `smartweldd process` (subprocess, interpreter start included), median of "
+          f"{runs}\n")
+    print("| recording (250 Hz) | samples | workpieces (rz) | wall median, s | min-max, s | load |")
+    print("|---|---|---|---|---|---|")
+    for c in cases:
+        cmd = [sys.executable, "-m", "smartweldd", "process", str(c.csv), "--pattern", str(c.pattern),
+               "-o", str(c.csv.parent / "movelist.json")]
+        med, lo, hi = subprocess_median(cmd, runs)
+        rz = ", ".join(f"{r:g}" for r in c.rz_deg)
+        print(f"| {c.name}, {c.duration_s:.1f} s | {c.samples} | {c.workpieces} ({rz}) | **{med:.2f}** | "
+              f"{lo:.2f}-{hi:.2f} | {load()} |", flush=True)
+    imports = [sys.executable, "-c", "import smartweldd.commands.process"]
+    med, lo, hi = subprocess_median(imports, runs)
+    print(f"| imports only (`python -c \"import smartweldd.commands.process\"`) | - | - | {med:.2f} | "
+          f"{lo:.2f}-{hi:.2f} | {load()} |", flush=True)
+
+
 def ratio_item(cases: list[CaseFiles], runs: int) -> None:
     """Item 1b: ``smartweldd process`` against the thesis baseline command, interleaved, in the same run."""
     print(f"\n### 1b. `smartweldd process` / thesis baseline (subprocesses, interleaved, median of {runs})\n")
@@ -324,7 +346,9 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--runs", type=int, default=5, help="runs per figure (median)")
     ap.add_argument("--dir", default="/tmp/smartweldd-perf", help="where the generated recordings go")
     ap.add_argument("--skip", default="", help="comma-separated items to skip: " + ",".join(ITEMS))
-    ap.add_argument("--only", default="", help="comma-separated items to run (default: all)")
+    ap.add_argument("--only", default="help,ratio,latency",
+                    help="comma-separated items to run, 'all' for every one (default: help,ratio,latency, the "
+                         "figures issue 10 asks for, about 6 min)")
     ap.add_argument("--families", default=",".join(FAMILIES), help="latency: seam families (default: all)")
     ap.add_argument("--long", default="", help="latency: long demonstrations, minutes, e.g. 10 (default none)")
     ap.add_argument("--workpieces", default="3", help="latency: 1 and/or 3 workpieces (default 3)")
@@ -333,7 +357,7 @@ def main(argv: list[str] | None = None) -> int:
                          "press (1 = real speed throughout; at most 2.5)")
     args = ap.parse_args(argv)
     skip = set(filter(None, args.skip.split(",")))
-    if args.only:
+    if args.only != "all":
         skip |= set(ITEMS) - set(args.only.split(","))
     out = Path(args.dir)
     out.mkdir(parents=True, exist_ok=True)
@@ -344,21 +368,7 @@ def main(argv: list[str] | None = None) -> int:
         help_item(args.runs)
 
     if "cli" not in skip:
-        print("\n### 1. `smartweldd process` (subprocess, interpreter start included), median of "
-              f"{args.runs}\n")
-        print("| recording (250 Hz) | samples | workpieces (rz) | wall median, s | min-max, s | load |")
-        print("|---|---|---|---|---|---|")
-        for c in cases:
-            cmd = [sys.executable, "-m", "smartweldd", "process", str(c.csv), "--pattern", str(c.pattern),
-                   "-o", str(c.csv.parent / "movelist.json")]
-            med, lo, hi = subprocess_median(cmd, args.runs)
-            rz = ", ".join(f"{r:g}" for r in c.rz_deg)
-            print(f"| {c.name}, {c.duration_s:.1f} s | {c.samples} | {c.workpieces} ({rz}) | **{med:.2f}** | "
-                  f"{lo:.2f}-{hi:.2f} | {load()} |", flush=True)
-        imports = [sys.executable, "-c", "import smartweldd.commands.process"]
-        med, lo, hi = subprocess_median(imports, args.runs)
-        print(f"| imports only (`python -c \"import smartweldd.commands.process\"`) | - | - | {med:.2f} | "
-              f"{lo:.2f}-{hi:.2f} | {load()} |", flush=True)
+        cli_item(cases, args.runs)
 
     if "ratio" not in skip:
         ratio_item(cases, args.runs)

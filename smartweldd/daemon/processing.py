@@ -112,10 +112,11 @@ class ProcessingRunner:
                 with contextlib.suppress(TimeoutError):
                     async with asyncio.timeout(FEED_PERIOD_S):
                         await over.wait()
-                n = self.recorder.sample_count
-                if over.is_set() or n <= sent:
+                if over.is_set():
                     continue
                 t, q = self.recorder.samples_since(sent)
+                if not len(t):
+                    continue
                 first = sent == 0
                 fed = await self.worker.run(session_feed, key, t, q, sent, self.cfg if first else None,
                                             self.pattern if first else None,

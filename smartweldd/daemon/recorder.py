@@ -154,13 +154,9 @@ class Recorder:
         self.demo.forget_recording()
         self.tasks.spawn(self.close(), "mcap-finish")
 
-    @property
-    def sample_count(self) -> int:
-        """Samples of the recording in progress (0 once it stopped)."""
-        return len(self._samples)
-
     def samples_since(self, n: int) -> tuple[np.ndarray[Any, Any], np.ndarray[Any, Any]]:
-        """(t_s, q_deg) of the recording in progress after its first ``n`` samples (copies)."""
+        """(t_s, q_deg) of the recording in progress after its first ``n`` samples (copies; empty once it
+        stopped)."""
         return self._samples.since(n)
 
     def on_joints(self, j: Joints) -> None:
