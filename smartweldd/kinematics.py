@@ -322,7 +322,8 @@ def ik(T_target: Array, q_seed_deg: Array, model: RobotModel = DEFAULT_MODEL, *,
         Js = Jg * S[None, :, None]
         e = np.concatenate([dp[~done], dr[~done]], axis=1) * S
         JT = Js.transpose(0, 2, 1)
-        H = JT @ Js + lam * np.eye(6) * np.maximum(1.0, np.trace(JT @ Js, axis1=1, axis2=2) * 1e-8)[:, None, None]
+        JTJ = JT @ Js  # once: it is most of an iteration's arithmetic on the small batches of a walk
+        H = JTJ + lam * np.eye(6) * np.maximum(1.0, np.trace(JTJ, axis1=1, axis2=2) * 1e-8)[:, None, None]
         dq = np.linalg.solve(H, (JT @ e[..., None]))[..., 0]
         dq_deg = np.degrees(dq)
         m = np.max(np.abs(dq_deg), axis=1, keepdims=True)

@@ -26,7 +26,6 @@ from dataclasses import dataclass, replace
 
 import numpy as np
 from numpy.typing import NDArray
-from scipy.spatial import cKDTree
 
 from smartweldd.config import TorchConfig
 from smartweldd.kinematics import RobotModel, fk
@@ -150,6 +149,10 @@ def fit_angles(seam: Seam, pos_mm: Array, R: Array, cfg: TorchConfig) -> list[An
     """
     w_nom, p_nom = nominal_rad(cfg)
     snap = math.radians(cfg.snap_deg)
+    # imported here: scipy.spatial costs 0.3-0.7 s of import, and only the demonstrated mode needs it
+    # (issue 10: ``smartweldd process`` must start no slower than the thesis baseline)
+    from scipy.spatial import cKDTree
+
     P, seg, frac, s_along = _seam_points(seam)
     d, j = cKDTree(P).query(np.asarray(pos_mm, dtype=float))
     on = d <= MAX_OFF_SEAM_MM
