@@ -310,8 +310,9 @@ def latency_item(cfg: Config, out: Path, families: list[str], long_min: list[int
             cases.append((f"{fam}:{seed} x{minutes} min", rec, pattern3 if n == 3 else None))
     speed = "real speed" if fast_forward == 1.0 else \
         f"x{fast_forward:g} until 8 s before the stop press, then real speed"
-    print(f"\n### 4. Stop press -> move list at a Zenoh client (daemon + simulated controller streaming at "
-          f"{cfg.link.stream_rate_hz:g} Hz, {speed}; one run each)\n")
+    rate = 1000.0 / cfg.link.egm_period_ms if cfg.link.stream == "egm" else cfg.link.stream_rate_hz
+    print(f"\n### 4. Stop press -> move list at a Zenoh client (daemon + simulated controller, {cfg.link.stream} "
+          f"stream at {rate:g} Hz, {speed}; one run each)\n")
     print("| demonstration | duration, s | samples | workpieces | moves | at the stop | pipeline at the stop, ms | "
           "daemon: press -> publish, ms | **press -> separate client process**, ms | press -> in-process client, "
           "ms | load |")
@@ -354,7 +355,10 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--workpieces", default="3", help="latency: 1 and/or 3 workpieces (default 3)")
     ap.add_argument("--fast-forward", type=float, default=2.5,
                     help="latency: stream this many times faster than real time until 8 s before each stop "
-                         "press (1 = real speed throughout; at most 2.5)")
+                         "press (1 = real speed throughout; at most 2.5; socket stream only)")
+    ap.add_argument("--stream", choices=("socket", "egm"), default="socket",
+                    help="latency: the joint stream the daemon records: the socket stream (100 Hz) or EGM "
+                         "(250 Hz; real speed throughout, about 10 min)")
     args = ap.parse_args(argv)
     skip = set(filter(None, args.skip.split(",")))
     if args.only != "all":
@@ -405,9 +409,13 @@ def main(argv: list[str] | None = None) -> int:
                   f"{t_ex * 1e3 / minutes:.0f} | {tot:.0f} | {tot / minutes:.0f} | "
                   f"{'yes' if results[-1].report.ok else 'no'} | {load()} |", flush=True)
     if "latency" not in skip:
+        ff = args.fast_forward
+        if args.stream == "egm":  # the sim's EGM sample is one per servo tick: no fast-forward
+            cfg = cfg.model_copy(update={"link": cfg.link.model_copy(update={"stream": "egm",
+                                                                             "egm_bind": "127.0.0.1"})})
+            ff = 1.0
         latency_item(cfg, out, [f for f in args.families.split(",") if f],
-                     [int(x) for x in args.long.split(",") if x], [int(x) for x in args.workpieces.split(",")],
-                     args.fast_forward)
+                     [int(x) for x in args.long.split(",") if x], [int(x) for x in args.workpieces.split(",")], ff)
     print(f"\nload average at end: {load()}")
     return 0
 

@@ -184,6 +184,9 @@ class Snapshot:
     duration_s: float
 
 
+#: a snapshot slower than this (s) is followed by a pause of this many times its duration (recording time)
+_SLOW_SNAPSHOT_S = 1.0
+_SLOW_SNAPSHOT_GAP = 4.0
 #: how long after the torch came to rest (``settle_s`` already past) a snapshot is looked for, s
 _LOOKS_S = (0.0, 0.1, 0.25, 0.5, 1.0)
 
@@ -212,6 +215,8 @@ class IncrementalSession:
         #: when the current rest began (sample time), and how often it was looked at since
         self._rest_from: float | None = None
         self._looks = 0
+        #: no snapshot before this sample time (after a slow one)
+        self._quiet_until = -np.inf
         #: the last two seams planned (with their torch summaries) and their programs
         self._programs: list[tuple[Seam, object, Program]] = []
 
@@ -250,6 +255,8 @@ class IncrementalSession:
         # while the torch rests, look again a few times (a later look can move the last moving sample: a
         # fidget at the end of a dwell is only known as one once it is over), then wait until it moves
         t_now = float(self._t[self._n - 1])
+        if t_now < self._quiet_until:
+            return False
         if self._rest_from is None:
             self._rest_from, self._looks = t_now, 0
         if self._looks >= len(_LOOKS_S) or t_now - self._rest_from < _LOOKS_S[self._looks]:
@@ -279,6 +286,9 @@ class IncrementalSession:
         if ex.seam.closed:  # an open seam's end anchor is the end dwell: its program is planned at the stop
             self._program(ex.seam, rec.q_deg)
         dur = time.perf_counter() - t0
+        if dur > _SLOW_SNAPSHOT_S:  # a long recording: keep the worker mostly free for the stop press
+            self._quiet_until = t_now + _SLOW_SNAPSHOT_GAP * dur
+        ex.seam = replace(ex.seam, diagnostics={})  # only its geometry is compared later
         self.snapshot = Snapshot(self._n, ex, dur)
         self.snapshots += 1
         self.snapshot_s += dur
@@ -326,7 +336,10 @@ class IncrementalSession:
             if prev_seam == seam_t and prev_summary == summary:
                 return prog, True
         prog = program_for_demo(seam, q_deg, self.pattern, self.cfg, self.model)
-        self._programs = [(prog[0], summary, prog), *self._programs[:1]]
+        # kept without the diagnostics (arrays over every sample: 70 MB for an hour at 250 Hz); the caller
+        # puts the current ones back
+        kept = replace(prog[0], diagnostics={})
+        self._programs = [(kept, summary, (kept, *prog[1:])), *self._programs[:1]]
         return prog, False
 
 
