@@ -12,6 +12,7 @@ Exit codes (smartweldd.errors): 0 ok, 1 replay differs / failure, 2 bad input, 3
 from __future__ import annotations
 
 import argparse
+import gc
 import importlib
 import sys
 from types import ModuleType
@@ -61,6 +62,9 @@ def build_parser() -> argparse.ArgumentParser:
 def main(argv: list[str] | None = None) -> int:
     argv = list(sys.argv[1:] if argv is None else argv)
     args = build_parser().parse_args(argv)
+    # the imports below create ~10^5 objects and no garbage: collecting during them is 30 ms of CPU (7 %) of
+    # every command's start for nothing (issue 10: ``smartweldd process`` no slower than the thesis baseline)
+    gc.disable()
     try:
         # imported only now: everything above answers --help and usage errors without the heavy libraries
         module = _module(args.command)
@@ -69,6 +73,8 @@ def main(argv: list[str] | None = None) -> int:
             raise  # a missing dependency is a broken install, not a missing command: show it as such
         print(f"smartweldd: command {args.command!r} is not available in this build", file=sys.stderr)
         return 1
+    finally:
+        gc.enable()
     try:
         rc = int(module.run(args))
         flush_stdout()  # a full disk or a closed pipe shows here, not in a traceback at exit

@@ -91,6 +91,7 @@ async def test_full_cycle_over_tcp_and_zenoh(tmp_path: Path) -> None:
                             assert r["error"]["state"] in ("executing", "homing")
                     elif isinstance(ev.payload, MoveListMsg):
                         movelists.append(ev.payload)
+                        first_timings = dict(daemon.metrics.processing_timings)
                     elif isinstance(ev.payload, Progress):
                         progress.append(ev.payload)
             r = await hmi.command("get_movelist")
@@ -110,6 +111,9 @@ async def test_full_cycle_over_tcp_and_zenoh(tmp_path: Path) -> None:
     assert not sim.executing
     assert _states(statuses) in (CYCLE, CYCLE_PROCESSED_FIRST)
     assert len(movelists) == 1
+    # the recording went to the worker while it was recorded, and the stop press finished that session
+    # (its result is process()'s for the whole recording: checked below against `smartweldd process`)
+    assert "incremental" in first_timings, first_timings
     ml = movelists[0].to_movelist()
     assert r["ok"] and r["movelist"]["movelist"] == movelists[0].movelist_dict()
     assert [p.move for p in progress] == sorted(p.move for p in progress)
