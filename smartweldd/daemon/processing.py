@@ -114,7 +114,7 @@ class ProcessingRunner:
                         await over.wait()
                 if over.is_set():
                     continue
-                t, q = self.recorder.samples_since(sent)
+                t, q = self.recorder.samples.since(sent)
                 if not len(t):
                     continue
                 first = sent == 0

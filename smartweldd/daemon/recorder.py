@@ -97,8 +97,9 @@ class Recorder:
         self._t_ms0: int | None = None
         #: controller clock (ms) of the last joint sample: the time base of events in the MCAP file
         self._last_ctrl_ms: int | None = None
-        #: the samples of the current recording (compact numpy, not per-sample Python objects)
-        self._samples = SampleBuffer()
+        #: the samples of the current recording (compact numpy, not per-sample Python objects); the processing
+        #: runner reads the new ones while recording (``samples.since``) for the incremental pipeline
+        self.samples = SampleBuffer()
         self._decimator = PathDecimator(cfg.zenoh.path_decimation_hz)
         #: why the current recording has no file (it could not be opened), or None
         self.open_error: str | None = None
@@ -130,7 +131,7 @@ class Recorder:
             log.error("recording_file_failed", error=self.open_error)
         else:
             self.open_error = None
-        self._samples.clear()
+        self.samples.clear()
         self._t_ms0 = None
         self.demo.forget_recording()
         self.demo.movelist = None
@@ -144,8 +145,8 @@ class Recorder:
         if not self.recording:
             return
         self.recording = False
-        t, q = self._samples.arrays()
-        self._samples.clear()
+        t, q = self.samples.arrays()
+        self.samples.clear()
         self.demo.t_s, self.demo.q_deg = t, q
         log.info("recording_stopped", samples=len(t), duration_s=round(float(t[-1]), 2) if len(t) else 0.0)
 
@@ -153,11 +154,6 @@ class Recorder:
         self.stop()
         self.demo.forget_recording()
         self.tasks.spawn(self.close(), "mcap-finish")
-
-    def samples_since(self, n: int) -> tuple[np.ndarray[Any, Any], np.ndarray[Any, Any]]:
-        """(t_s, q_deg) of the recording in progress after its first ``n`` samples (copies; empty once it
-        stopped)."""
-        return self._samples.since(n)
 
     def on_joints(self, j: Joints) -> None:
         self._last_ctrl_ms = j.t_ms
@@ -168,11 +164,11 @@ class Recorder:
         if self._t_ms0 is None:
             self._t_ms0 = j.t_ms
         t_s = _wrap_s(j.t_ms, self._t_ms0)
-        last = self._samples.last_t
+        last = self.samples.last_t
         if last is not None and t_s <= last:
             return  # a duplicate or reordered sample: the recording must be strictly increasing
         q = tuple(float(x) for x in j.joints_deg)
-        self._samples.append(t_s, q)
+        self.samples.append(t_s, q)
         self.metrics.samples_recorded += 1
         if self.writer is not None:
             self.writer.add_joints(t_s, q, ctrl_ms=j.t_ms)
