@@ -580,17 +580,42 @@ def _review_inputs(tr: ToolTrack, seg: Segmentation, mdl: SeamModel, geo: list[S
                         seg.st_heading, seg.wobble_rad)
 
 
+@dataclass(frozen=True)
+class FittedSeam:
+    """Stages 4, 5 and 7 done: what :func:`build_seam` turns into the seam (with a track for its diagnostics).
+
+    Kept by the incremental driver (:mod:`smartweldd.pipeline.incremental`), which rebuilds the seam of a
+    longer recording from it when the fit cannot have changed."""
+
+    stretches: list[Stretch]
+    segmentation: Segmentation
+    model: SeamModel
+    geometry: list[SegmentGeometry]
+    review: list[ReviewItem]
+    evidence: list[SegmentEvidence]
+
+
+def fit_and_review(tr: ToolTrack, st: list[Stretch], seg: Segmentation, tun: Tuning) -> FittedSeam:
+    """Stages 4, 5 and 7 on a segmentation (edited in place by the fit)."""
+    mdl = fit_seam_model(tr, st, seg, tun)
+    geo = seam_geometry(st, mdl)
+    evidence = review_evidence(_review_inputs(tr, seg, mdl, geo), st, tun)
+    return FittedSeam(st, seg, mdl, geo, verdict(evidence, tun), evidence)
+
+
+def seam_of(rec: Recording, tr: ToolTrack, f: FittedSeam) -> Seam:
+    """Stage 6 and the finiteness check."""
+    return check_seam_finite(build_seam(rec, tr, f.stretches, f.segmentation, f.model, f.geometry, f.review,
+                                        f.evidence), rec.source)
+
+
 def extract_seam(rec: Recording, cfg: PipelineConfig | Tuning, model: RobotModel) -> Seam:
     """Turn a validated recording into the seam skill: the stages of the module docstring, in order."""
     tun = cfg if isinstance(cfg, Tuning) else tuning_from_config(cfg)
     tr = track_tool(rec, tun, model)
     st = cut_stretches(tr, tun, rec.source)
     seg = segment_stretches(tr, st, tun)
-    mdl = fit_seam_model(tr, st, seg, tun)
-    geo = seam_geometry(st, mdl)
-    evidence = review_evidence(_review_inputs(tr, seg, mdl, geo), st, tun)
-    review = verdict(evidence, tun)
-    return check_seam_finite(build_seam(rec, tr, st, seg, mdl, geo, review, evidence), rec.source)
+    return seam_of(rec, tr, fit_and_review(tr, st, seg, tun))
 
 
 def check_seam_finite(seam: Seam, source: str) -> Seam:

@@ -40,16 +40,12 @@ from smartweldd.kinematics import fk
 from smartweldd.movelist import MoveList
 from smartweldd.pipeline import filtering as flt
 from smartweldd.pipeline.extract import (
-    SeamModel,
+    FittedSeam,
     Segmentation,
-    SegmentGeometry,
     ToolTrack,
-    _review_inputs,
-    build_seam,
-    check_seam_finite,
     cut_stretches,
-    fit_seam_model,
-    seam_geometry,
+    fit_and_review,
+    seam_of,
     segment_stretches,
     track_tool,
 )
@@ -58,8 +54,7 @@ from smartweldd.pipeline.pattern import Pattern
 from smartweldd.pipeline.pieces import Stretch
 from smartweldd.pipeline.process import ProcessResult, checked_result, process, program_for_demo
 from smartweldd.pipeline.recording import Recording, validate_recording
-from smartweldd.pipeline.review import review_seam
-from smartweldd.pipeline.seam import ReviewItem, Seam
+from smartweldd.pipeline.seam import Seam
 from smartweldd.pipeline.torch import torch_for_seam, torch_summary
 from smartweldd.pipeline.tuning import tuning_from_config
 
@@ -119,12 +114,12 @@ def _grown(a: Array, cap: int, n: int) -> Array:
 @dataclass
 class Extraction:
     """The stages' results for one recording: the track, the stretches and the segmentation before fitting
-    (the fit edits its pieces in place, so a copy is kept for a redo of the tail), the fitted model, the seam."""
+    (the fit edits its pieces in place, so a copy is kept for a redo of the tail), the fitted stages, the seam."""
 
     track: ToolTrack
     stretches: list[Stretch]
     segmentation: Segmentation
-    fitted: tuple[list[Stretch], Segmentation, SeamModel, list[SegmentGeometry], list[ReviewItem]]
+    fitted: FittedSeam
     seam: Seam
 
 
@@ -133,7 +128,7 @@ def extract_stages(rec: Recording, cfg: Config, tr: ToolTrack, reuse: Extraction
     """:func:`extract.extract_seam`'s stages in its order from the track ``tr``.
 
     ``reuse``: an extraction whose track is ``tr`` up to the last moving sample (:func:`settled_equal`); its
-    stretches and segmentation are taken instead of computed, and with ``refit`` False its fitted model too
+    stretches and segmentation are taken instead of computed, and with ``refit`` False its fitted stages too
     (valid for a closed seam: the fit reads the track after the last moving sample only for an open seam's
     end anchor). Only the seam is then rebuilt, for its diagnostics of every sample.
     """
@@ -147,12 +142,8 @@ def extract_stages(rec: Recording, cfg: Config, tr: ToolTrack, reuse: Extraction
         fitted = reuse.fitted
     else:
         st_fit, seg = copy.deepcopy((st, seg0))  # the fit edits the pieces (and may edit stretches) in place
-        mdl = fit_seam_model(tr, st_fit, seg, tun)
-        geo = seam_geometry(st_fit, mdl)
-        review = review_seam(_review_inputs(tr, seg, mdl, geo), st_fit, tun)
-        fitted = (st_fit, seg, mdl, geo, review)
-    seam = check_seam_finite(build_seam(rec, tr, *fitted), rec.source)
-    return Extraction(tr, st, seg0, fitted, seam)
+        fitted = fit_and_review(tr, st_fit, seg, tun)
+    return Extraction(tr, st, seg0, fitted, seam_of(rec, tr, fitted))
 
 
 def settled_equal(a: ToolTrack, b: ToolTrack) -> bool:
