@@ -1,6 +1,6 @@
 """Timing benchmark (issues 2 and 10): ``python -m smartweldd.bench.perf [--runs 5] [--only ITEMS|all]``.
 
-By default it runs items 0, 1b and 4 (the issue-10 figures, about 6 minutes); ``--only all`` runs everything.
+By default it runs items 0, 1b, 5 and 4 (the issue-10 figures, about 6 minutes); ``--only all`` runs everything.
 
 Measures, and prints as markdown tables (the figures of ``docs/performance.md``):
 
@@ -16,7 +16,9 @@ Measures, and prints as markdown tables (the figures of ``docs/performance.md``)
    (:mod:`smartweldd.bench.latency`; fast-forwarded x2.5 until 8 s before each stop press, ``--fast-forward 1``
    for real speed throughout), for every seam family with 3 workpieces (``config/pattern-sim.json``; ``--workpieces
    3,1`` adds one), and ``--long 10`` for a 10-minute open-seam recording. Also split: stop press -> publish
-   in the daemon, and how the stop press was processed (``incremental``).
+   in the daemon, and how the stop press was processed (``incremental``);
+5. ``incremental``: :class:`~smartweldd.pipeline.incremental.IncrementalSession` alone, fed each family's 250 Hz
+   demonstration in 0.1 s batches, in CPU time: the snapshots, the end dwell they leave, the stop press.
 
 This is a benchmark, not a test: it reports the load average (the VM's 2 cores are shared) with the figures.
 """
@@ -71,7 +73,7 @@ CASES = (("slot1", "slot", 1), ("poly4", "polygon", 4))
 LONG_BASE = ("open", 5)
 LONG_MIN = (1, 5, 10)
 #: what ``--only`` / ``--skip`` select
-ITEMS = ("help", "cli", "ratio", "pipeline", "linear", "latency")
+ITEMS = ("help", "cli", "ratio", "pipeline", "linear", "latency", "incremental")
 
 
 @dataclass(frozen=True)
@@ -313,9 +315,9 @@ def latency_item(cfg: Config, out: Path, families: list[str], long_min: list[int
     rate = 1000.0 / cfg.link.egm_period_ms if cfg.link.stream == "egm" else cfg.link.stream_rate_hz
     print(f"\n### 4. Stop press -> move list at a Zenoh client (daemon + simulated controller, {cfg.link.stream} "
           f"stream at {rate:g} Hz, {speed}; one run each)\n")
-    print("| demonstration | duration, s | samples | workpieces | moves | at the stop | pipeline at the stop, ms | "
-          "daemon: press -> publish, ms | **press -> separate client process**, ms | press -> in-process client, "
-          "ms | load |")
+    print("| demonstration | duration, s | samples | workpieces | moves | at the stop | pipeline at the stop, ms "
+          "(its CPU) | daemon: press -> publish, ms | **press -> separate client process**, ms | press -> "
+          "in-process client, ms | load |")
     print("|---|---|---|---|---|---|---|---|---|---|---|")
     data = out / "latency"
     data.mkdir(parents=True, exist_ok=True)
@@ -323,8 +325,9 @@ def latency_item(cfg: Config, out: Path, families: list[str], long_min: list[int
     for case in cases:
         r = latency.run(cfg, [case], data, fast_forward=fast_forward)[0]
         rows.append(r)
+        cpu = r.timings.get("stop_cpu_s")
         print(f"| {r.name} | {r.duration_s:.1f} | {r.samples} | {r.workpieces} | {r.moves} | {_incremental(r)} | "
-              f"{r.pipeline_ms:.0f} | {r.daemon_ms:.0f} | "
+              f"{r.pipeline_ms:.0f} ({'-' if cpu is None else f'{cpu * 1e3:.0f}'}) | {r.daemon_ms:.0f} | "
               f"**{r.external_client_ms:.0f}**{'' if r.ok else f' FAILED: {r.failure}'} | "
               f"{r.client_ms:.0f} | {load()} |", flush=True)
     print()
@@ -342,14 +345,52 @@ def latency_item(cfg: Config, out: Path, families: list[str], long_min: list[int
                     print(f"- {n} workpiece(s), {minutes} min, press -> {what}: **{max(lr):.0f} ms**")
 
 
+def incremental_item(cfg: Config, families: list[str]) -> None:
+    """Item 5: the incremental session on its own, in CPU time (load-independent): the 250 Hz demonstration of
+    each family fed in 0.1 s batches as the daemon feeds its worker, three workpieces."""
+    from smartweldd.pipeline.incremental import IncrementalSession
+
+    pattern = load_pattern(REPO / "config" / "pattern-sim.json")
+    print("\n### 5. The incremental session in CPU time (250 Hz, 0.1 s batches, 3 workpieces)\n")
+    print("| demonstration | snapshots | their CPU, ms | last snapshot's CPU, ms | end dwell left after it, ms | "
+          "**stop press CPU**, ms | at the stop | `process()` CPU, ms | same move list | load |")
+    print("|---|---|---|---|---|---|---|---|---|---|")
+    for fam in families:
+        seed, rec = demo_near(fam, 60.0)
+        c0 = time.process_time()
+        batch = _process_any(rec, pattern, cfg)
+        c_batch = time.process_time() - c0
+        s = IncrementalSession(cfg, pattern)
+        step = max(1, round(0.1 / float(np.median(np.diff(rec.t_s)))))
+        last_cpu, c_snap = 0.0, 0.0
+        for a in range(0, len(rec.t_s), step):
+            c0 = time.process_time()
+            took = s.add(rec.t_s[a:a + step], rec.q_deg[a:a + step])
+            if took:
+                last_cpu = time.process_time() - c0
+                c_snap += last_cpu
+        snap = s.snapshot
+        try:
+            got = s.finish(rec)
+        except ProcessInfeasibleError as exc:
+            got = exc.result
+        left = "-"  # how much of the end dwell the last snapshot left (negative: the stop press waits for it)
+        if snap is not None and got.timings.get("incremental", 0.0) >= 1.0:
+            left = f"{(rec.t_s[-1] - rec.t_s[snap.n - 1]) * 1e3 - last_cpu * 1e3:.0f}"
+        same = got.movelist.to_dict() == batch.movelist.to_dict()
+        print(f"| {fam}:{seed} | {s.snapshots} | {c_snap * 1e3:.0f} | {last_cpu * 1e3:.0f} | {left} | "
+              f"**{got.timings.get('stop_cpu_s', float('nan')) * 1e3:.0f}** | {_incremental(got)} | "
+              f"{c_batch * 1e3:.0f} | {'yes' if same else 'NO'} | {load()} |", flush=True)
+
+
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(prog="python -m smartweldd.bench.perf", description=__doc__.splitlines()[0])
     ap.add_argument("--runs", type=int, default=5, help="runs per figure (median)")
     ap.add_argument("--dir", default="/tmp/smartweldd-perf", help="where the generated recordings go")
     ap.add_argument("--skip", default="", help="comma-separated items to skip: " + ",".join(ITEMS))
-    ap.add_argument("--only", default="help,ratio,latency",
-                    help="comma-separated items to run, 'all' for every one (default: help,ratio,latency, the "
-                         "figures issue 10 asks for, about 6 min)")
+    ap.add_argument("--only", default="help,ratio,incremental,latency",
+                    help="comma-separated items to run, 'all' for every one (default: help,ratio,incremental,"
+                         "latency, the figures issue 10 asks for, about 6 min)")
     ap.add_argument("--families", default=",".join(FAMILIES), help="latency: seam families (default: all)")
     ap.add_argument("--long", default="", help="latency: long demonstrations, minutes, e.g. 10 (default none)")
     ap.add_argument("--workpieces", default="3", help="latency: 1 and/or 3 workpieces (default 3)")
@@ -408,6 +449,8 @@ def main(argv: list[str] | None = None) -> int:
             print(f"| {minutes} min | {len(rec.t_s)} | {len(seam.segments)} | {t_ex * 1e3:.0f} | "
                   f"{t_ex * 1e3 / minutes:.0f} | {tot:.0f} | {tot / minutes:.0f} | "
                   f"{'yes' if results[-1].report.ok else 'no'} | {load()} |", flush=True)
+    if "incremental" not in skip:
+        incremental_item(cfg, [f for f in args.families.split(",") if f])
     if "latency" not in skip:
         ff = args.fast_forward
         if args.stream == "egm":  # the sim's EGM sample is one per servo tick: no fast-forward

@@ -294,7 +294,7 @@ class IncrementalSession:
     def finish(self, rec: Recording) -> ProcessResult:
         """The batch result for the whole recording ``rec`` (which must start with the samples fed; else it
         is processed from scratch), reusing whatever the last snapshot proves unchanged."""
-        t0 = time.perf_counter()
+        t0, cpu0 = time.perf_counter(), time.process_time()
         if not self.matches(rec):
             return process(rec, self.pattern, self.cfg)
         if len(rec.t_s) > self._n:
@@ -314,8 +314,10 @@ class IncrementalSession:
                        timings.get("plan_s", 0.0) + timings.get("check_s", 0.0)}
         else:
             timings = {"extract_s": t1 - t0, **timings}
+        # the CPU time too: on a loaded machine the wall time says more about the other jobs than about this
         timings.update({"incremental": 2.0 if closed else float(reuse), "snapshots": float(self.snapshots),
-                        "snapshots_s": self.snapshot_s, "total_s": time.perf_counter() - t0})
+                        "snapshots_s": self.snapshot_s, "stop_cpu_s": time.process_time() - cpu0,
+                        "total_s": time.perf_counter() - t0})
         return checked_result(ProcessResult(seam, ml, report, timings))
 
     def _program(self, seam: Seam, q_deg: Array) -> tuple[Program, bool]:

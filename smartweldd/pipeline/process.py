@@ -24,7 +24,6 @@ from smartweldd.pipeline.program import assemble
 from smartweldd.pipeline.recording import Recording
 from smartweldd.pipeline.seam import Seam
 from smartweldd.pipeline.torch import torch_for_seam, torch_summary
-from smartweldd.pipeline.weld import weld_program, with_walked_conf
 
 
 @dataclass(frozen=True)
@@ -58,9 +57,11 @@ def program_for_seam(seam: Seam, pattern: Pattern, cfg: Config,
     outcome = plan_program(seam, pattern, cfg, model, cache=cache)
     # the weld process (none: unchanged) before the final check, so stitch and weave motion is checked too
     ml = assemble(seam, outcome.parts, cfg)
-    welded = weld_program(ml, cfg.weld)
-    if welded is not ml:
-        ml = with_walked_conf(welded, cfg, model)
+    if cfg.weld.process != "none":
+        # imported here: a program without a weld process (the default) does not pay for the module
+        from smartweldd.pipeline.weld import weld_program, with_walked_conf
+
+        ml = with_walked_conf(weld_program(ml, cfg.weld), cfg, model)
     t1 = time.perf_counter()
     # the final word: the whole program, from home, honouring every conf, as the controller will run it
     report = check_program(ml, cfg, model, cache=cache)
