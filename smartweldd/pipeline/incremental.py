@@ -175,8 +175,10 @@ class Snapshot:
     duration_s: float
 
 
-#: a snapshot slower than this (s) is followed by a pause of this many times its duration (recording time)
-_SLOW_SNAPSHOT_S = 1.0
+#: a snapshot taking more CPU than this (s) is followed by a pause of this many times that (recording time);
+#: CPU, not wall time: on a loaded machine a 0.3 s snapshot takes seconds, and pausing then would skip the
+#: snapshot of the end dwell
+_SLOW_SNAPSHOT_S = 2.0
 _SLOW_SNAPSHOT_GAP = 4.0
 #: how long after the torch came to rest (``settle_s`` already past) a snapshot is looked for, s
 _LOOKS_S = (0.0, 0.1, 0.25, 0.5, 1.0)
@@ -187,10 +189,12 @@ class IncrementalSession:
 
     :meth:`add` takes a snapshot (:class:`Snapshot`) when the torch has been at rest for ``settle_s`` and the
     track changed since the last one. ``settle_s`` is past the chord-speed half window (0.2 s) of the dwell
-    detector, so the last moving sample's speed no longer depends on samples still to come.
+    detector plus the smoothing half window (0.2 s) of the positions it is computed from, so the last moving
+    sample's speed no longer depends on samples still to come (after 0.3 s, some first snapshots of an end
+    dwell at 250 Hz had a last moving sample that moved later, and were taken for nothing).
     """
 
-    def __init__(self, cfg: Config, pattern: Pattern, *, settle_s: float = 0.3, still_mm: float = 0.5) -> None:
+    def __init__(self, cfg: Config, pattern: Pattern, *, settle_s: float = 0.42, still_mm: float = 0.5) -> None:
         self.cfg, self.pattern = cfg, pattern
         self.model = cfg.robot.model()
         self.tun = tuning_from_config(cfg.pipeline)
@@ -269,16 +273,16 @@ class IncrementalSession:
         snap = self.snapshot
         if snap is not None and settled_equal(snap.extraction.track, tr):
             return False  # the same dwell: nothing new since the last snapshot
-        t0 = time.perf_counter()
+        t0, cpu0 = time.perf_counter(), time.process_time()
         try:
             ex = extract_stages(rec, self.cfg, tr)
         except SmartweldError:
             return False  # too little seam so far; the stop press will say what is wrong, if anything
         if ex.seam.closed:  # an open seam's end anchor is the end dwell: its program is planned at the stop
             self._program(ex.seam, rec.q_deg)
-        dur = time.perf_counter() - t0
-        if dur > _SLOW_SNAPSHOT_S:  # a long recording: keep the worker mostly free for the stop press
-            self._quiet_until = t_now + _SLOW_SNAPSHOT_GAP * dur
+        dur, cpu = time.perf_counter() - t0, time.process_time() - cpu0
+        if cpu > _SLOW_SNAPSHOT_S:  # a long recording: keep the worker mostly free for the stop press
+            self._quiet_until = t_now + _SLOW_SNAPSHOT_GAP * cpu
         ex.seam = replace(ex.seam, diagnostics={})  # only its geometry is compared later
         self.snapshot = Snapshot(self._n, ex, dur)
         self.snapshots += 1
