@@ -61,7 +61,9 @@ def program_for_seam(seam: Seam, pattern: Pattern, cfg: Config,
         # imported here: a program without a weld process (the default) does not pay for the module
         from smartweldd.pipeline.weld import weld_program, with_walked_conf
 
-        ml = with_walked_conf(weld_program(ml, cfg.weld), cfg, model)
+        welded = weld_program(ml, cfg.weld)
+        if welded is not ml:
+            ml = with_walked_conf(welded, cfg, model)
     t1 = time.perf_counter()
     # the final word: the whole program, from home, honouring every conf, as the controller will run it
     report = check_program(ml, cfg, model, cache=cache)
