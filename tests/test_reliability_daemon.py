@@ -132,11 +132,12 @@ async def test_sigterm_while_processing_stops_the_job_and_the_process_exits(tmp_
     from smartweldd.sim.controller import SimController
 
     cfg = sim_config(tmp_path)
-    # 60 distinct workpieces: processing takes seconds, so SIGTERM lands inside it. Each copy is shifted a
-    # little (0.25 mm, 0.5 deg apart): identical copies would share the feasibility walk cache and finish at once.
+    # 200 distinct workpieces: processing takes seconds even on a quiet machine, so SIGTERM lands inside it (60
+    # finished first there). Each copy is shifted a little (0.1 mm, 0.2 deg apart): identical copies would share
+    # the feasibility walk cache and finish at once.
     pattern = tmp_path / "many.json"
     pattern.write_text(json.dumps({"workpieces": [
-        {"x_mm": 0.25 * i, "y_mm": -0.25 * i, "rz_deg": 0.5 * i} for i in range(60)]}))
+        {"x_mm": 0.1 * i, "y_mm": -0.1 * i, "rz_deg": 0.2 * i} for i in range(200)]}))
     notify_path = str(tmp_path / "notify.sock")
     rx = socket.socket(socket.AF_UNIX, socket.SOCK_DGRAM)
     rx.bind(notify_path)
