@@ -76,7 +76,7 @@ class _Cell:
         while True:
             self.cmd.send(Heartbeat(0))
             self.st.send(Heartbeat(0))
-            await asyncio.sleep(HB_MS / 1000)
+            await asyncio.sleep(HB_MS / 1000)  # time passes: the heartbeat period
 
     async def __aexit__(self, *exc: object) -> None:
         self._beat.cancel()

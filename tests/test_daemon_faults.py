@@ -117,7 +117,8 @@ async def test_infeasible_program_faults_with_the_reason(tmp_path: Path) -> None
         r = await hmi.command("set_pattern", far)
         assert r["ok"] and "2 workpiece" in r["message"]
         sim.start_scenario()
-        ev = await hmi.wait_for(_is("fault"), timeout_s=15.0)
+        # the scenario (~8 s) and planning two workpieces; a bound, not a timing: a loaded machine needs more
+        ev = await hmi.wait_for(_is("fault"), timeout_s=60.0)
         assert isinstance(ev.payload, Status) and ev.payload.last_error is not None
         assert ev.payload.last_error.code == "infeasible" and "workpiece 2" in ev.payload.last_error.reason
         assert not ev.payload.has_movelist

@@ -267,7 +267,7 @@ async def test_foreign_sender_is_ignored() -> None:
                 async with asyncio.timeout(5.0):
                     while link.is_connected:
                         s.sendto(good, ("127.0.0.1", cfg.link.egm_port))
-                        await asyncio.sleep(0.02)
+                        await asyncio.sleep(0.02)  # time passes: a foreign sender at 50 Hz
     assert link.egm_stats.foreign > 10
     assert link.last_down_reason is not None and "no EGM datagram" in link.last_down_reason
 
@@ -354,7 +354,7 @@ async def test_samples_sent_before_a_button_come_before_it_after_a_stalled_loop(
                 tx.sendto(encode_robot(EgmFeedback(first + i, i * 4, (float(i),) * 6)),
                           ("127.0.0.1", sim.cfg.link.egm_port))
             sim._button(Button.DOWN, True)
-            await asyncio.sleep(0)
+            await asyncio.sleep(0)  # one loop turn: the blocked loop runs again
             order: list[str] = []
             async with asyncio.timeout(5.0):
                 while "button" not in order:

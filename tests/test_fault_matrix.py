@@ -94,18 +94,15 @@ class Cell:
         return r
 
     async def until(self, pred: Callable[[], bool], timeout_s: float = 10.0) -> None:
-        """Until ``pred`` holds for the simulated controller (its state has no event to await)."""
-        async with asyncio.timeout(timeout_s):
-            while not pred():  # noqa: ASYNC110
-                await asyncio.sleep(0.01)
+        """Until ``pred`` holds: checked on each of the sim's servo ticks and frames (``wait_until``), the
+        moments the controller's or the daemon's state can change in this one-loop cell."""
+        await self.sim.wait_until(pred, timeout_s)
 
     async def through(self) -> None:
         """Until every frame the controller sent so far has been handled by the daemon: the link's events
         are handled in order, and the recorder notes the controller clock of each joint sample it sees."""
         t_ms = self.sim._wire_ms()
-        async with asyncio.timeout(10.0):
-            while (self.daemon.recorder._last_ctrl_ms or -1) <= t_ms:  # noqa: ASYNC110 - no event to await
-                await asyncio.sleep(0.01)
+        await self.sim.wait_until(lambda: (self.daemon.recorder._last_ctrl_ms or -1) > t_ms, 10.0)
 
     # ------------------------------------------------------------------------------------- the world
     def worker(self, sig: signal.Signals) -> None:

@@ -57,7 +57,7 @@ def _gone(pid: int) -> bool:
 async def _until(pred: Callable[[], bool], timeout_s: float = 15.0) -> None:
     async with asyncio.timeout(timeout_s):
         while not pred():  # noqa: ASYNC110 - /proc and the sim's state offer nothing to await
-            await asyncio.sleep(0.02)
+            await asyncio.sleep(0.02)  # poll: a subprocess daemon, /proc and its sim offer nothing to await
 
 
 class Rig:
@@ -89,7 +89,7 @@ class Rig:
             except Exception:
                 if time.monotonic() > deadline or self.proc.returncode is not None:
                     raise
-                await asyncio.sleep(0.2)
+                await asyncio.sleep(0.2)  # poll: a subprocess daemon has no event to await its Zenoh listener
         self.hmi = hmi
         await self.wait(lambda st: st.controller_link == "up", 60.0)
 

@@ -157,7 +157,7 @@ def test_abort_during_execution_stops_the_motion(cell: SimCellThread, page) -> N
     # the controller's EXEC_DONE(aborted) follows the daemon's state change by a few ms
     deadline = time.monotonic() + 5.0
     while len(runs := cell.call(lambda: list(cell.sim.log.exec_done))) == runs_before and time.monotonic() < deadline:
-        time.sleep(0.05)
+        time.sleep(0.05)  # poll: the sim in another thread, read through cell.call
     assert len(runs) == runs_before + 1 and runs[-1].status == ExecStatus.ABORTED
     assert runs[-1].n_done < len(daemon_movelist(cell).moves)
     assert not cell.call(lambda: cell.sim.executing)

@@ -101,7 +101,7 @@ def test_inspect_an_unfinished_part_file_and_its_recovery(tmp_path: Path,
     deadline = time.monotonic() + 5.0
     while w.part_path.stat().st_size < 20_000 and time.monotonic() < deadline:
         time.sleep(0.05)  # the writer thread flushes every 50 ms
-    time.sleep(0.2)
+    time.sleep(0.2)  # time passes: the writer thread keeps writing after the size was seen
     # what a crash leaves behind: the .part file as it is on disk now, the writer never finished
     crashed = tmp_path / "crash.mcap.part"
     shutil.copy(w.part_path, crashed)

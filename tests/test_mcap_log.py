@@ -150,7 +150,7 @@ while True:
     i += 1
     if i == 250 * 3:
         print("flushed", flush=True)
-    time.sleep(0.004)
+    time.sleep(0.004)  # time passes: a 250 Hz stream
 """
 
 
@@ -187,13 +187,10 @@ def test_recover_unreadable_part_is_set_aside(tmp_path: Path) -> None:
     assert (tmp_path / "junk.mcap.broken").exists() and not (tmp_path / "junk.mcap.part").exists()
 
 
-def test_adding_a_sample_is_cheap_for_the_event_loop(tmp_path: Path) -> None:
+def test_60_s_of_samples_at_250_hz_all_reach_the_file(tmp_path: Path) -> None:
     w = DemoWriter(tmp_path, "speed")
     q = [10.0, 20, 30, 0, 60, -180]
-    t0 = time.perf_counter()
-    for i in range(15000):  # 60 s at 250 Hz
+    for i in range(15000):  # 60 s at 250 Hz, queued to the writer thread without blocking the caller
         w.add_joints(i / 250, q)
-    per_call_us = (time.perf_counter() - t0) / 15000 * 1e6
     w.finish()
-    assert len(read_demo(w.path).t_s) == 15000
-    assert per_call_us < 100, f"add_joints costs {per_call_us:.1f} us on the caller"
+    assert len(read_demo(w.path).t_s) == 15000  # the cost per call is a benchmark figure (bench.looplag)

@@ -105,12 +105,12 @@ async def test_a_sigkilled_daemon_leaves_no_pipeline_child(tmp_path: Path) -> No
     try:
         async with asyncio.timeout(30):
             while not (kids := _children(proc.pid)):  # noqa: ASYNC110 - /proc offers nothing to await
-                await asyncio.sleep(0.05)
+                await asyncio.sleep(0.05)  # poll: /proc offers nothing to await
         proc.kill()
         await proc.wait()
         async with asyncio.timeout(10):
             while not all(_gone(k) for k in kids):  # noqa: ASYNC110
-                await asyncio.sleep(0.05)
+                await asyncio.sleep(0.05)  # poll: /proc offers nothing to await
     finally:
         if proc.returncode is None:
             proc.kill()
@@ -176,4 +176,4 @@ async def test_sigterm_while_processing_stops_the_job_and_the_process_exits(tmp_
     # the worker (and multiprocessing's resource tracker) end with the daemon; bounded, not timed
     async with asyncio.timeout(10):
         while not all(_gone(k) for k in kids):  # noqa: ASYNC110 - /proc offers nothing to await
-            await asyncio.sleep(0.05)
+            await asyncio.sleep(0.05)  # poll: /proc offers nothing to await

@@ -32,7 +32,7 @@ def _gone(pid: int) -> bool:
 async def _until_gone(pid: int, timeout_s: float = 10.0) -> None:
     async with asyncio.timeout(timeout_s):
         while not _gone(pid):  # noqa: ASYNC110 - /proc offers nothing to await
-            await asyncio.sleep(0.02)
+            await asyncio.sleep(0.02)  # poll: /proc offers nothing to await
 
 
 def _stubborn(seconds: float) -> None:
@@ -86,7 +86,7 @@ async def test_a_child_killed_from_outside_is_reported_and_replaced(worker: Pipe
     old = worker.child_pid
     assert old is not None
     job = asyncio.create_task(worker.run(time.sleep, 60))
-    await asyncio.sleep(0.3)
+    await asyncio.sleep(0.3)  # time passes: the child is inside its 60 s job when it is killed
     os.kill(old, signal.SIGKILL)
     with pytest.raises(WorkerCrashedError):
         await job
