@@ -235,7 +235,11 @@ class DemoWriter:
         except BaseException as exc:  # surfaced by finish()
             self._error = exc
         finally:
-            self._f.close()
+            try:
+                self._f.close()  # flushes what is buffered: on a full disk this raises too
+            except OSError as exc:
+                if self._error is None:
+                    self._error = exc  # surfaced by finish(), not lost with the thread
 
 
 class _Messages:
