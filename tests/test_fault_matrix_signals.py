@@ -10,7 +10,6 @@ other columns: tests/test_fault_matrix.py.
 from __future__ import annotations
 
 import asyncio
-import contextlib
 import os
 import signal
 import sys
@@ -21,6 +20,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 import pytest_asyncio
+from procs import children as _children
+from procs import gone as _gone
 
 from smartweldd.adapters.zenoh_api import ZenohClient
 from smartweldd.api.models import Status
@@ -37,21 +38,6 @@ FAST, CRAWL = 30.0, 0.05
 
 #: 17 daemon starts: about a minute on a quiet machine, several on a loaded one
 pytestmark = [pytest.mark.asyncio(loop_scope="module"), pytest.mark.slow]
-
-
-def _children(pid: int) -> set[int]:
-    out: set[int] = set()
-    with contextlib.suppress(OSError):
-        for task in Path(f"/proc/{pid}/task").iterdir():
-            out |= {int(x) for x in (task / "children").read_text().split()}
-    return out
-
-
-def _gone(pid: int) -> bool:
-    try:
-        return Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()[0] == "Z"
-    except FileNotFoundError:
-        return True
 
 
 async def _until(pred: Callable[[], bool], timeout_s: float = 15.0) -> None:

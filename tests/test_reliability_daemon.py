@@ -12,6 +12,9 @@ import socket
 import sys
 from pathlib import Path
 
+from procs import children as _children
+from procs import gone as _gone
+
 from smartweldd.adapters.zenoh_api import ClientEvent, ZenohClient
 from smartweldd.api.models import Status
 from smartweldd.commands.demo_cycle import free_port, sim_cell
@@ -35,20 +38,6 @@ def _is(state: str, link: str | None = None):  # type: ignore[no-untyped-def]
         st = ev.payload
         return isinstance(st, Status) and st.state == state and (link is None or st.controller_link == link)
     return pred
-
-
-def _children(pid: int) -> set[int]:
-    out: set[int] = set()
-    for task in Path(f"/proc/{pid}/task").iterdir():
-        out |= {int(x) for x in (task / "children").read_text().split()}
-    return out
-
-
-def _gone(pid: int) -> bool:
-    try:
-        return Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()[0] == "Z"
-    except FileNotFoundError:
-        return True
 
 
 async def test_processing_past_its_timeout_faults_naming_the_key(tmp_path: Path) -> None:

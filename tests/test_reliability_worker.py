@@ -14,19 +14,11 @@ import time
 from pathlib import Path
 
 import pytest
+from procs import gone as _gone
 
 from smartweldd.adapters.worker import PipelineWorker, WorkerCrashedError, WorkerTimeoutError
 
 REPO = Path(__file__).resolve().parents[1]
-
-
-def _gone(pid: int) -> bool:
-    """The process has ended (a zombie counts: it holds no memory and runs no code)."""
-    try:
-        with open(f"/proc/{pid}/stat") as f:
-            return f.read().rsplit(")", 1)[1].split()[0] == "Z"
-    except FileNotFoundError:
-        return True
 
 
 async def _until_gone(pid: int, timeout_s: float = 10.0) -> None:
