@@ -158,6 +158,11 @@ class PipelineWorker:
     def child_pid(self) -> int | None:
         return self._child.pid if self._child is not None else None
 
+    @property
+    def busy(self) -> bool:
+        """A job is running (or waiting for the one before it)."""
+        return self._lock is not None and self._lock.locked()
+
     async def run(self, fn: Callable[..., T], *args: Any, timeout_s: float | None = None) -> T:
         if self._lock is None:
             self._lock = asyncio.Lock()
