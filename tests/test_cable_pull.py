@@ -21,12 +21,13 @@ from collections.abc import AsyncIterator
 from pathlib import Path
 
 import pytest
+from simcell import sim_config, status_is
 
 from smartweldd.adapters.mcap_log import read_demo
-from smartweldd.adapters.zenoh_api import ClientEvent, ZenohClient
+from smartweldd.adapters.zenoh_api import ZenohClient
 from smartweldd.api.models import Status
 from smartweldd.commands.demo_cycle import cell_config, free_port, scenario_for
-from smartweldd.config import Config, load_config
+from smartweldd.config import Config
 from smartweldd.daemon import Daemon
 from smartweldd.sim.controller import SimController
 
@@ -106,16 +107,9 @@ class CablePullProxy:
 
 
 def _cfg(tmp_path: Path, speed: float) -> Config:
-    cfg = load_config(REPO / "config" / "sim.toml", environ={})
     # 3 s of silence, not sim.toml's 1 s: sim, proxy and daemon share one event loop here, and on a loaded
     # machine (load 15 on 2 cores) a stall of that loop of well over a second was seen; the bounds scale with it
-    link = cfg.link.model_copy(update={"peer_timeout_s": 3.0, "heartbeat_s": 0.25})
-    return cfg.model_copy(update={
-        "link": link,
-        "sim": cfg.sim.model_copy(update={"family": "open", "seed": 1, "speed_factor": speed}),
-        "daemon": cfg.daemon.model_copy(update={"data_dir": str(tmp_path), "pattern_file": None,
-                                                "write_plots": False}),
-    })
+    return sim_config(tmp_path, speed=speed, link={"peer_timeout_s": 3.0, "heartbeat_s": 0.25})
 
 
 @contextlib.asynccontextmanager
@@ -139,13 +133,6 @@ async def cell_through_proxy(cfg: Config, tmp_path: Path) -> AsyncIterator[
                 await task
 
 
-def _is(state: str, link: str | None = None):  # type: ignore[no-untyped-def]
-    def pred(ev: ClientEvent) -> bool:
-        st = ev.payload
-        return isinstance(st, Status) and st.state == state and (link is None or st.controller_link == link)
-    return pred
-
-
 async def _motion_stopped(sim: SimController, timeout_s: float) -> float:
     """When the controller stopped the motion for the lost link (monotonic time)."""
     await sim.wait_until(lambda: sim.log.link_stops > 0, timeout_s)
@@ -162,7 +149,7 @@ async def _pull_and_replug(sim: SimController, proxy: CablePullProxy, daemon: Da
         stopped = await _motion_stopped(sim, 3 * bound)
         assert stopped - proxy.cut_at <= bound, f"motion stopped {stopped - proxy.cut_at:.2f} s after the cut"
         assert not sim.executing
-    ev = await hmi.wait_for(_is("fault"), timeout_s=3 * bound)
+    ev = await hmi.wait_for(status_is("fault"), timeout_s=3 * bound)
     assert time.monotonic() - proxy.cut_at <= bound + 0.3  # + the Zenoh hop to this HMI
     assert isinstance(ev.payload, Status) and ev.payload.last_error is not None
     reason = ev.payload.last_error.reason
@@ -170,7 +157,7 @@ async def _pull_and_replug(sim: SimController, proxy: CablePullProxy, daemon: Da
     await asyncio.sleep(0.5)  # simulated time passing: the cable stays out a little longer
     proxy.restore()
     t_back = time.monotonic()
-    ev = await hmi.wait_for(_is("fault", "up"), timeout_s=5.0)
+    ev = await hmi.wait_for(status_is("fault", "up"), timeout_s=5.0)
     assert time.monotonic() - t_back <= 2.0, f"link up {time.monotonic() - t_back:.2f} s after the replug"
     await asyncio.sleep(0.5)  # simulated time passing: nobody acts
     st = daemon.status()
@@ -184,12 +171,12 @@ async def test_cable_pulled_in_motion(tmp_path: Path, phase: str) -> None:
     faults within the same bound, reconnects within 2 s of the replug and stays in fault."""
     speed = 3.0 if phase == "executing" else 1.5  # homing lasts a few seconds of wall time
     async with cell_through_proxy(_cfg(tmp_path, speed=speed), tmp_path) as (sim, proxy, daemon, hmi):
-        await hmi.wait_for(_is("idle", "up"))
+        await hmi.wait_for(status_is("idle", "up"))
         sim.start_scenario()
         if phase == "executing":
             await hmi.wait_for(lambda e: e.topic == "progress", timeout_s=60.0)
         else:
-            await hmi.wait_for(_is("homing"), timeout_s=60.0)
+            await hmi.wait_for(status_is("homing"), timeout_s=60.0)
         async with asyncio.timeout(3.0):
             await sim.wait_until(lambda: sim.executing, 3.0)  # HOME follows the daemon's state change
             # homing takes a second or two of this sim: slow its clock so the cut (3 s to notice) comes mid-move
@@ -201,9 +188,9 @@ async def test_cable_pulled_in_motion(tmp_path: Path, phase: str) -> None:
 async def test_cable_pulled_while_recording_keeps_the_samples(tmp_path: Path) -> None:
     """Recording: the daemon faults within the bound, and the MCAP keeps the samples from before the cut."""
     async with cell_through_proxy(_cfg(tmp_path, speed=2.0), tmp_path) as (sim, proxy, daemon, hmi):
-        await hmi.wait_for(_is("idle", "up"))
+        await hmi.wait_for(status_is("idle", "up"))
         sim.start_scenario()
-        await hmi.wait_for(_is("recording"), timeout_s=30.0)
+        await hmi.wait_for(status_is("recording"), timeout_s=30.0)
         await asyncio.sleep(1.0)  # simulated time passing: some demonstration is recorded
         n_before = daemon.metrics.samples_recorded
         assert n_before > 20

@@ -12,6 +12,7 @@ import json
 from pathlib import Path
 
 import pytest
+from simcell import sim_config, status_is
 
 from smartweldd.adapters.mcap_log import read_demo
 from smartweldd.adapters.zenoh_api import ZenohClient
@@ -30,20 +31,6 @@ CYCLE = ["idle", "lead_through", "recording", "processing", "homing", "ready", "
 # processing may also finish before the operator switches lead-through off (thesis 3.1 allows either order)
 CYCLE_PROCESSED_FIRST = ["idle", "lead_through", "recording", "processing", "ready", "homing", "ready",
                          "executing", "homing", "ready"]
-
-
-def sim_config(tmp_path: Path, **daemon: object) -> Config:
-    """config/sim.toml with a short open seam (9.7 s demonstration), one workpiece, data in tmp_path."""
-    cfg = load_config(SIM_TOML, environ={})
-    return cfg.model_copy(update={
-        "sim": cfg.sim.model_copy(update={"family": "open", "seed": 1, "speed_factor": 15.0}),
-        "daemon": cfg.daemon.model_copy(update={"data_dir": str(tmp_path), "pattern_file": None,
-                                                "write_plots": False, **daemon}),
-    })
-
-
-def _is_state(state: str):  # type: ignore[no-untyped-def]
-    return lambda e: isinstance(e.payload, Status) and e.payload.state == state
 
 
 def _states(events: list[Status]) -> list[str]:
@@ -107,7 +94,7 @@ async def test_full_cycle_over_tcp_and_zenoh(tmp_path: Path) -> None:
             assert isinstance(ev.payload, MoveListMsg) and ev.payload.demo_id == f"{movelists[0].demo_id}-r1"
             # auto_confirm runs a new list once; leaving the block stops the daemon while it executes, which
             # must abort the motion and still stop cleanly
-            await hmi.wait_for(_is_state("executing"), timeout_s=10.0)
+            await hmi.wait_for(status_is("executing"), timeout_s=10.0)
     assert not sim.executing
     assert _states(statuses) in (CYCLE, CYCLE_PROCESSED_FIRST)
     assert len(movelists) == 1

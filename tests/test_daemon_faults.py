@@ -12,12 +12,12 @@ import sys
 from pathlib import Path
 
 import pytest
+from simcell import sim_config, status_is
 
 from smartweldd.adapters.mcap_log import read_demo
-from smartweldd.adapters.zenoh_api import ClientEvent, ZenohClient
+from smartweldd.adapters.zenoh_api import ZenohClient
 from smartweldd.api.models import Status
 from smartweldd.commands.demo_cycle import cell_config, free_port, sim_cell
-from smartweldd.config import Config, load_config
 from smartweldd.daemon import Daemon
 from smartweldd.errors import LinkError
 from smartweldd.sim.controller import SimController
@@ -27,36 +27,20 @@ REPO = Path(__file__).resolve().parents[1]
 SIM_TOML = REPO / "config" / "sim.toml"
 
 
-def sim_config(tmp_path: Path, speed: float = 15.0) -> Config:
-    cfg = load_config(SIM_TOML, environ={})
-    return cfg.model_copy(update={
-        "sim": cfg.sim.model_copy(update={"family": "open", "seed": 1, "speed_factor": speed}),
-        "daemon": cfg.daemon.model_copy(update={"data_dir": str(tmp_path), "pattern_file": None,
-                                                "write_plots": False}),
-    })
-
-
-def _is(state: str, link: str | None = None):  # type: ignore[no-untyped-def]
-    def pred(ev: ClientEvent) -> bool:
-        st = ev.payload
-        return isinstance(st, Status) and st.state == state and (link is None or st.controller_link == link)
-    return pred
-
-
 async def test_controller_lost_while_recording(tmp_path: Path) -> None:
     cfg = sim_config(tmp_path, speed=4.0)  # 9.7 s of demonstration take 2.4 s: time to pull the cable
     async with sim_cell(cfg, data_dir=str(tmp_path), autostart=False) as (sim, daemon), \
             ZenohClient([daemon.cfg.zenoh.listen[0]], cell_id=daemon.cell_id, timeout_s=10.0) as hmi:
-        await hmi.wait_for(_is("idle", "up"))
+        await hmi.wait_for(status_is("idle", "up"))
         sim.start_scenario()
-        await hmi.wait_for(_is("recording"))
+        await hmi.wait_for(status_is("recording"))
         await asyncio.sleep(0.4)  # simulated time passing: 0.4 s of demonstration before the cable is pulled
         sim.drop_connections()
-        ev = await hmi.wait_for(_is("fault"))
+        ev = await hmi.wait_for(status_is("fault"))
         assert isinstance(ev.payload, Status) and ev.payload.last_error is not None
         assert "controller link lost" in ev.payload.last_error.reason
         assert ev.payload.controller_link == "down"
-        await hmi.wait_for(_is("fault", "up"), timeout_s=10.0)  # it reconnected by itself
+        await hmi.wait_for(status_is("fault", "up"), timeout_s=10.0)  # it reconnected by itself
         # the partial demonstration was finished into a readable file
         (path,) = await daemon.demos_written(1)
         log = await asyncio.to_thread(read_demo, path)
@@ -67,7 +51,7 @@ async def test_controller_lost_while_recording(tmp_path: Path) -> None:
         # the operator clears the fault from the HMI: home, then idle
         r = await hmi.command("home")
         assert r["ok"], r
-        await hmi.wait_for(_is("idle"), timeout_s=10.0)
+        await hmi.wait_for(status_is("idle"), timeout_s=10.0)
     assert daemon.metrics.samples_recorded == len(log.t_s)
 
 
@@ -75,22 +59,22 @@ async def test_controller_lost_while_executing(tmp_path: Path) -> None:
     cfg = sim_config(tmp_path, speed=5.0)
     async with sim_cell(cfg, data_dir=str(tmp_path), autostart=False) as (sim, daemon), \
             ZenohClient([daemon.cfg.zenoh.listen[0]], cell_id=daemon.cell_id, timeout_s=10.0) as hmi:
-        await hmi.wait_for(_is("idle", "up"))
+        await hmi.wait_for(status_is("idle", "up"))
         sim.start_scenario()
         await hmi.wait_for(lambda e: e.topic == "progress", timeout_s=15.0)
         assert sim.executing
         sim.drop_connections()
-        ev = await hmi.wait_for(_is("fault"))
+        ev = await hmi.wait_for(status_is("fault"))
         assert isinstance(ev.payload, Status) and ev.payload.last_error is not None
         assert "lost" in ev.payload.last_error.reason and ev.payload.has_movelist
-        await hmi.wait_for(_is("fault", "up"), timeout_s=10.0)
+        await hmi.wait_for(status_is("fault", "up"), timeout_s=10.0)
         # on reconnecting from fault the daemon aborts first: the list must not run on unobserved
         await sim.wait_until(lambda: not sim.executing, timeout_s=5.0)
         r = await hmi.command("execute", {"confirm": True})
         assert r["ok"] is False and r["error"]["code"] == "rejected" and r["error"]["state"] == "fault"
         r = await hmi.command("home")
         assert r["ok"], r
-        ev = await hmi.wait_for(_is("ready"), timeout_s=10.0)  # the move list is kept for a new run
+        ev = await hmi.wait_for(status_is("ready"), timeout_s=10.0)  # the move list is kept for a new run
         await asyncio.sleep(0.3)  # time passes: an unconfirmed re-run would have left ready by now
         assert daemon.machine.state.value == "ready"  # and is not re-run without a new confirmation
     files = await daemon.demos_written(1)
@@ -103,7 +87,7 @@ async def test_duplicate_button_edges_are_ignored(tmp_path: Path) -> None:
     faults = Faults(duplicate_buttons=True)
     async with sim_cell(cfg, data_dir=str(tmp_path), faults=faults) as (_sim, daemon), \
             ZenohClient([daemon.cfg.zenoh.listen[0]], cell_id=daemon.cell_id, timeout_s=10.0) as hmi:
-        await hmi.wait_for(_is("executing"), timeout_s=15.0)
+        await hmi.wait_for(status_is("executing"), timeout_s=15.0)
     assert daemon.metrics.rejected_events == 0  # a doubled Down would have stopped the recording at once
 
 
@@ -111,14 +95,14 @@ async def test_infeasible_program_faults_with_the_reason(tmp_path: Path) -> None
     cfg = sim_config(tmp_path)
     async with sim_cell(cfg, data_dir=str(tmp_path), autostart=False) as (sim, daemon), \
             ZenohClient([daemon.cfg.zenoh.listen[0]], cell_id=daemon.cell_id, timeout_s=10.0) as hmi:
-        await hmi.wait_for(_is("idle", "up"))
+        await hmi.wait_for(status_is("idle", "up"))
         # a second workpiece 800 mm further out: beyond the workspace (x <= 950 mm) whatever the planner does
         far = {"workpieces": [{"x_mm": 0, "y_mm": 0, "rz_deg": 0}, {"x_mm": 800, "y_mm": 0, "rz_deg": 0}]}
         r = await hmi.command("set_pattern", far)
         assert r["ok"] and "2 workpiece" in r["message"]
         sim.start_scenario()
         # the scenario (~8 s) and planning two workpieces; a bound, not a timing: a loaded machine needs more
-        ev = await hmi.wait_for(_is("fault"), timeout_s=60.0)
+        ev = await hmi.wait_for(status_is("fault"), timeout_s=60.0)
         assert isinstance(ev.payload, Status) and ev.payload.last_error is not None
         assert ev.payload.last_error.code == "infeasible" and "workpiece 2" in ev.payload.last_error.reason
         assert not ev.payload.has_movelist
@@ -126,7 +110,7 @@ async def test_infeasible_program_faults_with_the_reason(tmp_path: Path) -> None
         assert r["ok"] and r["movelist"] is None  # nothing infeasible is ever offered for execution
         r = await hmi.command("discard")
         assert r["ok"], r
-        await hmi.wait_for(_is("idle"))
+        await hmi.wait_for(status_is("idle"))
     (path,) = await daemon.demos_written(1)
     log = await asyncio.to_thread(read_demo, path)
     assert log.movelist is None and log.processing is not None and log.processing["ok"] is False

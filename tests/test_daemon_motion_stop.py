@@ -9,35 +9,25 @@ import time
 from pathlib import Path
 
 import pytest
+from simcell import sim_config, status_is
 
-from smartweldd.adapters.zenoh_api import ClientEvent, ZenohClient
+from smartweldd.adapters.zenoh_api import ZenohClient
 from smartweldd.api.models import Status
 from smartweldd.commands.demo_cycle import sim_cell
-from smartweldd.config import Config, load_config
+from smartweldd.config import Config
 
 REPO = Path(__file__).resolve().parents[1]
 
 
 def _cfg(tmp_path: Path) -> Config:
-    cfg = load_config(REPO / "config" / "sim.toml", environ={})
-    return cfg.model_copy(update={
-        "sim": cfg.sim.model_copy(update={"family": "open", "seed": 1, "speed_factor": 3.0}),
-        "daemon": cfg.daemon.model_copy(update={"data_dir": str(tmp_path), "pattern_file": None,
-                                                "write_plots": False}),
-    })
-
-
-def _is(state: str):  # type: ignore[no-untyped-def]
-    def pred(ev: ClientEvent) -> bool:
-        return isinstance(ev.payload, Status) and ev.payload.state == state
-    return pred
+    return sim_config(tmp_path, speed=3.0)
 
 
 @pytest.mark.parametrize("stop", ["protective_stop", "motors_off"])
 async def test_a_stop_the_controller_cannot_report_faults_within_a_second(tmp_path: Path, stop: str) -> None:
     async with sim_cell(_cfg(tmp_path), data_dir=str(tmp_path), autostart=False) as (sim, daemon), \
             ZenohClient([daemon.cfg.zenoh.listen[0]], cell_id=daemon.cell_id, timeout_s=60.0) as hmi:
-        await hmi.wait_for(_is("idle"))
+        await hmi.wait_for(status_is("idle"))
         sim.start_scenario()
         await hmi.wait_for(lambda e: e.topic == "progress", timeout_s=60.0)
         t0 = time.monotonic()
@@ -45,7 +35,7 @@ async def test_a_stop_the_controller_cannot_report_faults_within_a_second(tmp_pa
             sim.protective_stop()
         else:
             sim.set_motors(False)
-        ev = await hmi.wait_for(_is("fault"), timeout_s=5.0)
+        ev = await hmi.wait_for(status_is("fault"), timeout_s=5.0)
         assert time.monotonic() - t0 < 1.0
         assert isinstance(ev.payload, Status) and ev.payload.last_error is not None
         word = "program stopped" if stop == "protective_stop" else "motors went off"

@@ -14,62 +14,51 @@ from pathlib import Path
 
 from procs import children as _children
 from procs import gone as _gone
+from simcell import sim_config, status_is
 
-from smartweldd.adapters.zenoh_api import ClientEvent, ZenohClient
+from smartweldd.adapters.zenoh_api import ZenohClient
 from smartweldd.api.models import Status
 from smartweldd.commands.demo_cycle import free_port, sim_cell
-from smartweldd.config import Config, load_config
+from smartweldd.config import Config
 
 REPO = Path(__file__).resolve().parents[1]
 SIM_TOML = REPO / "config" / "sim.toml"
 
 
-def sim_config(tmp_path: Path, **daemon: object) -> Config:
-    cfg = load_config(SIM_TOML, environ={})
-    return cfg.model_copy(update={
-        "sim": cfg.sim.model_copy(update={"family": "open", "seed": 1, "speed_factor": 15.0}),
-        "daemon": cfg.daemon.model_copy(update={"data_dir": str(tmp_path), "pattern_file": None,
-                                                "write_plots": False, "auto_confirm": False, **daemon}),
-    })
-
-
-def _is(state: str, link: str | None = None):  # type: ignore[no-untyped-def]
-    def pred(ev: ClientEvent) -> bool:
-        st = ev.payload
-        return isinstance(st, Status) and st.state == state and (link is None or st.controller_link == link)
-    return pred
+def _cfg(tmp_path: Path, **daemon: object) -> Config:
+    return sim_config(tmp_path, auto_confirm=False, **daemon)
 
 
 async def test_processing_past_its_timeout_faults_naming_the_key(tmp_path: Path) -> None:
     # 1 ms: every real job is longer, so the worker is always killed; the bound is the config's
-    cfg = sim_config(tmp_path, processing_timeout_s=0.001)
+    cfg = _cfg(tmp_path, processing_timeout_s=0.001)
     async with sim_cell(cfg, data_dir=str(tmp_path), autostart=False) as (sim, daemon), \
             ZenohClient([daemon.cfg.zenoh.listen[0]], cell_id=daemon.cell_id, timeout_s=10.0) as hmi:
-        await hmi.wait_for(_is("idle", "up"))
+        await hmi.wait_for(status_is("idle", "up"))
         pid = daemon.runner.worker.child_pid
         sim.start_scenario()
-        ev = await hmi.wait_for(_is("fault"), timeout_s=20.0)
+        ev = await hmi.wait_for(status_is("fault"), timeout_s=20.0)
         assert isinstance(ev.payload, Status) and ev.payload.last_error is not None
         reason = ev.payload.last_error.reason
         assert "daemon.processing_timeout_s" in reason and "killed" in reason, reason
         assert not ev.payload.has_movelist
         r = await hmi.command("discard")  # the way out: back to idle for a new demonstration
         assert r["ok"], r
-        await hmi.wait_for(_is("idle"))
+        await hmi.wait_for(status_is("idle"))
         assert daemon.runner.worker.child_pid not in (None, pid)  # a fresh, warm child for the next one
 
 
 async def test_abort_stops_processing_and_faults_with_the_reason(tmp_path: Path) -> None:
-    cfg = sim_config(tmp_path)
+    cfg = _cfg(tmp_path)
     async with sim_cell(cfg, data_dir=str(tmp_path), autostart=False) as (sim, daemon), \
             ZenohClient([daemon.cfg.zenoh.listen[0]], cell_id=daemon.cell_id, timeout_s=10.0) as hmi:
-        await hmi.wait_for(_is("idle", "up"))
+        await hmi.wait_for(status_is("idle", "up"))
         # 60 copies of the workpiece: processing takes seconds, time for the operator's abort
         many = {"workpieces": [{"x_mm": 0, "y_mm": 0, "rz_deg": 0}] * 60}
         r = await hmi.command("set_pattern", many)
         assert r["ok"], r
         sim.start_scenario()
-        await hmi.wait_for(_is("processing"), timeout_s=20.0)
+        await hmi.wait_for(status_is("processing"), timeout_s=20.0)
         # the abort must land while a job is in the child: on entering processing the last batch of the
         # recording may still be on its way, and between two jobs the child is idle and rightly kept
         async with asyncio.timeout(20):
@@ -78,13 +67,13 @@ async def test_abort_stops_processing_and_faults_with_the_reason(tmp_path: Path)
         pid = daemon.runner.worker.child_pid
         r = await hmi.command("abort")
         assert r["ok"], r
-        ev = await hmi.wait_for(_is("fault"), timeout_s=10.0)
+        ev = await hmi.wait_for(status_is("fault"), timeout_s=10.0)
         assert isinstance(ev.payload, Status) and ev.payload.last_error is not None
         assert "aborted by the operator" in ev.payload.last_error.reason
         assert pid is not None and _gone(pid)  # the job did not run on
         r = await hmi.command("discard")
         assert r["ok"], r
-        await hmi.wait_for(_is("idle"))
+        await hmi.wait_for(status_is("idle"))
 
 
 async def test_a_sigkilled_daemon_leaves_no_pipeline_child(tmp_path: Path) -> None:
@@ -125,7 +114,7 @@ async def test_sigterm_while_processing_stops_the_job_and_the_process_exits(tmp_
     from smartweldd.commands.demo_cycle import scenario_for
     from smartweldd.sim.controller import SimController
 
-    cfg = sim_config(tmp_path)
+    cfg = _cfg(tmp_path)
     # 200 distinct workpieces: processing takes seconds even on a quiet machine, so SIGTERM lands inside it (60
     # finished first there). Each copy is shifted a little (0.1 mm, 0.2 deg apart): identical copies would share
     # the feasibility walk cache and finish at once.

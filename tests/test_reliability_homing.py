@@ -22,11 +22,12 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from simcell import sim_config, status_is
 
-from smartweldd.adapters.zenoh_api import ClientEvent, ZenohClient
+from smartweldd.adapters.zenoh_api import ZenohClient
 from smartweldd.api.models import Status
 from smartweldd.commands.demo_cycle import sim_cell
-from smartweldd.config import Config, load_config
+from smartweldd.config import Config
 from smartweldd.protocol.constants import ErrorCode
 from smartweldd.sim.faults import Faults
 
@@ -36,20 +37,7 @@ HOME_TIMEOUT_S = 1.5
 
 
 def _cfg(tmp_path: Path) -> Config:
-    cfg = load_config(REPO / "config" / "sim.toml", environ={})
-    return cfg.model_copy(update={
-        "sim": cfg.sim.model_copy(update={"family": "open", "seed": 1, "speed_factor": 3.0}),
-        "link": cfg.link.model_copy(update={"home_timeout_s": HOME_TIMEOUT_S}),
-        "daemon": cfg.daemon.model_copy(update={"data_dir": str(tmp_path), "pattern_file": None,
-                                                "write_plots": False}),
-    })
-
-
-def _is(state: str, link: str | None = None):  # type: ignore[no-untyped-def]
-    def pred(ev: ClientEvent) -> bool:
-        st = ev.payload
-        return isinstance(st, Status) and st.state == state and (link is None or st.controller_link == link)
-    return pred
+    return sim_config(tmp_path, speed=3.0, link={"home_timeout_s": HOME_TIMEOUT_S})
 
 
 CASES = {
@@ -69,7 +57,7 @@ async def test_a_failed_home_faults_with_the_reason_on_the_hmi(tmp_path: Path, h
     cfg = _cfg(tmp_path)
     async with sim_cell(cfg, faults=faults, data_dir=str(tmp_path), autostart=False) as (sim, daemon), \
             ZenohClient([daemon.cfg.zenoh.listen[0]], cell_id=daemon.cell_id, timeout_s=30.0) as hmi:
-        await hmi.wait_for(_is("idle", "up"))
+        await hmi.wait_for(status_is("idle", "up"))
         # the operator left the arm away from home, so homing has a way to go
         sim.q_deg = np.asarray(cfg.robot.home_deg, dtype=float) + np.array([40.0, 10.0, -10.0, 20.0, 15.0, 0.0])
         q_before = sim.q_deg.copy()
@@ -77,7 +65,7 @@ async def test_a_failed_home_faults_with_the_reason_on_the_hmi(tmp_path: Path, h
             sim.set_motors(False)
         r = await hmi.command("home")
         assert r["ok"], r
-        await hmi.wait_for(_is("homing"), timeout_s=5.0)
+        await hmi.wait_for(status_is("homing"), timeout_s=5.0)
         t0 = time.monotonic()
         if how == "stopped":
             await hmi.wait_for(lambda e: sim.executing, timeout_s=5.0)  # MoveAbsJ runs
@@ -85,7 +73,7 @@ async def test_a_failed_home_faults_with_the_reason_on_the_hmi(tmp_path: Path, h
         elif how == "slow":
             sim.speed_factor = 0.05  # the arm crawls (servo ticks of 0.2 s): not home within home_timeout_s
         limit = cfg.link.command_timeout_s if bound == "command" else HOME_TIMEOUT_S + cfg.link.command_timeout_s
-        ev = await hmi.wait_for(_is("fault"), timeout_s=limit)
+        ev = await hmi.wait_for(status_is("fault"), timeout_s=limit)
         waited = time.monotonic() - t0
         st = ev.payload
         assert isinstance(st, Status) and st.last_error is not None
@@ -106,9 +94,9 @@ async def test_a_failed_home_faults_with_the_reason_on_the_hmi(tmp_path: Path, h
             sim.set_motors(True)
         if how == "stopped":
             sim.restart_program()
-            await hmi.wait_for(_is("fault", "up"), timeout_s=10.0)
+            await hmi.wait_for(status_is("fault", "up"), timeout_s=10.0)
         r = await hmi.command("home")
         assert r["ok"], r
-        await hmi.wait_for(_is("idle"), timeout_s=30.0)
+        await hmi.wait_for(status_is("idle"), timeout_s=30.0)
         assert np.allclose(sim.q_deg[:5], np.asarray(cfg.robot.home_deg)[:5], atol=1e-6)
 

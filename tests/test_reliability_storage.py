@@ -7,23 +7,20 @@ import os
 import shutil
 from pathlib import Path
 
+from simcell import sim_config, status_is
+
 from smartweldd.adapters.storage import apply_retention, demos, room_problem
 from smartweldd.adapters.zenoh_api import ClientEvent, ZenohClient
 from smartweldd.api.models import Status
 from smartweldd.commands.demo_cycle import sim_cell
-from smartweldd.config import Config, load_config
+from smartweldd.config import Config
 
 DAY = 86400.0
 SIM_TOML = Path(__file__).resolve().parents[1] / "config" / "sim.toml"
 
 
-def sim_config(tmp_path: Path, **daemon: object) -> Config:
-    cfg = load_config(SIM_TOML, environ={})
-    return cfg.model_copy(update={
-        "sim": cfg.sim.model_copy(update={"family": "open", "seed": 1, "speed_factor": 15.0}),
-        "daemon": cfg.daemon.model_copy(update={"data_dir": str(tmp_path), "pattern_file": None,
-                                                "write_plots": False, "auto_confirm": False, **daemon}),
-    })
+def _cfg(tmp_path: Path, **daemon: object) -> Config:
+    return sim_config(tmp_path, auto_confirm=False, **daemon)
 
 
 def _mcap_files(folder: Path) -> list[Path]:
@@ -65,12 +62,6 @@ def test_room_problem_names_full_and_unusable_folders(tmp_path: Path) -> None:
     assert "cannot" in (room_problem(f, 0) or "")
 
 
-def _is(state: str):  # type: ignore[no-untyped-def]
-    def pred(ev: ClientEvent) -> bool:
-        return isinstance(ev.payload, Status) and ev.payload.state == state
-    return pred
-
-
 def _refused(ev: ClientEvent) -> bool:
     st = ev.payload
     return isinstance(st, Status) and st.last_error is not None and "disk full" in st.last_error.reason
@@ -78,10 +69,10 @@ def _refused(ev: ClientEvent) -> bool:
 
 async def test_with_the_disk_full_no_recording_starts_and_the_hmi_says_why(tmp_path: Path) -> None:
     free_mb = shutil.disk_usage(tmp_path).free / 1e6
-    cfg = sim_config(tmp_path, min_free_mb=free_mb * 10 + 1)  # more than the disk has: "full"
+    cfg = _cfg(tmp_path, min_free_mb=free_mb * 10 + 1)  # more than the disk has: "full"
     async with sim_cell(cfg, data_dir=str(tmp_path), autostart=False) as (sim, daemon), \
             ZenohClient([daemon.cfg.zenoh.listen[0]], cell_id=daemon.cell_id, timeout_s=10.0) as hmi:
-        await hmi.wait_for(_is("idle"))
+        await hmi.wait_for(status_is("idle"))
         sim.start_scenario()  # the operator: up (lead-through), down (record) ... refused
         ev = await hmi.wait_for(_refused, timeout_s=20.0)
         assert isinstance(ev.payload, Status) and ev.payload.state == "lead_through"

@@ -7,37 +7,26 @@ from __future__ import annotations
 import asyncio
 from pathlib import Path
 
+from simcell import sim_config, status_is
+
 from smartweldd.adapters.zenoh_client import ClientEvent, ZenohClient
 from smartweldd.api.models import Status
 from smartweldd.commands.demo_cycle import sim_cell
-from smartweldd.config import Config, load_config
+from smartweldd.config import Config
 
 REPO = Path(__file__).resolve().parents[1]
 
 
-def sim_config(tmp_path: Path, speed: float = 15.0) -> Config:
-    cfg = load_config(REPO / "config" / "sim.toml", environ={})
-    return cfg.model_copy(update={
-        "sim": cfg.sim.model_copy(update={"family": "open", "seed": 1, "speed_factor": speed}),
-        # this machine is shared and loaded: a 1 s silence is not what these tests are about
-        "link": cfg.link.model_copy(update={"peer_timeout_s": 5.0}),
-        "daemon": cfg.daemon.model_copy(update={"data_dir": str(tmp_path), "pattern_file": None,
-                                                "write_plots": False}),
-    })
-
-
-def _is(state: str, link: str | None = None):  # type: ignore[no-untyped-def]
-    def pred(ev: ClientEvent) -> bool:
-        st = ev.payload
-        return isinstance(st, Status) and st.state == state and (link is None or st.controller_link == link)
-    return pred
+def _cfg(tmp_path: Path, speed: float = 15.0) -> Config:
+    # this machine is shared and loaded: a 1 s silence is not what these tests are about
+    return sim_config(tmp_path, speed=speed, link={"peer_timeout_s": 5.0})
 
 
 async def test_a_pattern_off_the_table_is_bad_input_and_changes_nothing(tmp_path: Path) -> None:
     # issue 12: set_pattern with x = 1e300 sent the cell to fault
-    async with sim_cell(sim_config(tmp_path), data_dir=str(tmp_path), autostart=False) as (_sim, daemon), \
+    async with sim_cell(_cfg(tmp_path), data_dir=str(tmp_path), autostart=False) as (_sim, daemon), \
             ZenohClient([daemon.cfg.zenoh.listen[0]], cell_id=daemon.cell_id, timeout_s=10.0) as hmi:
-        await hmi.wait_for(_is("idle", "up"))
+        await hmi.wait_for(status_is("idle", "up"))
         before = daemon.pattern
         for wp, field in (({"x_mm": 1e300, "y_mm": 0, "rz_deg": 0}, "workpieces.0.x_mm"),
                           ({"x_mm": 0, "y_mm": -5000, "rz_deg": 0}, "workpieces.0.y_mm"),
@@ -54,11 +43,11 @@ async def test_a_pattern_off_the_table_is_bad_input_and_changes_nothing(tmp_path
 async def test_abort_while_processing_drops_the_move_list(tmp_path: Path) -> None:
     # the sim config auto-confirms: before, the result of the aborted cycle went on to execute by itself
     seen: list[str] = []
-    async with sim_cell(sim_config(tmp_path), data_dir=str(tmp_path), autostart=False) as (sim, daemon), \
+    async with sim_cell(_cfg(tmp_path), data_dir=str(tmp_path), autostart=False) as (sim, daemon), \
             ZenohClient([daemon.cfg.zenoh.listen[0]], cell_id=daemon.cell_id, timeout_s=10.0) as hmi:
-        await hmi.wait_for(_is("idle", "up"))
+        await hmi.wait_for(status_is("idle", "up"))
         sim.start_scenario()
-        await hmi.wait_for(_is("processing"), timeout_s=20.0)
+        await hmi.wait_for(status_is("processing"), timeout_s=20.0)
         r = await hmi.command("abort")
         assert r["ok"] is True, r
 
@@ -77,22 +66,22 @@ async def test_abort_while_processing_drops_the_move_list(tmp_path: Path) -> Non
         assert r["ok"] and r["movelist"] is None
         r = await hmi.command("home")  # clearing the fault brings no list back
         assert r["ok"], r
-        await hmi.wait_for(_is("idle"), timeout_s=20.0)
+        await hmi.wait_for(status_is("idle"), timeout_s=20.0)
         assert not sim.executing
     assert "executing" not in seen
 
 
 async def test_a_list_from_a_faulted_cycle_is_not_executed_even_when_confirmed(tmp_path: Path) -> None:
-    async with sim_cell(sim_config(tmp_path, speed=5.0), data_dir=str(tmp_path), autostart=False) as (sim, daemon), \
+    async with sim_cell(_cfg(tmp_path, speed=5.0), data_dir=str(tmp_path), autostart=False) as (sim, daemon), \
             ZenohClient([daemon.cfg.zenoh.listen[0]], cell_id=daemon.cell_id, timeout_s=10.0) as hmi:
-        await hmi.wait_for(_is("idle", "up"))
+        await hmi.wait_for(status_is("idle", "up"))
         sim.start_scenario()
         await hmi.wait_for(lambda e: e.topic == "progress", timeout_s=30.0)
         sim.drop_connections()  # the cycle faults while executing
-        await hmi.wait_for(_is("fault", "up"), timeout_s=15.0)
+        await hmi.wait_for(status_is("fault", "up"), timeout_s=15.0)
         r = await hmi.command("home")
         assert r["ok"], r
-        await hmi.wait_for(_is("ready"), timeout_s=20.0)
+        await hmi.wait_for(status_is("ready"), timeout_s=20.0)
         r = await hmi.command("execute", {"confirm": True})
         assert r["ok"] is False and r["error"]["code"] == "rejected", r
         assert "a cycle that faulted" in r["error"]["reason"]
@@ -101,4 +90,4 @@ async def test_a_list_from_a_faulted_cycle_is_not_executed_even_when_confirmed(t
         # an operator's reprocess makes a new list in a clean cycle; that one may run again
         r = await hmi.command("reprocess")
         assert r["ok"], r
-        await hmi.wait_for(_is("executing"), timeout_s=30.0)  # (the sim config auto-confirms it)
+        await hmi.wait_for(status_is("executing"), timeout_s=30.0)  # (the sim config auto-confirms it)

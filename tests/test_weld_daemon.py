@@ -13,12 +13,13 @@ from pathlib import Path
 
 import numpy as np
 from mcap.reader import make_reader
+from simcell import sim_config
 from test_foxglove_schemas import validate_mcap
 
 from smartweldd.adapters.zenoh_api import ClientEvent, ZenohClient
 from smartweldd.api.models import Status
 from smartweldd.commands.demo_cycle import sim_cell
-from smartweldd.config import Config, load_config
+from smartweldd.config import Config
 from smartweldd.movelist import MoveList
 from smartweldd.sim.faults import Faults
 
@@ -26,16 +27,9 @@ REPO = Path(__file__).resolve().parents[1]
 
 
 def _cfg(tmp_path: Path, process: str = "arc") -> Config:
-    cfg = load_config(REPO / "config" / "sim.toml", environ={})
-    return cfg.model_copy(update={
-        "sim": cfg.sim.model_copy(update={"family": "open", "seed": 1, "speed_factor": 8.0}),
-        "daemon": cfg.daemon.model_copy(update={"data_dir": str(tmp_path), "pattern_file": None,
-                                                "write_plots": False}),
-        "weld": cfg.weld.model_copy(update={"process": process, "job": 7, "preflow_s": 0.2,
-                                            "arc_start_timeout_s": 0.5, "crater_fill_s": 0.2,
-                                            "burnback_s": 0.05, "postflow_s": 0.2}),
-        "link": cfg.link.model_copy(update={"heartbeat_s": 0.5, "peer_timeout_s": 5.0}),
-    })
+    return sim_config(tmp_path, speed=8.0, link={"heartbeat_s": 0.5, "peer_timeout_s": 5.0},
+                      weld={"process": process, "job": 7, "preflow_s": 0.2, "arc_start_timeout_s": 0.5,
+                            "crater_fill_s": 0.2, "burnback_s": 0.05, "postflow_s": 0.2})
 
 
 def _state(name: str):  # type: ignore[no-untyped-def]
