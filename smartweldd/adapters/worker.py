@@ -34,7 +34,7 @@ import os
 import signal
 import threading
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Iterator
 from multiprocessing.connection import Connection, wait
 from typing import Any, TypeVar
 
@@ -93,6 +93,22 @@ def _child_main(conn: Connection, warm: str) -> None:
             conn.send(("err", RuntimeError(f"{type(reply[1]).__name__}: {reply[1]}; not picklable: {exc}")))
 
 
+@contextlib.contextmanager
+def _sigint_ignored() -> Iterator[None]:
+    """Start a child with SIGINT ignored: a Ctrl-C in the terminal goes to the whole process group, and the
+    spawned child would otherwise die in its imports with a traceback before ``_child_main`` can ignore it
+    (the parent handles Ctrl-C and kills the child). An ignored signal survives exec, and Python installs its
+    KeyboardInterrupt handler only over the default. Only the main thread may change a handler."""
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+    before = signal.signal(signal.SIGINT, signal.SIG_IGN)
+    try:
+        yield
+    finally:
+        signal.signal(signal.SIGINT, before)
+
+
 class _Child:
     """One spawned child process and our end of its pipe."""
 
@@ -101,7 +117,8 @@ class _Child:
         self.conn, child_conn = ctx.Pipe(duplex=True)
         self.proc = ctx.Process(target=_child_main, args=(child_conn, warm), name="smartweldd-pipeline",
                                 daemon=True)
-        self.proc.start()
+        with _sigint_ignored():
+            self.proc.start()
         child_conn.close()
         self.ready = False
 

@@ -297,6 +297,10 @@ def main(argv: list[str] | None = None) -> int:
     except SmartweldError as exc:
         print(f"demo cycle: error: {exc}", file=sys.stderr)
         return exc.exit_code
+    except KeyboardInterrupt:
+        # asyncio.run cancelled the cycle first: the motion was aborted and the sim, daemon and HMI closed
+        print("demo cycle: interrupted; the robot was stopped and everything closed", file=sys.stderr)
+        return 130
 
 
 if __name__ == "__main__":

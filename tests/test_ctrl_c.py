@@ -1,0 +1,44 @@
+"""Ctrl-C in the terminal during ``make run``'s cycle, as a new user does it: the terminal sends SIGINT to the
+whole process group, the pipeline worker child included.
+
+Before: a KeyboardInterrupt traceback from the cycle, and a second one from the spawned worker child, which
+was still importing the pipeline when the signal came."""
+
+from __future__ import annotations
+
+import asyncio
+import os
+import signal
+import sys
+from pathlib import Path
+
+from procs import children, gone
+
+REPO = Path(__file__).resolve().parents[1]
+
+
+async def test_ctrl_c_while_recording_stops_cleanly_with_one_line(tmp_path: Path) -> None:
+    proc = await asyncio.create_subprocess_exec(
+        sys.executable, "-m", "smartweldd.commands.demo_cycle", "--config", str(REPO / "config" / "sim.toml"),
+        "--no-hmi", "--data-dir", str(tmp_path), cwd=REPO, start_new_session=True,
+        stdout=asyncio.subprocess.PIPE, stderr=asyncio.subprocess.PIPE)
+    assert proc.stdout is not None and proc.stderr is not None
+    try:
+        async with asyncio.timeout(90):
+            while b"state recording" not in (line := await proc.stdout.readline()):
+                assert line, "the cycle ended before it recorded"
+            kids = children(proc.pid)
+            os.killpg(proc.pid, signal.SIGINT)  # what the terminal does on Ctrl-C
+            _, err = await proc.communicate()
+    finally:
+        if proc.returncode is None:
+            os.killpg(proc.pid, signal.SIGKILL)
+            await proc.wait()
+    text = err.decode()
+    assert proc.returncode == 130, text
+    assert "Traceback" not in text and "KeyboardInterrupt" not in text, text
+    assert "interrupted" in text.strip().splitlines()[-1], text
+    assert kids and all(gone(k) for k in kids)  # the worker child did not outlive the cycle
+    # the recording was closed as a finished file, not left as a .part to recover
+    names = [e.name for e in os.scandir(tmp_path) if ".mcap" in e.name]
+    assert len(names) == 1 and names[0].endswith(".mcap"), names
