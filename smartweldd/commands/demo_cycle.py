@@ -218,8 +218,14 @@ async def run_cycle(cfg: Config, *, data_dir: str | None = None, timeout_s: floa
         if pngs:
             report.say(f"plots: {', '.join(p.name for p in pngs)}")
     if m.stop_to_movelist_s is not None:
+        note = ""
+        if sim.speed_factor > 1.0:
+            # the demonstration came faster than a person makes it, so less of it was processed before the
+            # press than in a real cell: not the latency figure (that is bench.perf, at 1x)
+            note = (f"; the sim ran x{sim.speed_factor:g}, so less was processed before the press than at 1x: "
+                    "python -m smartweldd.bench.perf --only latency measures it at 1x")
         report.say(f"stop-recording press -> move list published: {m.stop_to_movelist_s * 1000:.0f} ms "
-                   f"({m.samples_recorded} samples)")
+                   f"({m.samples_recorded} samples{note})")
     if code == 0:
         report.say(f"cycle complete: {' -> '.join(report.states)}; "
                    f"{len(report.workpieces_started)} workpieces executed")
