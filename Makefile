@@ -10,6 +10,9 @@ $(STAMP): pyproject.toml
 	$(PY) -m venv $(VENV)
 	$(BIN)/pip install -q --upgrade pip
 	$(BIN)/pip install -q -e '.[dev]'
+	@# the bytecode now, as pip does for a regular install: an editable install leaves it to the first import,
+	@# which never writes it where PYTHONDONTWRITEBYTECODE is set or the tree is read-only to the service
+	$(BIN)/python -m compileall -q smartweldd
 	touch $(STAMP)
 
 venv: $(STAMP)
