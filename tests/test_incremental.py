@@ -106,15 +106,15 @@ def test_samples_that_differ_from_the_fed_ones_are_processed_from_scratch() -> N
 
 def test_the_worker_session_feeds_in_order_and_ends_at_the_stop() -> None:
     rec, pattern = _case("kinks")
-    assert session_feed("demo#1", rec.t_s[:BATCH], rec.q_deg[:BATCH], 0, CFG, pattern)
+    assert session_feed("demo#1", rec.t_s[:BATCH], rec.q_deg[:BATCH], 0, CFG, pattern) is not None
     # a batch that does not follow the last one (a lost batch): refused, the stop press starts afresh
-    assert not session_feed("demo#1", rec.t_s[2 * BATCH:3 * BATCH], rec.q_deg[2 * BATCH:3 * BATCH], 2 * BATCH)
-    assert not session_feed("other#2", rec.t_s[BATCH:2 * BATCH], rec.q_deg[BATCH:2 * BATCH], BATCH)
+    assert session_feed("demo#1", rec.t_s[2 * BATCH:3 * BATCH], rec.q_deg[2 * BATCH:3 * BATCH], 2 * BATCH) is None
+    assert session_feed("other#2", rec.t_s[BATCH:2 * BATCH], rec.q_deg[BATCH:2 * BATCH], BATCH) is None
     with pytest.raises(ValueError, match="config and pattern"):
         session_feed("demo#1", rec.t_s[:BATCH], rec.q_deg[:BATCH], 0)
     for a in range(0, len(rec.t_s), BATCH):
         assert session_feed("demo#2", rec.t_s[a:a + BATCH], rec.q_deg[a:a + BATCH], a,
-                            CFG if a == 0 else None, pattern if a == 0 else None)
+                            CFG if a == 0 else None, pattern if a == 0 else None) is not None
     got = _either(session_finish, "demo#2", rec, pattern, CFG)
     assert got.timings["incremental"] == 2.0
     # the session ended with that stop: the same key again is processed from scratch, with the same result
@@ -131,3 +131,29 @@ def test_another_config_at_the_stop_is_processed_with_that_config() -> None:
     cfg = CFG.model_copy(update={"pipeline": CFG.pipeline.model_copy(update={"plan_j6_margin_deg": 30.0})})
     got = _either(session_finish, "d#3", rec, pattern, cfg)
     assert "incremental" not in got.timings
+
+
+def test_fed_when_the_session_asks_the_end_snapshot_is_taken_at_the_settle() -> None:
+    # the daemon feeds a batch when next_look_s says the rest's look is due, not only every 0.1 s: the end
+    # dwell's snapshot then sees exactly the samples up to the settle, and the stop press still gives the batch
+    rec, pattern = _case("polygon")
+    s = IncrementalSession(CFG, pattern)
+    n, asked = 0, 0
+    while n < len(rec.t_s):
+        m = n + BATCH
+        if n and s.next_look_s < BATCH * 0.01:
+            m = max(n + 1, int(np.searchsorted(rec.t_s, rec.t_s[n - 1] + s.next_look_s, side="left")) + 1)
+            asked += 1
+        s.add(rec.t_s[n:m], rec.q_deg[n:m])
+        n = min(m, len(rec.t_s))
+    assert asked > 0, "the session never asked for a batch before the tick"
+    snap = s.snapshot
+    assert snap is not None
+    tr = snap.extraction.track
+    age = tr.t_s[-1] - tr.t_s[tr.last_moving]
+    # within a few samples of the settle (the last moving sample itself can still move back by a sample or
+    # two between the look that timed it and the look); a 0.1 s tick would have been up to 0.1 s late
+    assert s.settle_s - 0.005 <= age < s.settle_s + 0.05
+    got = _either(s.finish, rec)
+    assert got.timings["incremental"] == 2.0
+    assert got.movelist.to_dict() == _either(process, rec, pattern, CFG).movelist.to_dict()

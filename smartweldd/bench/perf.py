@@ -345,42 +345,65 @@ def latency_item(cfg: Config, out: Path, families: list[str], long_min: list[int
                     print(f"- {n} workpiece(s), {minutes} min, press -> {what}: **{max(lr):.0f} ms**")
 
 
-def incremental_item(cfg: Config, families: list[str]) -> None:
+def incremental_item(cfg: Config, families: list[str], long_min: list[int] | None = None) -> None:
     """Item 5: the incremental session on its own, in CPU time (load-independent): the 250 Hz demonstration of
-    each family fed in 0.1 s batches as the daemon feeds its worker, three workpieces."""
+    each family (and ``long_min`` minutes of the tiled open seam) fed in 0.1 s batches as the daemon feeds its
+    worker, three workpieces.
+
+    "press -> result (worker timeline)" replays the worker's day on one core: each batch reaches the worker
+    when its last sample was recorded, the worker runs the jobs one after the other for the CPU time each took
+    here, and the stop press (at the last sample) is answered when the finish has run after whatever job was
+    still running. That is the stop press latency of a worker that has a core to itself, without the hops.
+    """
     from smartweldd.pipeline.incremental import IncrementalSession
 
     pattern = load_pattern(REPO / "config" / "pattern-sim.json")
+    cases = [(f"{fam}:{seed}", rec) for fam in families for seed, rec in [demo_near(fam, 60.0)]]
+    fam, seed = LONG_BASE
+    for minutes in long_min or []:
+        cases.append((f"{fam}:{seed} x{minutes} min", whole_passes(make_case(fam, seed, "novice", 250.0).recording,
+                                                                   60.0 * minutes)))
     print("\n### 5. The incremental session in CPU time (250 Hz, 0.1 s batches, 3 workpieces)\n")
-    print("| demonstration | snapshots | their CPU, ms | last snapshot's CPU, ms | end dwell left after it, ms | "
-          "**stop press CPU**, ms | at the stop | `process()` CPU, ms | same move list | load |")
-    print("|---|---|---|---|---|---|---|---|---|---|")
-    for fam in families:
-        seed, rec = demo_near(fam, 60.0)
+    print("| demonstration | end dwell, s | snapshots | their CPU, ms | last snapshot's CPU, ms | **stop press "
+          "CPU**, ms | **press -> result (worker timeline)**, ms | at the stop | `process()` CPU, ms | "
+          "same move list | load |")
+    print("|---|---|---|---|---|---|---|---|---|---|---|")
+    for name, rec in cases:
         c0 = time.process_time()
         batch = _process_any(rec, pattern, cfg)
         c_batch = time.process_time() - c0
         s = IncrementalSession(cfg, pattern)
         step = max(1, round(0.1 / float(np.median(np.diff(rec.t_s)))))
-        last_cpu, c_snap = 0.0, 0.0
+        last_cpu, c_snap, free_at = 0.0, 0.0, -np.inf
         for a in range(0, len(rec.t_s), step):
             c0 = time.process_time()
             took = s.add(rec.t_s[a:a + step], rec.q_deg[a:a + step])
+            cpu = time.process_time() - c0
+            free_at = max(free_at, float(rec.t_s[min(a + step, len(rec.t_s)) - 1])) + cpu
             if took:
-                last_cpu = time.process_time() - c0
-                c_snap += last_cpu
-        snap = s.snapshot
+                last_cpu = cpu
+                c_snap += cpu
+        c0 = time.process_time()
         try:
             got = s.finish(rec)
         except ProcessInfeasibleError as exc:
             got = exc.result
-        left = "-"  # how much of the end dwell the last snapshot left (negative: the stop press waits for it)
-        if snap is not None and got.timings.get("incremental", 0.0) >= 1.0:
-            left = f"{(rec.t_s[-1] - rec.t_s[snap.n - 1]) * 1e3 - last_cpu * 1e3:.0f}"
+        c_finish = time.process_time() - c0
+        press = float(rec.t_s[-1])
+        answered = max(free_at, press) + c_finish
+        full = _track_of(rec, cfg)
+        dwell = float(rec.t_s[-1] - full.t_s[full.last_moving])
         same = got.movelist.to_dict() == batch.movelist.to_dict()
-        print(f"| {fam}:{seed} | {s.snapshots} | {c_snap * 1e3:.0f} | {last_cpu * 1e3:.0f} | {left} | "
-              f"**{got.timings.get('stop_cpu_s', float('nan')) * 1e3:.0f}** | {_incremental(got)} | "
-              f"{c_batch * 1e3:.0f} | {'yes' if same else 'NO'} | {load()} |", flush=True)
+        print(f"| {name} | {dwell:.2f} | {s.snapshots} | {c_snap * 1e3:.0f} | {last_cpu * 1e3:.0f} | "
+              f"**{got.timings.get('stop_cpu_s', float('nan')) * 1e3:.0f}** | **{(answered - press) * 1e3:.0f}** | "
+              f"{_incremental(got)} | {c_batch * 1e3:.0f} | {'yes' if same else 'NO'} | {load()} |", flush=True)
+
+
+def _track_of(rec: Recording, cfg: Config) -> Any:
+    from smartweldd.pipeline.extract import track_tool
+    from smartweldd.pipeline.tuning import tuning_from_config
+
+    return track_tool(rec, tuning_from_config(cfg.pipeline), cfg.robot.model())
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -450,7 +473,7 @@ def main(argv: list[str] | None = None) -> int:
                   f"{t_ex * 1e3 / minutes:.0f} | {tot:.0f} | {tot / minutes:.0f} | "
                   f"{'yes' if results[-1].report.ok else 'no'} | {load()} |", flush=True)
     if "incremental" not in skip:
-        incremental_item(cfg, [f for f in args.families.split(",") if f])
+        incremental_item(cfg, [f for f in args.families.split(",") if f], [int(x) for x in args.long.split(",") if x])
     if "latency" not in skip:
         ff = args.fast_forward
         if args.stream == "egm":  # the sim's EGM sample is one per servo tick: no fast-forward

@@ -48,6 +48,9 @@ log = get_logger("smartweldd.daemon")
 #: the recording goes to the worker in batches of at least this (s): a 250 Hz stream sample by sample would
 #: cost a pickle and a pipe round trip per sample
 FEED_PERIOD_S = 0.1
+#: a batch the session asked for is sent this long after its look is due, so that the sample completing the
+#: settle has arrived (one period of the 100 Hz socket stream, and a little)
+LOOK_MARGIN_S = 0.012
 
 #: feeds one event to the state machine (with the error code a fault gets); False if rejected
 TryDispatch = Callable[..., bool]
@@ -107,24 +110,31 @@ class ProcessingRunner:
 
     async def _feed(self, key: str, over: asyncio.Event) -> None:
         sent = 0
+        wait_s = FEED_PERIOD_S
         try:
             while not over.is_set():
                 with contextlib.suppress(TimeoutError):
-                    async with asyncio.timeout(FEED_PERIOD_S):
+                    async with asyncio.timeout(wait_s):
                         await over.wait()
                 if over.is_set():
                     continue
                 t, q = self.recorder.samples.since(sent)
                 if not len(t):
+                    wait_s = FEED_PERIOD_S
                     continue
                 first = sent == 0
-                fed = await self.worker.run(session_feed, key, t, q, sent, self.cfg if first else None,
-                                            self.pattern if first else None,
-                                            timeout_s=self.cfg.daemon.processing_timeout_s)
+                taken = time.monotonic()
+                look_s = await self.worker.run(session_feed, key, t, q, sent, self.cfg if first else None,
+                                               self.pattern if first else None,
+                                               timeout_s=self.cfg.daemon.processing_timeout_s)
                 sent += len(t)
-                if not fed:  # the worker was restarted: the stop press processes the recording in one go
+                if look_s is None:  # the worker was restarted: the stop press processes the recording in one go
                     log.info("incremental_session_lost", samples=sent)
                     return
+                # the next batch when the session wants to look at the rest (the sample that completes its
+                # settle has then arrived), else at the next tick: a look 0.1 s late is 0.1 s more at the stop
+                due = taken + min(FEED_PERIOD_S, look_s + LOOK_MARGIN_S)
+                wait_s = max(0.0, due - time.monotonic())
         except (WorkerTimeoutError, WorkerCrashedError, SmartweldError) as exc:
             log.warning("incremental_feed_failed", error=str(exc))
 

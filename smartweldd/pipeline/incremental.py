@@ -180,8 +180,11 @@ class Snapshot:
 #: snapshot of the end dwell
 _SLOW_SNAPSHOT_S = 2.0
 _SLOW_SNAPSHOT_GAP = 4.0
-#: how long after the torch came to rest (``settle_s`` already past) a snapshot is looked for, s
-_LOOKS_S = (0.0, 0.1, 0.25, 0.5, 1.0)
+#: when a rest is looked at, as the time since its last moving sample, past the exact settle (s): a fidget at
+#: the end of a dwell is only known as one once it is over, so a few more looks follow the first
+_LOOKS_AFTER_SETTLE_S = (0.0, 0.1, 0.3, 0.6)
+#: a rest whose track cannot be looked at yet (no movement so far) is looked at again after this, s
+_LOOK_AGAIN_S = 0.1
 
 
 class IncrementalSession:
@@ -190,15 +193,24 @@ class IncrementalSession:
     :meth:`add` takes a snapshot (:class:`Snapshot`) when the torch has been at rest for ``settle_s`` and the
     track changed since the last one. ``settle_s`` is past the chord-speed half window (0.2 s) of the dwell
     detector plus the smoothing half window (0.2 s) of the positions it is computed from, so the last moving
-    sample's speed no longer depends on samples still to come (after 0.3 s, some first snapshots of an end
-    dwell at 250 Hz had a last moving sample that moved later, and were taken for nothing).
+    sample no longer depends on samples still to come. Measured on the families' 250 Hz demonstrations: from
+    0.40 s after it on, the track was the final one for all eight; before, the last moving sample flickered
+    by 1-2 samples (an earlier, speculative snapshot at 0.22-0.3 s, tried for issue 10, matched the final
+    seam too rarely to pay: when it missed, the exact one had to plan again behind it).
+
+    :attr:`next_look_s` says when the session wants the samples next (the daemon feeds them then rather than
+    at its next 0.1 s tick, which would start the end dwell's snapshot up to 0.1 s late).
     """
 
-    def __init__(self, cfg: Config, pattern: Pattern, *, settle_s: float = 0.42, still_mm: float = 0.5) -> None:
+    def __init__(self, cfg: Config, pattern: Pattern, *, settle_s: float = 0.42, still_s: float = 0.2,
+                 still_mm: float = 0.5) -> None:
         self.cfg, self.pattern = cfg, pattern
         self.model = cfg.robot.model()
         self.tun = tuning_from_config(cfg.pipeline)
-        self.settle_s, self.still_mm = settle_s, still_mm
+        #: the raw TCP within ``still_mm`` for ``still_s`` is a rest worth a look at the track: shorter than
+        #: ``settle_s``, so that look (which finds the last moving sample) comes before the settle, and the
+        #: exact look can be timed to it
+        self.settle_s, self.still_s, self.still_mm = settle_s, still_s, still_mm
         self.fk = IncrementalFK(self.model)
         self._t = np.empty(0)
         self._q = np.empty((0, 6))
@@ -207,9 +219,9 @@ class IncrementalSession:
         #: snapshots taken, and the seconds they took (the work moved before the stop press)
         self.snapshots = 0
         self.snapshot_s = 0.0
-        #: when the current rest began (sample time), and how often it was looked at since
+        #: the sample time of the next look at the current rest (None: not at rest; inf: none until the torch
+        #: moves again)
         self._rest_from: float | None = None
-        self._looks = 0
         #: no snapshot before this sample time (after a slow one)
         self._quiet_until = -np.inf
         #: the last two seams planned (with their torch summaries) and their programs
@@ -237,7 +249,7 @@ class IncrementalSession:
         if self._n < 2:
             return False
         dt = float(np.median(np.diff(self._t[max(0, self._n - 64):self._n])))
-        k = round(self.settle_s / dt) if dt > 0 else 0
+        k = round(self.still_s / dt) if dt > 0 else 0
         if k < 2 or self._n < 4 * k:
             return False
         p = self.fk.recent_pos(k)
@@ -247,29 +259,50 @@ class IncrementalSession:
         if not self._at_rest():
             self._rest_from = None
             return False
-        # while the torch rests, look again a few times (a later look can move the last moving sample: a
-        # fidget at the end of a dwell is only known as one once it is over), then wait until it moves
+        # while the torch rests: the exact look, then a few more (a later look can move the last moving sample:
+        # a fidget at the end of a dwell is only known as one once it is over), then nothing until it moves
         t_now = float(self._t[self._n - 1])
         if t_now < self._quiet_until:
             return False
         if self._rest_from is None:
-            self._rest_from, self._looks = t_now, 0
-        if self._looks >= len(_LOOKS_S) or t_now - self._rest_from < _LOOKS_S[self._looks]:
+            self._rest_from = t_now
+        if t_now < self._rest_from:
             return False
-        try:
-            rec = validate_recording(self._t[:self._n], self._q[:self._n], "<recording so far>", copy=False)
-        except SmartweldError:
+        got = self._track(self._n)
+        if got is None:  # not moved yet (the torch on the first weld point): look again a little later
+            self._rest_from = t_now + _LOOK_AGAIN_S
             return False
-        tool = self.fk.tool_path(self._n)
-        tr = track_tool(rec, self.tun, self.model, tool)
-        if not tr.moving.any():
-            return False
+        rec, tr = got
         dt = float(np.median(np.diff(rec.t_s)))
-        if tr.t_s[-1] - tr.t_s[tr.last_moving] < self.settle_s - dt / 2:
-            # still moving as the dwell detector sees it: the rest (and the looks) start once it settles
-            self._rest_from = float(tr.t_s[tr.last_moving]) + self.settle_s
+        t_last = float(tr.t_s[tr.last_moving])
+        age = t_now - t_last
+        if age < self.settle_s - dt / 2:
+            # still moving as the dwell detector sees it: the looks start once it settles
+            self._rest_from = t_last + self.settle_s
             return False
-        self._looks += 1
+        later = [a for a in (self.settle_s + a for a in _LOOKS_AFTER_SETTLE_S) if a > age + dt / 2]
+        self._rest_from = t_last + later[0] if later else np.inf
+        return self._take(rec, tr, t_now)
+
+    @property
+    def next_look_s(self) -> float:
+        """Seconds of recording after the last sample fed until the session looks at the rest again (inf: not
+        before the torch moves; 0: at the next samples)."""
+        if self._rest_from is None:
+            return np.inf
+        return max(0.0, max(self._rest_from, self._quiet_until) - float(self._t[self._n - 1]))
+
+    def _track(self, n: int) -> tuple[Recording, ToolTrack] | None:
+        """The first ``n`` samples and their track (None when they are no recording or never move)."""
+        try:
+            rec = validate_recording(self._t[:n], self._q[:n], "<recording so far>", copy=False)
+            tr = track_tool(rec, self.tun, self.model, self.fk.tool_path(n))
+        except SmartweldError:
+            return None
+        return (rec, tr) if tr.moving.any() else None
+
+    def _take(self, rec: Recording, tr: ToolTrack, t_now: float) -> bool:
+        """A snapshot of ``rec`` (track ``tr``) unless the last one saw the same; True when taken."""
         snap = self.snapshot
         if snap is not None and settled_equal(snap.extraction.track, tr):
             return False  # the same dwell: nothing new since the last snapshot
@@ -284,7 +317,7 @@ class IncrementalSession:
         if cpu > _SLOW_SNAPSHOT_S:  # a long recording: keep the worker mostly free for the stop press
             self._quiet_until = t_now + _SLOW_SNAPSHOT_GAP * cpu
         ex.seam = replace(ex.seam, diagnostics={})  # only its geometry is compared later
-        self.snapshot = Snapshot(self._n, ex, dur)
+        self.snapshot = Snapshot(len(rec.t_s), ex, dur)
         self.snapshots += 1
         self.snapshot_s += dur
         return True
@@ -348,19 +381,20 @@ _session: tuple[str, IncrementalSession] | None = None
 
 
 def session_feed(key: str, t_s: Array, q_deg: Array, n_before: int, cfg: Config | None = None,
-                 pattern: Pattern | None = None) -> bool:
+                 pattern: Pattern | None = None) -> float | None:
     """Feed the samples after the first ``n_before`` of demonstration ``key`` (the first call, with
-    ``n_before`` 0, brings ``cfg`` and ``pattern``). False when the worker lost the session (restarted):
-    then there is nothing to feed and the stop press processes the recording in one go."""
+    ``n_before`` 0, brings ``cfg`` and ``pattern``). Returns :attr:`IncrementalSession.next_look_s` (when
+    the session wants the next samples), or None when the worker lost the session (restarted): then there is
+    nothing to feed and the stop press processes the recording in one go."""
     global _session
     if n_before == 0:
         if cfg is None or pattern is None:
             raise ValueError("the first feed of a session brings its config and pattern")
         _session = (key, IncrementalSession(cfg, pattern))
     if _session is None or _session[0] != key or len(_session[1]) != n_before:
-        return False
+        return None
     _session[1].add(t_s, q_deg)
-    return True
+    return _session[1].next_look_s
 
 
 def session_finish(key: str, rec: Recording, pattern: Pattern, cfg: Config) -> ProcessResult:
