@@ -208,6 +208,20 @@ def pipeline_row(c: CaseFiles, cfg: Config, runs: int) -> str:
             f"{med('total_s'):.0f} | {load()} |")
 
 
+def compile_bytecode() -> None:
+    """Write the package's bytecode before the commands are timed, as installing it does.
+
+    ``pip install`` of a wheel writes every module's ``.pyc``; this repo runs as an editable install, and where
+    ``PYTHONDONTWRITEBYTECODE`` is set (this VM's shells have it) no run writes them, so every timed command
+    compiled each of its modules from source: 70-130 ms for the 33 modules of ``smartweldd process``, 40-60
+    ms for the baseline's 17, which measured the compiler rather than the command. Both commands of the
+    ratio get the same bytecode.
+    """
+    import compileall
+
+    compileall.compile_dir(str(REPO / "smartweldd"), quiet=1)
+
+
 def load() -> str:
     return "/".join(f"{x:.2f}" for x in os.getloadavg())
 
@@ -432,6 +446,8 @@ def main(argv: list[str] | None = None) -> int:
     cfg = Config()
     print(f"load average (1/5/15 min) at start: {load()}", flush=True)
     cases = make_cases(out)
+    if {"help", "cli", "ratio"} - skip:
+        compile_bytecode()
     if "help" not in skip:
         help_item(args.runs)
 
