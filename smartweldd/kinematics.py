@@ -15,6 +15,7 @@ solution stays on one branch (what the controller does when it interpolates a Mo
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import numpy as np
@@ -48,6 +49,8 @@ DEFAULT_MODEL = RobotModel()
 def quat_from_matrix(R: Array) -> Array:
     """Rotation matrices (..., 3, 3) -> unit quaternions (..., 4) as [w, x, y, z] with w >= 0."""
     R = np.asarray(R, dtype=float)
+    if R.shape == (3, 3):
+        return _quat_from_one_matrix(R)
     m00, m01, m02 = R[..., 0, 0], R[..., 0, 1], R[..., 0, 2]
     m10, m11, m12 = R[..., 1, 0], R[..., 1, 1], R[..., 1, 2]
     m20, m21, m22 = R[..., 2, 0], R[..., 2, 1], R[..., 2, 2]
@@ -70,9 +73,44 @@ def quat_from_matrix(R: Array) -> Array:
     return np.where(q[..., :1] < 0, -q, q)
 
 
+def _quat_from_one_matrix(R: Array) -> Array:
+    """:func:`quat_from_matrix` of one matrix in Python floats, bit for bit the batched result.
+
+    Building a move list converts a few hundred single robtargets, where the ~60 numpy calls on 1-element
+    arrays of the batched form cost 30x the arithmetic (about 20 ms of a 3-workpiece ``process()``). The same
+    IEEE operations in the same order give the same bits: the branch is the first largest candidate (as
+    ``argmax``), ``max`` is ``np.maximum``, the norm sums the squares left to right as numpy's reduction of
+    four elements does (tested against the batched form).
+    """
+    (m00, m01, m02), (m10, m11, m12), (m20, m21, m22) = R.tolist()
+    tr = m00 + m11 + m22
+    cands = (tr, m00, m11, m22)
+    k = cands.index(max(cands))
+    if k == 0:
+        s = math.sqrt(max(1.0 + tr, 1e-300)) * 2
+        q = (0.25 * s, (m21 - m12) / s, (m02 - m20) / s, (m10 - m01) / s)
+    elif k == 1:
+        s = math.sqrt(max(1.0 + m00 - m11 - m22, 1e-300)) * 2
+        q = ((m21 - m12) / s, 0.25 * s, (m01 + m10) / s, (m02 + m20) / s)
+    elif k == 2:
+        s = math.sqrt(max(1.0 - m00 + m11 - m22, 1e-300)) * 2
+        q = ((m02 - m20) / s, (m01 + m10) / s, 0.25 * s, (m12 + m21) / s)
+    else:
+        s = math.sqrt(max(1.0 - m00 - m11 + m22, 1e-300)) * 2
+        q = ((m10 - m01) / s, (m02 + m20) / s, (m12 + m21) / s, 0.25 * s)
+    w, x, y, z = q
+    n = math.sqrt(w * w + x * x + y * y + z * z)
+    w, x, y, z = w / n, x / n, y / n, z / n
+    if w < 0:
+        w, x, y, z = -w, -x, -y, -z
+    return np.array([w, x, y, z])
+
+
 def matrix_from_quat(q_wxyz: Array) -> Array:
     """Quaternions (..., 4) [w, x, y, z] -> rotation matrices (..., 3, 3). Normalises its input."""
     q = np.asarray(q_wxyz, dtype=float)
+    if q.shape == (4,):
+        return _matrix_from_one_quat(q)
     q = q / np.linalg.norm(q, axis=-1, keepdims=True)
     w, x, y, z = q[..., 0], q[..., 1], q[..., 2], q[..., 3]
     R = np.empty((*q.shape[:-1], 3, 3))
@@ -86,6 +124,17 @@ def matrix_from_quat(q_wxyz: Array) -> Array:
     R[..., 2, 1] = 2 * (y * z + w * x)
     R[..., 2, 2] = 1 - 2 * (x * x + y * y)
     return R
+
+
+def _matrix_from_one_quat(q: Array) -> Array:
+    """:func:`matrix_from_quat` of one quaternion in Python floats, bit for bit the batched result (the same
+    operations in the same order; see :func:`_quat_from_one_matrix` for why)."""
+    w, x, y, z = q.tolist()
+    n = math.sqrt(w * w + x * x + y * y + z * z)
+    w, x, y, z = w / n, x / n, y / n, z / n
+    return np.array([[1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)],
+                     [2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)],
+                     [2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)]])
 
 
 def rot_z(angle_rad: Array | float) -> Array:

@@ -75,3 +75,21 @@ def test_quaternion_round_trip() -> None:
     q /= np.linalg.norm(q, axis=1, keepdims=True)
     q[q[:, 0] < 0] *= -1
     assert np.allclose(k.quat_from_matrix(k.matrix_from_quat(q)), q, atol=1e-12)
+
+
+def test_one_matrix_and_one_quaternion_convert_bit_for_bit_as_a_batch_does() -> None:
+    # the single-element fast paths (Python floats) must give exactly the batched result, or a move list
+    # built robtarget by robtarget would differ in its last bits from one built in a batch
+    rng = np.random.default_rng(7)
+    q = rng.normal(size=(20000, 4))
+    q /= np.linalg.norm(q, axis=1, keepdims=True)
+    q[:500, 0] = rng.normal(size=500) * 1e-9  # rotations by nearly 180 deg: the other three branches
+    q[500:1000] = np.eye(4)[rng.integers(0, 4, 500)] * rng.choice([-1.0, 1.0], (500, 1))
+    R = k.matrix_from_quat(q)
+    one_R = np.array([k.matrix_from_quat(x) for x in q])
+    assert np.array_equal(one_R, R) and np.array_equal(np.signbit(one_R), np.signbit(R))
+    R = k.rot_z(rng.uniform(-7.0, 7.0, len(R))) @ R
+    one_q = np.array([k.quat_from_matrix(r) for r in R])
+    batch_q = k.quat_from_matrix(R)
+    assert np.array_equal(one_q, batch_q) and np.array_equal(np.signbit(one_q), np.signbit(batch_q))
+    assert np.all(one_q[:, 0] >= 0)
