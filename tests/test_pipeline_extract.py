@@ -195,6 +195,59 @@ def test_closed_rounded_rectangle_heading_crosses_pi() -> None:
     assert len(d["circles"]) == 4 and d["corners"] == []
 
 
+def _hesitant(rec: Recording, at_frac: tuple[float, ...], floor: float = 0.06, dur_s: float = 0.08) -> Recording:
+    """``rec`` with hesitations: around each fraction of its moving time the operator slows to ``floor`` of
+    the speed for ``dur_s`` of the demonstration's own time (about 1.3 s), without a full stop and without
+    turning the torch more than it was turning anyway (a time warp of the same joint path)."""
+    from smartweldd.kinematics import fk
+
+    t, dt = rec.t_s, float(np.median(np.diff(rec.t_s)))
+    P = fk(rec.q_deg, MODEL)[:, :3, 3]
+    moving = np.flatnonzero(np.linalg.norm(np.gradient(P, t, axis=0), axis=1) > 3.0)
+    f = np.ones_like(t)
+    for q in at_frac:
+        x = np.abs(t - t[moving[int(q * len(moving))]]) / (dur_s / 2)
+        f = np.minimum(f, np.where(x < 1, floor, np.where(x < 1.5, floor + (1 - floor) * 2 * (x - 1), 1.0)))
+    tau = t[0] + np.concatenate([[0.0], np.cumsum(dt / f[:-1])])
+    tn = np.arange(tau[0], tau[-1], dt)
+    return validate_recording(tn, np.stack([np.interp(tn, tau, rec.q_deg[:, j]) for j in range(6)], axis=1))
+
+
+def test_a_hesitation_is_no_corner_and_cuts_nothing() -> None:
+    # a novice's slot (operator model A, bench case b033 of run seed 1) with three pauses, one of them in the
+    # last quarter of an end arc: a pause is no corner (the operator stops and turns the torch at corners),
+    # so the seam is the same as without the pauses - before, the arc's end went to the line with a MoveJ
+    # corner at the pause, 1.7 mm off the seam
+    from smartweldd.bench.cases import build_case, case_specs
+    from smartweldd.bench.scoring import dist_matrix, sample_truth
+
+    case = build_case(case_specs(34, 1, "A")[33])
+    calm = extract_seam(case.recording, CFG.pipeline, MODEL)
+    seam = extract_seam(_hesitant(case.recording, (0.3, 0.55, 0.8)), CFG.pipeline, MODEL)
+    assert not seam.diagnostics["moving_mask"][np.argmax(seam.diagnostics["moving_mask"]):
+                                               -len(seam.diagnostics["t_s"]) // 10].all()  # they are stops
+    assert kinds(seam) == kinds(calm) and seam.corner_after == calm.corner_after
+    ours = np.vstack([sg.point_at(np.linspace(0, 1, 200))[:, :2] for sg in seam.segments])
+    D, _ = dist_matrix(ours, case.truth["prims"])
+    assert D.min(0).max() < 1.0
+    D, _ = dist_matrix(sample_truth(case.truth["prims"]), _truth_like(seam))
+    assert D.min(0).max() < 1.0
+
+
+def _truth_like(seam: Seam) -> list[dict[str, object]]:
+    """The seam's segments as the benchmark's truth primitives (for its distance functions)."""
+    out: list[dict[str, object]] = []
+    for sg in seam.segments:
+        if sg.kind == "line":
+            out.append({"type": "line", "p0": list(sg.start_mm[:2]), "p1": list(sg.end_mm[:2])})
+        else:
+            assert sg.center_mm is not None and sg.sweep_rad is not None
+            c = sg.center_mm
+            out.append({"type": "arc", "center": [c[0], c[1]], "radius": sg.radius_mm,
+                        "a0": math.atan2(sg.start_mm[1] - c[1], sg.start_mm[0] - c[0]), "sweep": sg.sweep_rad})
+    return out
+
+
 def test_polygon_corners_at_line_intersections_not_at_dwell_samples() -> None:
     # a cw triangle with sharp corners; during each corner dwell the TCP sits 0.5 mm off the corner
     A, B, C = np.array([520.0, -40.0]), np.array([600.0, -60.0]), np.array([560.0, 30.0])

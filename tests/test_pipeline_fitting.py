@@ -120,3 +120,33 @@ def test_sparse_joint_fit_matches_dense(monkeypatch: pytest.MonkeyPatch) -> None
     assert np.allclose(dense[1].center, sparse[1].center, atol=1e-5)
     assert dense[1].radius == pytest.approx(sparse[1].radius, abs=1e-5)
     assert np.allclose(dense[0].direction, sparse[0].direction, atol=1e-7)
+
+
+def _line_into_arc(kink_deg: float) -> np.ndarray:
+    """60 mm of line along +x, then 90 deg of a 15 mm circle; tangent when ``kink_deg`` is 0, else the arc
+    leaves the line turned by that much. Resampled every 0.5 mm (the segmentation's step)."""
+    s = np.arange(0.0, 60.0, 0.5)
+    L = np.stack([s, np.zeros_like(s)], axis=1)
+    k = np.radians(kink_deg)
+    a0 = -np.pi / 2 + k                      # start angle on the circle, centre to the left of travel
+    c = L[-1] + 0.5 * np.array([1.0, 0.0]) - 15.0 * np.array([np.cos(a0), np.sin(a0)])
+    A = _arc((c[0], c[1]), 15.0, a0, np.pi / 2, int(15.0 * np.pi / 2 / 0.5))
+    return np.vstack([L, A])
+
+
+@pytest.mark.parametrize(("kink_deg", "tangent"), [(0.0, True), (20.0, False)])
+def test_a_line_run_into_the_arc_is_still_a_tangent_junction(kink_deg: float, tangent: bool) -> None:
+    # the segmentation cut 6 mm too late: the line owns the start of the arc. At that break a tangent pair
+    # cannot fit (the arc's first points lie off the line), at the tangent point it fits as well as a kink.
+    # A real 20 deg kink, cut where it is, stays one
+    from smartweldd.pipeline.pieces import Piece, Stretch, fit_piece, tangency_plausible
+
+    rng = np.random.default_rng(4)
+    P = _line_into_arc(kink_deg)
+    P = P + rng.normal(0.0, 0.05, P.shape)
+    st = [Stretch(P=P, idx=np.arange(len(P), dtype=float), sample_range=(0, len(P)))]
+    brk = 120 + (12 if tangent else 0)
+    a, b = Piece("line", [(0, 0, brk)]), Piece("arc", [(0, brk, len(P) - 1)])
+    fit_piece(a, st)
+    fit_piece(b, st)
+    assert tangency_plausible(a, b, st, sigma=0.05) is tangent

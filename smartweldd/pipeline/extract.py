@@ -3,7 +3,8 @@
 :func:`extract_seam` is a sequence of named pure stages, each returning a small dataclass:
 
 1. :func:`track_tool`        FK, filtering, dwell detection                    -> :class:`ToolTrack`
-2. :func:`cut_stretches`     stretches of movement, resampled by arc length    -> list of :class:`Stretch`
+2. :func:`cut_stretches`     stretches of movement (a pause without a torch turn joins two), resampled by
+                             arc length                                        -> list of :class:`Stretch`
 3. :func:`segment_stretches` two-pass DP segmentation, noise measured on pass 1 -> :class:`Segmentation`
 4. :func:`fit_seam_model`    merge / classify / joint refinement until stable   -> :class:`SeamModel`
 5. :func:`seam_geometry`     end points, sweeps, tangents per primitive         -> list of :class:`SegmentGeometry`
@@ -126,15 +127,38 @@ def track_tool(rec: Recording, tun: Tuning, model: RobotModel, tool: flt.ToolPat
 
 
 # ------------------------------------------------------------------------------------------ 2. stretches
+def moving_runs(tr: ToolTrack, tun: Tuning) -> list[tuple[int, int]]:
+    """The sample ranges (a, b exclusive) the segmentation treats as one stretch of movement each.
+
+    A run of movement longer than ``min_stretch_mm`` of path is a stretch; two of them are one stretch when
+    the torch did not re-orient (``reorient_min_deg``) while it stood between them: a *hesitation*, where the
+    operator's speed dropped near zero without a corner (issue 8). Operators stop and turn the torch at
+    corners; a pause inside a line or an arc is no evidence of a seam feature, and cutting the stretch there
+    would let it split a line in two, or give the last few mm of an arc to the line after it and call the
+    pause a corner. The segmentation finds any corner inside the joined stretch from the geometry, as it does
+    where the torch turns without a dwell."""
+    s_mm = np.concatenate([[0.0], np.cumsum(np.linalg.norm(np.diff(tr.filtered_mm[:, :2], axis=0), axis=1))])
+    out: list[tuple[int, int]] = []
+    for a, b, val in flt.runs(tr.moving):
+        if not val or s_mm[b - 1] - s_mm[a] < tun.min_stretch_mm:
+            continue
+        if out:
+            turned = abs(float(np.degrees(tr.heading_rad[a] - tr.heading_rad[out[-1][1] - 1])))
+            if turned < tun.reorient_min_deg:
+                out[-1] = (out[-1][0], b)
+                continue
+        out.append((a, b))
+    return out
+
+
 def cut_stretches(tr: ToolTrack, tun: Tuning, source: str) -> list[Stretch]:
-    """The stretches of movement between dwells, each resampled every ``step_mm`` of table-plane arc length."""
+    """The stretches of movement (:func:`moving_runs`), each resampled every ``step_mm`` of table-plane arc
+    length."""
     pf = tr.filtered_mm
     s_mm = np.concatenate([[0.0], np.cumsum(np.linalg.norm(np.diff(pf[:, :2], axis=0), axis=1))])
     sample_idx = np.arange(len(tr.t_s), dtype=float)
     out: list[Stretch] = []
-    for a, b, val in flt.runs(tr.moving):
-        if not val or s_mm[b - 1] - s_mm[a] < tun.min_stretch_mm:
-            continue
+    for a, b in moving_runs(tr, tun):
         _, vals = resample_by_arclength(s_mm[a:b], np.column_stack([tr.pos_mm[a:b, :2], sample_idx[a:b]]),
                                         tun.step_mm)
         out.append(Stretch(P=vals[:, :2], idx=vals[:, 2], sample_range=(a, b)))

@@ -134,16 +134,40 @@ def tangency_plausible(a: Piece, b: Piece, st: list[Stretch], sigma: float) -> b
     segmentation's noise units (squared distance integrated over the path / (sigma^2 * D.l_corr_mm)), the data
     say kink. A shaky operator's independent fits can disagree by 20 deg at a true tangent junction, so the
     fitted angle alone cannot decide.
+
+    The tangent hypothesis may put its break elsewhere: where a line ran a few mm into an arc (or an arc into
+    the line), the points of the wrong side cannot lie on a tangent pair, so the tangency looks costly at the
+    segmentation's break while it fits as well as the kink once the break sits at the tangent point. It is
+    therefore tried, when it fails at the break, with the break moved by up to ``D.tangent_break_reach_mm``
+    either way, and so is the kink: the best of each hypothesis is compared. A moved break is found again by
+    the refinement (:func:`move_breaks`).
     """
     assert a.prim is not None and b.prim is not None
     Pa, Pb = piece_points(a, st, trim=True), piece_points(b, st, trim=True)
     free = refine_jointly([Pa, Pb], [a.prim, b.prim], [])
-    tied = refine_jointly([Pa, Pb], free, [Tangency(0, 1)])
+    scale = D.step_mm / (sigma**2 * D.l_corr_mm)
 
-    def sse(prims: list[Primitive]) -> float:
-        return float(np.sum(prims[0].distance(Pa) ** 2) + np.sum(prims[1].distance(Pb) ** 2))
+    def sse(prims: list[Primitive], Qa: Array, Qb: Array) -> float:
+        return float(np.sum(prims[0].distance(Qa) ** 2) + np.sum(prims[1].distance(Qb) ** 2))
 
-    return (sse(tied) - sse(free)) * D.step_mm / (sigma**2 * D.l_corr_mm) < D.tangency_max_cost
+    best_free = sse(free, Pa, Pb)
+    best_tied = sse(refine_jointly([Pa, Pb], free, [Tangency(0, 1)]), Pa, Pb)
+    if (best_tied - best_free) * scale < D.tangency_max_cost:
+        return True
+    sa, a0, a1 = a.chunks[-1]
+    sb, b0, b1 = b.chunks[0]
+    if sa == sb and a1 == b0:
+        reach = round(D.tangent_break_reach_mm / D.step_mm)
+        step = max(1, round(D.tangent_break_step_mm / D.step_mm))
+        for shift in range(-reach, reach + 1, step):
+            m = a1 + shift
+            if shift == 0 or m - a0 < D.min_piece_pts or b1 - m < D.min_piece_pts:
+                continue
+            Qa = piece_points(Piece(a.kind, [*a.chunks[:-1], (sa, a0, m)]), st, trim=True)
+            Qb = piece_points(Piece(b.kind, [(sb, m, b1), *b.chunks[1:]]), st, trim=True)
+            best_tied = min(best_tied, sse(refine_jointly([Qa, Qb], free, [Tangency(0, 1)]), Qa, Qb))
+            best_free = min(best_free, sse(refine_jointly([Qa, Qb], free, []), Qa, Qb))
+    return (best_tied - best_free) * scale < D.tangency_max_cost
 
 
 def heading_turn_rad(a: Piece, b: Piece, st: list[Stretch], J: Array, heading: Array, h_rel: float) -> float:

@@ -83,6 +83,10 @@ class Tuning:
     zigzag_max_rms: float = _t(1.25, "x sigma", "a zigzag of lines is one line if it fits within this many "
                                "times the measured wander")
     tangency_max_cost: float = _t(8.0, "noise units", "forcing a tangency costing more than this: a kink")
+    tangent_break_reach_mm: float = _t(8.0, "mm", "the tangent hypothesis may move the segmentation's break this far "
+                                       "(a shaky operator's line runs 5-7 mm into a fillet before the DP cuts)")
+    tangent_break_step_mm: float = _t(2.0, "mm", "spacing of the moved breaks tried (the fits change little "
+                                      "within it)")
     heading_smooth_deg: float = _t(5.0, "deg", "a junction the torch heading turns less than this is smooth")
     demote_torch_frac: float = _t(0.75, "x sweep", "a gentle bend is a line when the torch turned nearer 0 "
                                   "than this fraction of the fitted sweep")
@@ -115,15 +119,15 @@ class Tuning:
 
     # ---- confidence verdict (the move list's "review"; smartweldd.pipeline.review)
     review_weights: tuple[float, ...] = _t(
-        (0.39, 0.784, 0.0, 0.0, 0.069, 0.472, 0.722, 0.246, 1.005), "1 / feature unit",
+        (0.377, 0.775, 0.0, 0.0, 0.102, 0.489, 0.762, 0.257, 0.998), "1 / feature unit",
         "logistic weights of review.FEATURES (ambiguity, ambiguity_xy, split, resid_x_sigma, resid_mm, "
         "uncert_mm, heading, sigma_mm, short), fitted by noisy-OR maximum likelihood, L2 1.0, no weight below "
         "0, on operator model A, bench run seeds 1-4 (480 cases, 21 wrong programs): python -m "
         "smartweldd.bench.review_calibration fit")
-    review_bias: float = _t(-3.275, "logit", "the classifier's intercept (same fit)")
-    review_p: float = _t(0.1572, "probability", "a segment whose doubt reaches this is reviewed: the doubt "
+    review_bias: float = _t(-3.348, "logit", "the classifier's intercept (same fit)")
+    review_p: float = _t(0.1517, "probability", "a segment whose doubt reaches this is reviewed: the doubt "
                          "above which 3 % of the correct programs of the tuning seeds lie (leave-one-seed-out "
-                         "on seeds 1-4: 9/21 wrong and 18/459 correct flagged)")
+                         "on seeds 1-4: 8/21 wrong and 17/459 correct flagged)")
 
     @property
     def wobble_floor_rad(self) -> float:
