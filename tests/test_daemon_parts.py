@@ -6,6 +6,7 @@ from __future__ import annotations
 import asyncio
 from pathlib import Path
 
+import numpy as np
 import pytest
 
 from smartweldd.adapters.logging import CellLogContext
@@ -14,6 +15,7 @@ from smartweldd.config import Config
 from smartweldd.daemon.demo import DemoState
 from smartweldd.daemon.metrics import Metrics
 from smartweldd.daemon.recorder import PathDecimator, Recorder
+from smartweldd.daemon.samples import SampleBuffer
 from smartweldd.daemon.tasks import BackgroundTasks, Signal
 from smartweldd.protocol.messages import Joints
 
@@ -87,3 +89,19 @@ def test_decimator_keeps_the_rate_despite_jitter_and_restarts_on_time_going_back
     assert not d.keep(0.05)
     with pytest.raises(ValueError):
         PathDecimator(0.0)
+
+
+def test_sample_buffer_take_hands_over_every_sample_and_starts_empty() -> None:
+    # past two doublings of the buffer, so take() shrinks a grown buffer, not the first one
+    buf = SampleBuffer(capacity=16)
+    q = np.arange(100 * 6, dtype=float).reshape(100, 6)
+    for i in range(100):
+        buf.append(i * 0.004, q[i])
+    mid_t, mid_q = buf.since(40)
+    t, qq = buf.take()
+    assert t.shape == (100,) and qq.shape == (100, 6)
+    assert np.array_equal(t, np.arange(100) * 0.004) and np.array_equal(qq, q)
+    assert np.array_equal(mid_q, q[40:]) and mid_t[0] == t[40]  # an earlier since() copy is not disturbed
+    assert len(buf) == 0 and buf.last_t is None
+    buf.append(0.5, q[0])  # the next recording starts in a buffer of its own
+    assert len(buf) == 1 and np.array_equal(qq, q)

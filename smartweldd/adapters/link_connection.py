@@ -11,7 +11,7 @@ from __future__ import annotations
 import asyncio
 import random
 from collections.abc import AsyncIterator, Callable, Coroutine
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from types import TracebackType
 from typing import Any
 
@@ -67,7 +67,6 @@ class LinkStats:
     last_sample: int | None = None
     t_ms_first: int | None = None
     t_ms_last: int | None = None
-    t_ms_intervals: list[int] = field(default_factory=list, repr=False)
 
     def reset_stream(self) -> None:
         self.last_sample = None
@@ -79,8 +78,6 @@ class LinkStats:
                 self.lost += j.sample - self.last_sample - 1
             elif j.sample <= self.last_sample:
                 self.reordered += 1
-        if self.t_ms_last is not None and len(self.t_ms_intervals) < 1_000_000:
-            self.t_ms_intervals.append(j.t_ms - self.t_ms_last)
         if self.t_ms_first is None:
             self.t_ms_first = j.t_ms
         self.t_ms_last = j.t_ms

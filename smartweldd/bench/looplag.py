@@ -46,6 +46,14 @@ class Probe:
     lateness: dict[str, list[float]] = field(default_factory=lambda: defaultdict(list))
     #: (wall, the loop thread's cpu, the other threads' cpu, what) of each slow callback
     slow: list[tuple[float, float, float, str]] = field(default_factory=list)
+    #: every callback of the daemon's loop: how many, and the most CPU time any one used (the loop thread's
+    #: own, and the loop thread's plus our other threads' meanwhile: what our code can have held it)
+    callbacks: int = 0
+    max_cpu: tuple[float, float, str] = (0.0, 0.0, "")
+    max_busy: tuple[float, float, str] = (0.0, 0.0, "")
+    #: callbacks during which our code (loop thread + other threads) used more than ``--block-ms`` of CPU
+    blocking: list[tuple[float, float, float, str]] = field(default_factory=list)
+    block_s: float = 0.05
     gcs: list[tuple[float, int]] = field(default_factory=list)  # (duration, generation)
     _gc_t0: float = 0.0
 
@@ -69,9 +77,21 @@ class Probe:
             w0, c0, p0 = time.perf_counter(), time.thread_time(), time.process_time()
             original(handle)
             wall = time.perf_counter() - w0
-            if wall > probe.slow_s:
-                loop_cpu = time.thread_time() - c0
-                probe.slow.append((wall, loop_cpu, time.process_time() - p0 - loop_cpu, _what(handle)))
+            loop_cpu = time.thread_time() - c0
+            probe.callbacks += 1
+            if loop_cpu > probe.max_cpu[0]:
+                probe.max_cpu = (loop_cpu, wall, _what(handle))
+            if wall > probe.slow_s or loop_cpu > probe.max_busy[0]:
+                # the process's CPU minus the loop thread's: our other threads (the MCAP writer, Zenoh, the
+                # sim's thread) while this callback ran; bounded by the wall time
+                other = time.process_time() - p0 - loop_cpu
+                busy = min(wall, loop_cpu + other)
+                if busy > probe.max_busy[0]:
+                    probe.max_busy = (busy, wall, _what(handle))
+                if busy > probe.block_s:
+                    probe.blocking.append((wall, loop_cpu, other, _what(handle)))
+                if wall > probe.slow_s:
+                    probe.slow.append((wall, loop_cpu, other, _what(handle)))
 
         asyncio.events.Handle._run = timed  # type: ignore[method-assign,assignment]
 
@@ -111,12 +131,14 @@ class _SimThread:
     """The simulated controller on its own event loop in its own thread, so the daemon's loop carries only the
     daemon (the sim still shares the GIL: about 1 % of it at 100 Hz). ``start_scenario()`` from any thread."""
 
-    def __init__(self, speed: float) -> None:
+    def __init__(self, speed: float, stream: str = "egm", egm_port: int = 0) -> None:
         from smartweldd.commands.demo_cycle import scenario_for
         from smartweldd.sim.controller import SimController
 
         base = load_config(SIM_TOML, environ={})
-        cfg = base.model_copy(update={"sim": base.sim.model_copy(update={"speed_factor": speed})})
+        cfg = base.model_copy(update={"sim": base.sim.model_copy(update={"speed_factor": speed}),
+                                      "link": base.link.model_copy(update={"stream": stream,
+                                                                           "egm_port": egm_port})})
         self.sim = SimController(cfg, scenario_for(cfg), ports=(0, 0), autostart_scenario=False)
         self.ready = threading.Event()
         self._stop: asyncio.Event | None = None
@@ -143,18 +165,21 @@ class _SimThread:
         self.thread.join(10)
 
 
-async def run(cycles: int, speed: float, slow_ms: float) -> Probe:
+async def run(cycles: int, speed: float, slow_ms: float, stream: str = "egm", block_ms: float = 50.0) -> Probe:
     from smartweldd.daemon import Daemon
+    from smartweldd.sim.egm import free_udp_port
 
-    probe = Probe(slow_ms / 1e3)
-    sim = _SimThread(speed)
+    probe = Probe(slow_ms / 1e3, block_s=block_ms / 1e3)
+    egm_port = free_udp_port() if stream == "egm" else 0
+    sim = _SimThread(speed, stream, egm_port)
     try:
         with tempfile.TemporaryDirectory(prefix="smartweldd-lag-") as tmp:
             cmd, st = sim.sim.ports
             base = load_config(SIM_TOML, environ={})
             cfg = base.model_copy(update={
                 "link": base.link.model_copy(update={"command_port": cmd, "stream_port": st, "heartbeat_s": 0.5,
-                                                     "peer_timeout_s": 3.0}),
+                                                     "peer_timeout_s": 3.0, "stream": stream,
+                                                     **({"egm_port": egm_port} if stream == "egm" else {})}),
                 "zenoh": base.zenoh.model_copy(update={"listen": [f"tcp/127.0.0.1:{free_port()}"]}),
                 "daemon": base.daemon.model_copy(update={"data_dir": tmp, "log_format": "json"}),
             })
@@ -191,6 +216,16 @@ def report(probe: Probe) -> str:
                  "and of our other threads meanwhile, what)")
     for wall, cpu, other, what in sorted(probe.slow, reverse=True)[:15]:
         lines.append(f"  {wall * 1e3:7.1f} {cpu * 1e3:7.1f} {other * 1e3:7.1f}  {what}")
+    cpu, wall, what = probe.max_cpu
+    lines.append(f"our code: {probe.callbacks} callbacks; the most loop-thread CPU in one: {cpu * 1e3:.1f} ms "
+                 f"(wall {wall * 1e3:.1f} ms: {what})")
+    busy, wall, what = probe.max_busy
+    lines.append(f"the most CPU of the loop thread plus all our other threads (the GIL's holders; the sim's thread "
+                 f"too) in one callback: {busy * 1e3:.1f} ms (wall {wall * 1e3:.1f} ms: {what})")
+    lines.append(f"callbacks in which that CPU was over {probe.block_s * 1e3:.0f} ms (blocked by our code): "
+                 f"{len(probe.blocking)}")
+    for wall, cpu, other, what in sorted(probe.blocking, reverse=True)[:10]:
+        lines.append(f"  {wall * 1e3:7.1f} {cpu * 1e3:7.1f} {other * 1e3:7.1f}  {what}")
     if probe.gcs:
         d = np.asarray([g[0] for g in probe.gcs]) * 1e3
         lines.append(f"garbage collections over 5 ms: {len(d)}, max {d.max():.1f} ms "
@@ -205,8 +240,13 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--cycles", type=int, default=2, help="full weld cycles to run (default 2)")
     ap.add_argument("--speed", type=float, default=4.0, help="the sim's speed factor (default 4)")
     ap.add_argument("--slow-ms", type=float, default=20.0, help="report callbacks longer than this (default 20)")
+    ap.add_argument("--block-ms", type=float, default=50.0,
+                    help="the aim: no callback of ours uses more CPU than this (default 50, issue 15)")
+    ap.add_argument("--stream", choices=("egm", "socket"), default="egm",
+                    help="the joint stream: egm (250 Hz UDP, the default) or socket (100 Hz JOINTS over TCP)")
     args = ap.parse_args(argv)
-    probe = asyncio.run(run(args.cycles, args.speed, args.slow_ms))
+    print(f"nice {os.nice(0)}, stream {args.stream}, speed {args.speed:g}", flush=True)
+    probe = asyncio.run(run(args.cycles, args.speed, args.slow_ms, args.stream, args.block_ms))
     print(report(probe))
     return 0
 

@@ -27,6 +27,7 @@ from smartweldd.api.models import Status
 from smartweldd.commands.demo_cycle import free_port, scenario_for
 from smartweldd.config import Config, load_config
 from smartweldd.sim.controller import SimController
+from smartweldd.sim.egm import free_udp_port
 
 REPO = Path(__file__).resolve().parents[2]
 SIM_TOML = REPO / "config" / "sim.toml"
@@ -80,17 +81,20 @@ def _state(ev: ClientEvent) -> str | None:
 
 
 async def soak(minutes: float, every_s: float, data_dir: Path, speed: float, out: list[Sample],
-               verbose: bool) -> None:
+               verbose: bool, stream: str = "egm") -> None:
     base = load_config(SIM_TOML, environ={})
+    egm_port = free_udp_port() if stream == "egm" else base.link.egm_port
     cfg: Config = base.model_copy(update={
         "sim": base.sim.model_copy(update={"speed_factor": speed}),
         # liveness as on a cell PC (the sim file's 1 s is for quick tests; this machine's load is not a fault)
-        "link": base.link.model_copy(update={"stream_rate_hz": 100.0, "heartbeat_s": 0.5, "peer_timeout_s": 3.0}),
+        "link": base.link.model_copy(update={"stream_rate_hz": 100.0, "heartbeat_s": 0.5, "peer_timeout_s": 3.0,
+                                             "stream": stream, "egm_port": egm_port}),
     })
     async with SimController(cfg, scenario_for(cfg), ports=(0, 0), autostart_scenario=False) as sim:
         cmd, st = sim.ports
         zport = free_port()
         env = {**os.environ, "SMARTWELDD__LINK__COMMAND_PORT": str(cmd), "SMARTWELDD__LINK__STREAM_PORT": str(st),
+               "SMARTWELDD__LINK__STREAM": f'"{stream}"', "SMARTWELDD__LINK__EGM_PORT": str(egm_port),
                "SMARTWELDD__LINK__STREAM_RATE_HZ": "100.0", "SMARTWELDD__LINK__HEARTBEAT_S": "0.5",
                "SMARTWELDD__LINK__PEER_TIMEOUT_S": "3.0",
                "SMARTWELDD__DAEMON__EXECUTE_TIMEOUT_S": "1800", "SMARTWELDD__SIM__SPEED_FACTOR": str(speed),
@@ -212,6 +216,8 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--data-dir", metavar="DIR", help="the daemon's data_dir (default: a temporary folder)")
     ap.add_argument("--csv", metavar="FILE", help="also write the samples here")
     ap.add_argument("--plot", metavar="PNG", help="with --csv: also draw the curve (needs matplotlib)")
+    ap.add_argument("--stream", choices=("egm", "socket"), default="egm",
+                    help="the joint stream: egm (250 Hz UDP, the default) or socket (100 Hz JOINTS over TCP)")
     ap.add_argument("--verbose", action="store_true", help="show the daemon's log")
     args = ap.parse_args(argv)
     samples: list[Sample] = []
@@ -220,7 +226,7 @@ def main(argv: list[str] | None = None) -> int:
         data_dir.mkdir(parents=True, exist_ok=True)
         print("t_s,cycles,daemon_rss_mb,worker_rss_mb,fds,data_dir_mb", flush=True)
         try:
-            asyncio.run(soak(args.minutes, args.every, data_dir, args.speed, samples, args.verbose))
+            asyncio.run(soak(args.minutes, args.every, data_dir, args.speed, samples, args.verbose, args.stream))
         finally:
             if args.csv:
                 Path(args.csv).write_text("t_s,cycles,daemon_rss_mb,worker_rss_mb,fds,data_dir_mb\n" + "".join(

@@ -41,7 +41,7 @@ from smartweldd.errors import BadInputError, MissingDependencyError, SmartweldEr
 from smartweldd.pipeline.incremental import session_feed, session_finish
 from smartweldd.pipeline.pattern import Pattern
 from smartweldd.pipeline.process import ProcessInfeasibleError, ProcessResult, process
-from smartweldd.pipeline.recording import check_joint_limits, validate_recording
+from smartweldd.pipeline.recording import Recording, check_joint_limits, validate_recording
 
 log = get_logger("smartweldd.daemon")
 
@@ -218,9 +218,8 @@ class ProcessingRunner:
         try:
             if t is None or q is None:
                 raise SmartweldError("there is no recording to process")
-            rec = validate_recording(t, q, source=str(writer.part_path))
-            # before any heavy work: joints outside the limits (a unit mix-up) fault at once, naming the joint
-            check_joint_limits(rec, cfg.robot.joint_min_deg, cfg.robot.joint_max_deg)
+            # off the loop: for a 10 min recording at 250 Hz the two checks took 25-65 ms (issue 15's 50 ms)
+            rec = await asyncio.to_thread(_checked_recording, t, q, str(writer.part_path), cfg)
             timeout_s = self.cfg.daemon.processing_timeout_s
             if session is not None and self._feeder is not None:
                 # its last batch goes in first (a snapshot it is taking is most of this job); an abort
@@ -315,6 +314,13 @@ class ProcessingRunner:
             log.warning("plots_failed", error=f"{type(exc).__name__}: {exc}")
         finally:
             await asyncio.to_thread(plotter.close)
+
+
+def _checked_recording(t: Any, q: Any, source: str, cfg: Config) -> Recording:
+    rec = validate_recording(t, q, source=source)
+    # before any heavy work: joints outside the limits (a unit mix-up) fault at once, naming the joint
+    check_joint_limits(rec, cfg.robot.joint_min_deg, cfg.robot.joint_max_deg)
+    return rec
 
 
 def _copy_samples(writer: DemoWriter, t: Any, q: Any) -> None:

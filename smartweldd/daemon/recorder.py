@@ -21,6 +21,7 @@ import numpy as np
 
 from smartweldd import __version__
 from smartweldd.adapters.foxglove_live import LiveView
+from smartweldd.adapters.heap import release_free_memory
 from smartweldd.adapters.logging import CellLogContext, get_logger
 from smartweldd.adapters.mcap import DemoWriter
 from smartweldd.adapters.storage import apply_retention
@@ -145,8 +146,7 @@ class Recorder:
         if not self.recording:
             return
         self.recording = False
-        t, q = self.samples.arrays()
-        self.samples.clear()
+        t, q = self.samples.take()
         self.demo.t_s, self.demo.q_deg = t, q
         log.info("recording_stopped", samples=len(t), duration_s=round(float(t[-1]), 2) if len(t) else 0.0)
 
@@ -223,6 +223,9 @@ class Recorder:
         log.info("mcap_written", path=str(path), samples=writer.samples)
         self.written.fire()
         await self.apply_retention()
+        # the demonstration's transient memory (its writer's chunks, the arrays and pickles of its processing)
+        # is freed by now; give the pages back, so a cycle ends with the same footprint as the last (the soak)
+        await asyncio.to_thread(release_free_memory)
         return path
 
     async def apply_retention(self) -> None:

@@ -48,6 +48,19 @@ class SampleBuffer:
     def arrays(self) -> tuple[Array, Array]:
         return self._t[: self._n].copy(), self._q[: self._n].copy()
 
+    def take(self) -> tuple[Array, Array]:
+        """The samples as ``t`` (N,) and ``q`` (N, 6), and the buffer empty again, without copying them.
+
+        The arrays are shrunk to fit in place (``ndarray.resize``: a ``realloc``, which for a buffer this large
+        is an ``mremap``, not a copy): at the stop press of a 10 min recording at 250 Hz, copying 8.4 MB into
+        fresh pages took 6-20 ms of the event loop. No view of the buffers ever leaves this class (``since``
+        copies), so nothing can see them move."""
+        t, q, n = self._t, self._q, self._n
+        self._t, self._q, self._n = np.empty(self._capacity0), np.empty((self._capacity0, 6)), 0
+        t.resize(n, refcheck=False)
+        q.resize((n, 6), refcheck=False)
+        return t, q
+
     def since(self, n: int) -> tuple[Array, Array]:
         """Copies of the samples after the first ``n`` (what the incremental pipeline has not had yet)."""
         return self._t[n: self._n].copy(), self._q[n: self._n].copy()
