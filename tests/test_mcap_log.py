@@ -194,3 +194,21 @@ def test_60_s_of_samples_at_250_hz_all_reach_the_file(tmp_path: Path) -> None:
         w.add_joints(i / 250, q)
     w.finish()
     assert len(read_demo(w.path).t_s) == 15000  # the cost per call is a benchmark figure (bench.looplag)
+
+
+def test_diagnostics_json_from_arrays_matches_the_plain_conversion() -> None:
+    from smartweldd.adapters.mcap.schemas import dumps, dumps_arrays, jsonable
+
+    rng = np.random.default_rng(3)
+    path = rng.normal(size=(500, 3)) * 100
+    diag = {
+        "filtered_path_mm": path,
+        "every_other": path[::2, 1],  # not contiguous: goes through jsonable
+        "speed": np.array([1.5, np.nan, np.inf, -2.0]),
+        "flags": np.array([True, False]),
+        "count": np.int64(7),
+        "nested": {1: (np.float64(0.25), "a"), "b": [np.arange(3)]},
+        "none": None,
+    }
+    assert json.loads(dumps_arrays(diag)) == json.loads(dumps(jsonable(diag)))
+    assert json.loads(dumps_arrays(diag))["speed"] == [1.5, None, None, -2.0]

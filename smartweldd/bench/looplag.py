@@ -2,14 +2,19 @@
 
 The simulated controller runs on its own event loop in a thread, so the daemon's event loop carries only the
 daemon: the link, the recorder, the hand-off to processing, execution, homing and the
-plots of full weld cycles (``auto_confirm``, the sim config; the 100 Hz socket stream). Three probes on that loop:
+plots of full weld cycles (``auto_confirm``, the sim config; the 250 Hz EGM stream, or ``--stream socket`` for
+the 100 Hz JOINTS stream). Probes on that loop:
 
 - a ticker: a 5 ms sleep, and how late it wakes (``lateness``), binned by the cell's state at the time;
 - every loop callback that runs longer than ``--slow-ms``: its wall time, the loop thread's CPU time in it,
   the CPU time our other threads used meanwhile, and what it was (the coroutine or handle). Wall far above
   both CPU times means the process was not running at all (the OS scheduler gave the cores to others); other
   threads' CPU near the wall means the loop waited for the GIL they held;
-- every garbage collection that took longer than 5 ms (they stop every thread that wants the GIL).
+- every garbage collection that took longer than 5 ms (they stop every thread that wants the GIL);
+- over *every* callback: the most CPU the loop thread used in one (what our code itself held the loop for),
+  and the most CPU the loop thread and all our other threads used together during one (an upper bound on
+  what our code, GIL holders included, can have blocked it for). What a ticker's lateness has beyond that is
+  the OS scheduler's: the process was runnable and not run. The aim (issue 15): no callback over ``--block-ms``.
 
 The load average is printed beside the figures: on a machine whose run queue is longer than its cores, part
 of every lateness is the OS's, not ours.
@@ -131,7 +136,7 @@ class _SimThread:
     """The simulated controller on its own event loop in its own thread, so the daemon's loop carries only the
     daemon (the sim still shares the GIL: about 1 % of it at 100 Hz). ``start_scenario()`` from any thread."""
 
-    def __init__(self, speed: float, stream: str = "egm", egm_port: int = 0) -> None:
+    def __init__(self, speed: float, stream: str, egm_port: int) -> None:
         from smartweldd.commands.demo_cycle import scenario_for
         from smartweldd.sim.controller import SimController
 
@@ -181,7 +186,9 @@ async def run(cycles: int, speed: float, slow_ms: float, stream: str = "egm", bl
                                                      "peer_timeout_s": 3.0, "stream": stream,
                                                      **({"egm_port": egm_port} if stream == "egm" else {})}),
                 "zenoh": base.zenoh.model_copy(update={"listen": [f"tcp/127.0.0.1:{free_port()}"]}),
-                "daemon": base.daemon.model_copy(update={"data_dir": tmp, "log_format": "json"}),
+                # the sim file's 120 s bounds execution at its own speed (15), not a slower bench run's
+                "daemon": base.daemon.model_copy(update={"data_dir": tmp, "log_format": "json",
+                                                         "execute_timeout_s": 1800.0}),
             })
             daemon = Daemon(cfg)
             stop = asyncio.Event()

@@ -112,7 +112,9 @@ async def soak(minutes: float, every_s: float, data_dir: Path, speed: float, out
                 try:
                     while time.monotonic() - t0 < minutes * 60:
                         sim.start_scenario()
-                        await hmi.wait_for(lambda e: _state(e) == "executing", timeout_s=600.0)
+                        ev = await hmi.wait_for(lambda e: _state(e) in ("executing", "fault"), timeout_s=600.0)
+                        if _state(ev) == "fault":  # a fault before execution (a link lost under load): say so
+                            raise RuntimeError(f"cycle {cycles + 1} ended in fault: {ev.payload}")
                         # executed and homed: ready again (the move list is kept for another run)
                         ev = await hmi.wait_for(lambda e: _state(e) in ("ready", "idle", "fault"), timeout_s=900.0)
                         if _state(ev) == "fault":

@@ -25,6 +25,7 @@ from typing import Any
 
 from pydantic import ValidationError
 
+from smartweldd.adapters.heap import release_free_memory
 from smartweldd.adapters.logging import get_logger
 from smartweldd.adapters.mcap import DemoWriter
 from smartweldd.adapters.pattern_io import load_pattern
@@ -193,8 +194,13 @@ class ProcessingRunner:
         self._write_extras(writer, cfg, pattern, out)
         self.recorder.detach(writer)  # from here on nothing else writes to it
         path = await self.recorder.finish(writer)
-        if self.cfg.daemon.write_plots and out.result is not None:
+        plots = self.cfg.daemon.write_plots and out.result is not None
+        del out  # the job's result and diagnostics (the move list stays in demo): freed before the trim below
+        if plots:
             await self._write_plots(path)
+        # the job's transients were unpickled in an executor thread, into that thread's malloc arena: without
+        # this their freed pages stayed resident (the soak's +6 to +12 MB in the second cycle, issue 15)
+        await asyncio.to_thread(release_free_memory)
 
     async def _writer_for(self, params: dict[str, Any]) -> tuple[DemoWriter, str | None]:
         writer = self.recorder.writer

@@ -14,6 +14,7 @@ from importlib import resources
 from typing import Any
 
 import numpy as np
+import orjson
 
 PART = ".part"
 SUFFIX = ".mcap"
@@ -103,6 +104,26 @@ def stamp(ns: int) -> dict[str, int]:
 
 def dumps(obj: Any) -> bytes:
     return json.dumps(obj, separators=(",", ":"), allow_nan=False).encode()
+
+
+def dumps_arrays(obj: Any) -> bytes:
+    """:func:`dumps` of :func:`jsonable` ``obj`` for bodies of large numpy arrays (``Seam.diagnostics``).
+
+    orjson writes a float64 array straight from its buffer. ``jsonable`` made a Python float and a list slot
+    of every element first (about 32 bytes each, hundreds of thousands for one demonstration) in the daemon's
+    MCAP writer thread; freed after the write, they left the interpreter's small-object arenas pinned by the
+    few objects the event loop made meanwhile: a step of the daemon's RSS in the soak (issue 15). NaN and
+    infinities become null, as ``jsonable`` makes them; what orjson cannot write goes through ``jsonable``."""
+    return orjson.dumps(obj, default=_jsonable_default, option=orjson.OPT_SERIALIZE_NUMPY | orjson.OPT_NON_STR_KEYS)
+
+
+def _jsonable_default(x: Any) -> Any:
+    if isinstance(x, np.ndarray):  # a dtype or layout orjson does not write (non-contiguous, float32 views)
+        return jsonable(x)
+    out = jsonable(x)
+    if out is x:
+        raise TypeError(f"not JSON-able: {type(x).__name__}")
+    return out
 
 
 def log_record(ns: int, level: int, message: str) -> dict[str, Any]:

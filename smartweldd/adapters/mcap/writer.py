@@ -28,6 +28,7 @@ from smartweldd.adapters.mcap.schemas import (
     SUFFIX,
     TOPICS,
     dumps,
+    dumps_arrays,
     frame_transform,
     jsonable,
     log_record,
@@ -277,7 +278,7 @@ class _Messages:
                 case "movelist":
                     self._movelist(jsonable(item))
                 case "diagnostics":
-                    self._diagnostics(jsonable(item))
+                    self._diagnostics(item)
 
     def _movelist(self, movelist: dict[str, Any]) -> None:
         ns = self._clock_ns()
@@ -287,9 +288,9 @@ class _Messages:
         except Exception as exc:  # the scene is a picture; never lose the move list over it
             self.sink.write("/log", ns, dumps(log_record(ns, 3, f"no program scene: {exc}")))
 
-    def _diagnostics(self, diagnostics: dict[str, Any]) -> None:
+    def _diagnostics(self, diagnostics: Mapping[str, Any]) -> None:
         ns = self._clock_ns()
-        self.sink.write("/demo/diagnostics", ns, dumps(diagnostics))
+        self.sink.write("/demo/diagnostics", ns, dumps_arrays({str(k): v for k, v in diagnostics.items()}))
         keys = ("filtered_path_mm", "filtered_mm", "tcp_filtered_mm", "filtered_path")
         path = next((diagnostics[k] for k in keys if k in diagnostics), None)
         scene = path_scene(path, ns) if path is not None else None
