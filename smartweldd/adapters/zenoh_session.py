@@ -100,6 +100,11 @@ def session_config(mode: str, *, listen: Sequence[str] = (), connect: Sequence[s
         # (A client cannot: its open fails at once if no router answers, which ApiError reports.)
         conf.insert_json5("connect/exit_on_failure", "false")
     conf.insert_json5("scouting/multicast/enabled", json.dumps(bool(multicast_scouting)))
+    # no shared memory (issue 15, the soak): Zenoh 1.x sends messages over 3 kB to a peer on the same host
+    # through a 16 MB pool it maps in each process at the first such message, and maps every local peer's
+    # pool in turn - about 20 MB of the daemon's RSS, first in the first cycle, more as HMI clients come,
+    # for messages (status, move list, path points) of a few kB that TCP on loopback carries in microseconds
+    conf.insert_json5("transport/shared_memory/enabled", "false")
     if mode == "router" or not multicast_scouting:
         # the open otherwise waits ~0.5 s for scouting answers that cannot come (or do not matter to a router)
         conf.insert_json5("scouting/delay", "0")
