@@ -30,7 +30,7 @@ def _malloc_trim() -> Callable[[int], int] | None:
         fn = libc.malloc_trim
         fn.argtypes = [ctypes.c_size_t]
         fn.restype = ctypes.c_int
-        return fn  # type: ignore[no-any-return]
+        return fn
     return None
 
 

@@ -4,7 +4,8 @@
   writer (its own thread), fed on an asyncio loop in 100 ms bursts of 25 samples (4x real time, so it takes
   2.5 min); reports the process's peak RSS, the bytes the sample buffer holds, and the longest the loop was
   blocked (a 5 ms ticker measures lateness; on a loaded machine that includes the OS's scheduling) while
-  recording and during the stop -> hand-off to processing.
+  recording, during the stop -> hand-off to processing, and while the processing runner checks the recording
+  (in a thread, as the daemon does).
 - ``process``: a 1 h CSV at 250 Hz (900 000 rows: the start pose held for most of the hour, then a real
   demonstration) through ``smartweldd process`` in a child process; reports its peak RSS.
 """
@@ -43,6 +44,7 @@ async def bench_recorder(minutes: float, speedup: float) -> dict[str, float]:
     from smartweldd.config import Config
     from smartweldd.daemon.demo import DemoState
     from smartweldd.daemon.metrics import Metrics
+    from smartweldd.daemon.processing import _checked_recording
     from smartweldd.daemon.recorder import Recorder
     from smartweldd.daemon.tasks import BackgroundTasks
     from smartweldd.protocol.messages import Joints
@@ -75,9 +77,18 @@ async def bench_recorder(minutes: float, speedup: float) -> dict[str, float]:
         handoff_s = time.perf_counter() - t0
         await asyncio.sleep(0.05)
         handoff_lag = max([*lag, handoff_s])
+        # the processing runner's checks of the recording (validate, joint limits), off the loop as it runs them
+        lag.clear()
+        t0 = time.perf_counter()
+        await asyncio.to_thread(_checked_recording, demo.t_s, demo.q_deg, "bench", cfg)
+        checks_s = time.perf_counter() - t0
+        await asyncio.sleep(0.05)
+        checks_lag = max(lag)
         await rec.close()
         ticker.cancel()
         return {"samples": float(n), "rss_before_mb": rss0, "peak_rss_mb": _peak_rss_mb(),
+                "stop_call_ms": handoff_s * 1e3, "checks_ms": checks_s * 1e3,
+                "max_loop_lag_checks_ms": checks_lag * 1e3,
                 "buffer_bytes_per_sample": (demo.t_s.nbytes + demo.q_deg.nbytes) / n,  # type: ignore[union-attr]
                 "loop_lag_recording_median_ms": rec_med * 1e3, "loop_lag_recording_p99_ms": rec_p99 * 1e3,
                 "max_loop_lag_recording_ms": rec_lag * 1e3, "max_loop_lag_handoff_ms": handoff_lag * 1e3}
