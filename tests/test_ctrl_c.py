@@ -38,7 +38,12 @@ async def test_ctrl_c_while_recording_stops_cleanly_with_one_line(tmp_path: Path
     assert proc.returncode == 130, text
     assert "Traceback" not in text and "KeyboardInterrupt" not in text, text
     assert "interrupted" in text.strip().splitlines()[-1], text
-    assert kids and all(gone(k) for k in kids)  # the worker child did not outlive the cycle
+    # the worker child is gone; multiprocessing's resource tracker, the other child, ends by itself when its
+    # pipe closes at the parent's exit (measured 1-14 ms later): a bounded wait, not an orphan
+    assert kids
+    async with asyncio.timeout(5):
+        while not all(gone(k) for k in kids):  # noqa: ASYNC110 - /proc offers nothing to await
+            await asyncio.sleep(0.01)  # poll: /proc offers nothing to await
     # the recording was closed as a finished file, not left as a .part to recover
     names = [e.name for e in os.scandir(tmp_path) if ".mcap" in e.name]
     assert len(names) == 1 and names[0].endswith(".mcap"), names
