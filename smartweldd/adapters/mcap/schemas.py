@@ -14,7 +14,6 @@ from importlib import resources
 from typing import Any
 
 import numpy as np
-import orjson
 
 PART = ".part"
 SUFFIX = ".mcap"
@@ -114,6 +113,10 @@ def dumps_arrays(obj: Any) -> bytes:
     MCAP writer thread; freed after the write, they left the interpreter's small-object arenas pinned by the
     few objects the event loop made meanwhile: a step of the daemon's RSS in the soak (issue 15). NaN and
     infinities become null, as ``jsonable`` makes them; what orjson cannot write goes through ``jsonable``."""
+    try:
+        import orjson
+    except ImportError:  # a venv made before orjson was a dependency: the same JSON, the slow way
+        return dumps(jsonable(obj))
     return orjson.dumps(obj, default=_jsonable_default, option=orjson.OPT_SERIALIZE_NUMPY | orjson.OPT_NON_STR_KEYS)
 
 
