@@ -364,11 +364,14 @@ def incremental_item(cfg: Config, families: list[str], long_min: list[int] | Non
     each family (and ``long_min`` minutes of the tiled open seam) fed in 0.1 s batches as the daemon feeds its
     worker, three workpieces.
 
-    "press -> result (worker timeline)" replays the worker's day on one core: each batch reaches the worker
-    when its last sample was recorded, the worker runs the jobs one after the other for the CPU time each took
-    here, and the stop press (at the last sample) is answered when the finish has run after whatever job was
-    still running. That is the stop press latency of a worker that has a core to itself, without the hops.
+    "press -> result (worker timeline)" replays the worker's day on one core: the batches are cut as the
+    daemon's feeder cuts them (every 0.1 s, or when the session's look is due, once the worker is free), each
+    reaches the worker when its last sample was recorded, the worker runs the jobs one after the other for
+    the CPU time each took here, and the stop press (at the last sample) is answered when the finish has run
+    after whatever job was still running. That is the stop press latency of a worker that has a core to
+    itself, without the hops.
     """
+    from smartweldd.daemon.processing import FEED_PERIOD_S, LOOK_MARGIN_S
     from smartweldd.pipeline.incremental import IncrementalSession
 
     pattern = load_pattern(REPO / "config" / "pattern-sim.json")
@@ -387,13 +390,19 @@ def incremental_item(cfg: Config, families: list[str], long_min: list[int] | Non
         batch = _process_any(rec, pattern, cfg)
         c_batch = time.process_time() - c0
         s = IncrementalSession(cfg, pattern)
-        step = max(1, round(0.1 / float(np.median(np.diff(rec.t_s)))))
-        last_cpu, c_snap, free_at = 0.0, 0.0, -np.inf
-        for a in range(0, len(rec.t_s), step):
+        t = rec.t_s
+        last_cpu, c_snap, free_at, n = 0.0, 0.0, -np.inf, 0
+        while n < len(t):
+            # the daemon's feeder: the samples recorded by the next tick (0.1 s), or by the look the session
+            # asked for, taken once the worker is free again
+            due = float(t[n - 1]) + min(FEED_PERIOD_S, s.next_look_s + LOOK_MARGIN_S) if n else \
+                float(t[0]) + FEED_PERIOD_S
+            m = max(n + 1, int(np.searchsorted(t, max(due, free_at), side="right")))
             c0 = time.process_time()
-            took = s.add(rec.t_s[a:a + step], rec.q_deg[a:a + step])
+            took = s.add(t[n:m], rec.q_deg[n:m])
             cpu = time.process_time() - c0
-            free_at = max(free_at, float(rec.t_s[min(a + step, len(rec.t_s)) - 1])) + cpu
+            free_at = max(free_at, float(t[m - 1])) + cpu
+            n = m
             if took:
                 last_cpu = cpu
                 c_snap += cpu
