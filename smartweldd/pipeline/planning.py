@@ -35,6 +35,7 @@ from smartweldd.pipeline.pattern import Pattern, WorkpiecePose
 from smartweldd.pipeline.program import (
     PlannedWorkpiece,
     WorkpiecePlan,
+    _Step,
     approach_solution,
     assemble,
     best_j6_branch,
@@ -84,19 +85,26 @@ def candidate_plans(seam: Seam, workpiece: int) -> Iterator[WorkpiecePlan]:
 
 def _reference(seam: Seam, pose: WorkpiecePose, cfg: Config, model: RobotModel) -> tuple[float, float, float]:
     """One IK at the approach of the unchanged seam on this workpiece: (J6, J1 azimuth, heading), deg."""
-    built = place(seam_moves(seam, cfg, 1), pose, seam.origin_mm)
+    built = place(seam_moves(seam, cfg, 1, first_only=True), pose, seam.origin_mm)
     q, _ok = approach_solution(built, demo_seed(seam, built), model)
     p = built.moves[0].target.pos_mm
     return float(q[5]), math.degrees(math.atan2(p[1], p[0])), math.degrees(built.heading_rad[0])
 
 
 def rate(seam: Seam, pose: WorkpiecePose, plan: WorkpiecePlan, cfg: Config, model: RobotModel,
-         ref: tuple[float, float, float]) -> float:
+         ref: tuple[float, float, float], *, steps: dict[WorkpiecePlan, list[_Step]] | None = None) -> float:
     """Estimated J6 margin (deg) from the limits under ``plan`` on its best branch; no IK, no simulation.
 
     The approach J6 is the reference IK solution ``ref`` moved by the analytic J6 ~ const - heading + J1.
+    ``steps``: the plans' steps rated already for another workpiece (they do not depend on its pose: the
+    copies rate the same 30-100 plans, and building their steps was most of the rating).
     """
-    pos, hs = step_points(program_steps(seam_variant(seam, plan), cfg), pose, seam.origin_mm)
+    plan_steps = None if steps is None else steps.get(plan)
+    if plan_steps is None:
+        plan_steps = program_steps(seam_variant(seam, plan), cfg)
+        if steps is not None:
+            steps[plan] = plan_steps
+    pos, hs = step_points(plan_steps, pose, seam.origin_mm)
     rel = estimate_j6(pos, hs, 0.0)
     dj1 = (math.degrees(math.atan2(pos[0, 1], pos[0, 0])) - ref[1] + 180.0) % 360.0 - 180.0
     j6 = ref[0] + dj1 - (math.degrees(hs[0]) - ref[2])
@@ -111,8 +119,11 @@ def _problems(part: PlannedWorkpiece, seam: Seam, cfg: Config, model: RobotModel
 
 
 def plan_workpiece(seam: Seam, pose: WorkpiecePose, workpiece: int, cfg: Config, model: RobotModel, *,
-                   cache: WalkCache | None = None) -> tuple[PlannedWorkpiece, list[Infeasibility], int]:
-    """The first plan (in preference order among those rated safe) whose full simulation is clean."""
+                   cache: WalkCache | None = None, steps: dict[WorkpiecePlan, list[_Step]] | None = None,
+                   ) -> tuple[PlannedWorkpiece, list[Infeasibility], int]:
+    """The first plan (in preference order among those rated safe) whose full simulation is clean.
+
+    ``steps``: shared by the workpieces of one program (see :func:`rate`)."""
     need = cfg.pipeline.plan_j6_margin_deg
     home = home_joints(seam, cfg)
     ref = _reference(seam, pose, cfg, model)
@@ -132,12 +143,14 @@ def plan_workpiece(seam: Seam, pose: WorkpiecePose, workpiece: int, cfg: Config,
         # candidate 0 rated alone first: when it goes first and its simulation is clean (the usual case) the
         # other 30-100 candidates are never rated (that rating was a quarter of the planning time); the order
         # is the one sorting all of them gives, since candidate 0's tier -1 sorts before every other
-        first = (rate(seam, pose, plans[0], cfg, model, ref), 0, plans[0])
+        first = (rate(seam, pose, plans[0], cfg, model, ref, steps=steps), 0, plans[0])
         if tier(first) == -1:
             yield first
-            rest = [(rate(seam, pose, p, cfg, model, ref), i, p) for i, p in enumerate(plans) if i > 0]
+            rest = [(rate(seam, pose, p, cfg, model, ref, steps=steps), i, p)
+                    for i, p in enumerate(plans) if i > 0]
         else:
-            rest = [first] + [(rate(seam, pose, p, cfg, model, ref), i, p) for i, p in enumerate(plans) if i > 0]
+            rest = [first] + [(rate(seam, pose, p, cfg, model, ref, steps=steps), i, p)
+                              for i, p in enumerate(plans) if i > 0]
         yield from sorted(rest, key=lambda r: (tier(r), r[1] if r[0] >= need else -r[0]))
 
     best: tuple[PlannedWorkpiece, list[Infeasibility]] | None = None
@@ -170,8 +183,9 @@ def plan_program(seam: Seam, pattern: Pattern, cfg: Config, model: RobotModel | 
     problems: list[Infeasibility] = []
     sims = 0
     offset = 0
+    steps: dict[WorkpiecePlan, list[_Step]] = {}
     for k, pose in enumerate(pattern.workpieces):
-        part, probs, n = plan_workpiece(seam, pose, k + 1, cfg, model, cache=cache)
+        part, probs, n = plan_workpiece(seam, pose, k + 1, cfg, model, cache=cache, steps=steps)
         for p in probs:
             if p.move_index >= 0:
                 p.move_index += offset

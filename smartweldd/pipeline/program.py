@@ -168,12 +168,16 @@ def step_points(steps: Sequence[_Step], pose: WorkpiecePose,
     return pose.transform_points(np.asarray(pos), origin_mm), np.asarray(hs) + math.radians(pose.rz_deg)
 
 
-def seam_moves(seam: Seam, cfg: Config, workpiece: int) -> _Built:
-    """Approach, weld and depart moves of one seam, in its own placement (confdata not yet set)."""
+def seam_moves(seam: Seam, cfg: Config, workpiece: int, *, first_only: bool = False) -> _Built:
+    """Approach, weld and depart moves of one seam, in its own placement (confdata not yet set).
+
+    ``first_only``: just the approach move, as the whole list would start (the planner's reference IK needs
+    no more, and building every robtarget of a long seam three times for it cost more than the IK)."""
     moves: list[Move] = []
     heads: list[float] = []
     vias: dict[int, float] = {}
-    for st in program_steps(seam, cfg):
+    steps = program_steps(seam, cfg)
+    for st in steps[:1] if first_only else steps:
         v = None
         if st.via is not None:
             v = _rt(st.via[0], st.via[1], st.via_tilt)
