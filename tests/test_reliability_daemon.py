@@ -59,11 +59,9 @@ async def test_abort_stops_processing_and_faults_with_the_reason(tmp_path: Path)
         assert r["ok"], r
         sim.start_scenario()
         await hmi.wait_for(status_is("processing"), timeout_s=20.0)
-        # the abort must land while a job is in the child: on entering processing the last batch of the
-        # recording may still be on its way, and between two jobs the child is idle and rightly kept
-        async with asyncio.timeout(20):
-            while not daemon.runner.worker.busy:  # noqa: ASYNC110 - the worker's lock offers nothing to await
-                await asyncio.sleep(0.01)  # poll: the worker's lock offers nothing to await
+        # the abort must land while the finish runs in the child: on entering processing the last batch of
+        # the recording may still be on its way, and between two jobs the child is idle and rightly kept
+        await asyncio.wait_for(daemon.runner.worker.wait_for_job("session_finish"), 20.0)
         pid = daemon.runner.worker.child_pid
         r = await hmi.command("abort")
         assert r["ok"], r

@@ -156,6 +156,10 @@ class PipelineWorker:
         self._child: _Child | None = None
         self._lock: asyncio.Lock | None = None
         self._failed_starts = 0
+        #: the function of the job running now (in the child or the fallback thread), None between jobs: what
+        #: an abort or a shutdown would stop
+        self.job: str | None = None
+        self._job_changed = asyncio.Event()
 
     def start(self) -> None:
         """Spawn and warm the child (returns at once; the warm-up runs in the child)."""
@@ -175,11 +179,6 @@ class PipelineWorker:
     def child_pid(self) -> int | None:
         return self._child.pid if self._child is not None else None
 
-    @property
-    def busy(self) -> bool:
-        """A job is running (or waiting for the one before it)."""
-        return self._lock is not None and self._lock.locked()
-
     async def run(self, fn: Callable[..., T], *args: Any, timeout_s: float | None = None) -> T:
         if self._lock is None:
             self._lock = asyncio.Lock()
@@ -188,9 +187,23 @@ class PipelineWorker:
             if child is not None and not child.alive():
                 await self._replace(child)
                 child = self._child
-            if child is None:
-                return await _in_thread(fn, args, timeout_s)
-            return await self._in_child(child, fn, args, timeout_s)
+            self._set_job(getattr(fn, "__name__", "job"))
+            try:
+                if child is None:
+                    return await _in_thread(fn, args, timeout_s)
+                return await self._in_child(child, fn, args, timeout_s)
+            finally:
+                self._set_job(None)
+
+    def _set_job(self, name: str | None) -> None:
+        self.job = name
+        changed, self._job_changed = self._job_changed, asyncio.Event()
+        changed.set()  # wakes every wait_for_job; later ones wait on the new event
+
+    async def wait_for_job(self, name: str) -> None:
+        """Return once a job of the function ``name`` is running (the daemon's tests abort mid-job with it)."""
+        while self.job != name:
+            await self._job_changed.wait()
 
     async def _in_child(self, child: _Child, fn: Callable[..., T], args: tuple[Any, ...],
                         timeout_s: float | None) -> T:
