@@ -170,8 +170,8 @@ async def rig(tmp_path_factory: pytest.TempPathFactory) -> AsyncIterator[Rig]:
                 await r.proc.wait()
 
 
-async def _fresh(rig: Rig) -> None:
-    """A daemon in idle with the link up, and the controller as it was."""
+async def _fresh(rig: Rig) -> Status:
+    """A daemon in idle with the link up (started if none is running), and the controller as it was."""
     sim = rig.sim
     sim.faults = Faults()
     sim.speed_factor = FAST
@@ -182,6 +182,7 @@ async def _fresh(rig: Rig) -> None:
     st = await rig.wait(lambda st: st.controller_link == "up")
     if st.state != "idle":  # the restarted daemon of the last test is in idle: anything else is a bug
         raise AssertionError(f"a fresh daemon is in {st.state}, not idle")
+    return st
 
 
 @pytest.mark.parametrize("state", STATES)
@@ -198,12 +199,8 @@ async def test_sigkill_and_restart(rig: Rig, state: str) -> None:
     await _until(lambda: not rig.sim.lead_through and not rig.sim.executing, 10.0)
     # no child outlives the daemon: the pipeline worker (SIGSTOPped or not) and the resource tracker
     await _until(lambda: all(_gone(k) for k in kids), 10.0)
-    rig.sim.faults = Faults()
-    rig.sim.speed_factor = FAST
-    rig.last = None
-    await rig.start()
-    st = await rig.wait(lambda st: st.controller_link == "up")
-    assert st.state == "idle" and st.last_error is None  # a fault is not persisted; nothing moves
+    st = await _fresh(rig)  # the restart: in idle, or _fresh fails
+    assert st.last_error is None  # a fault is not persisted; nothing moves
     assert not rig.parts()  # a .part left by the kill was recovered into a readable .mcap at start-up
     if state in ("recording", "processing"):
         assert len(rig.files() - files) == 1
