@@ -153,7 +153,8 @@ class Cell:
                     await self.wait_state("idle", "lead_through")
                 case "lead_through":
                     sim.press(Button.UP)
-                    await self.wait_state("homing", "idle")
+                    # a fast home can be over (ready) before the first status after the press is read
+                    await self.wait_state("homing", "idle", "ready")
                 case "recording":
                     await self.command("abort")
                     await self.wait_state("lead_through")
