@@ -192,7 +192,9 @@ async def test_a_slow_consumer_loses_joint_samples_but_no_other_event() -> None:
     async with cell(event_queue_size=16) as (sim, link):
         await link.connected(3.0)
         await link.start_stream()
-        await asyncio.sleep(0.6)  # not consuming: ~60 samples arrive at 100 Hz, 16 fit
+        # not consuming: 60 samples arrive (0.6 s at 100 Hz; counted on arrival, a loaded machine streams
+        # fewer in a fixed time), 16 fit in the queue
+        await sim.wait_until(lambda: link.stats.samples >= 60, 10.0)
         await link.set_light(Colour.BLUE)
         sim.drop_connections()
         await link.disconnected(2.0)
