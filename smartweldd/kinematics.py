@@ -449,7 +449,9 @@ def ik_path(T_path: Array, q_start_deg: Array, model: RobotModel = DEFAULT_MODEL
     seeds = np.empty((n, 6))
     for jn in range(6):
         seeds[:, jn] = np.interp(idx, knots_i, knots_q[:, jn])
-    fine = np.setdiff1d(idx, coarse, assume_unique=True)
+    is_fine = np.ones(n, dtype=bool)  # np.setdiff1d / np.isin would import numpy.ma (pipeline.robust)
+    is_fine[coarse] = False
+    fine = idx[is_fine]
     q_out = np.empty((n, 6))
     ok = np.empty(n, dtype=bool)
     pe = np.empty(n)
@@ -464,7 +466,7 @@ def ik_path(T_path: Array, q_start_deg: Array, model: RobotModel = DEFAULT_MODEL
     full = np.vstack([q0[None], q_out])
     step = np.abs(np.diff(full, axis=0)).max(axis=1)
     seed_step = np.abs(np.diff(np.vstack([q0[None], seeds]), axis=0)).max(axis=1)
-    bad = (~ok & np.isin(idx, fine)) | (step > 2.0 * seed_step + 2.0)
+    bad = (~ok & is_fine) | (step > 2.0 * seed_step + 2.0)
     if np.any(bad):
         first = int(np.flatnonzero(bad)[0])
         start = max(0, first - stride)

@@ -16,6 +16,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from smartweldd.movelist import MoveList
+from smartweldd.pipeline.robust import median
 
 
 @dataclass(frozen=True)
@@ -38,7 +39,7 @@ def timing(t_s: NDArray[np.float64]) -> Timing:
     if t.size < 2:
         return Timing(int(t.size), 0.0, 0.0, 0.0, 0)
     dt = np.diff(t)
-    nominal = float(np.median(dt))
+    nominal = median(dt)
     rate = 1.0 / nominal if nominal > 0 else 0.0
     return Timing(int(t.size), float(t[-1] - t[0]), rate, float(dt.max()), int(np.sum(dt > 2.0 * nominal)))
 

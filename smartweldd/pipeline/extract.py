@@ -74,6 +74,7 @@ from smartweldd.pipeline.pieces import (
 )
 from smartweldd.pipeline.recording import Recording
 from smartweldd.pipeline.review import ReviewInputs, SegmentEvidence, review_evidence, verdict
+from smartweldd.pipeline.robust import median
 from smartweldd.pipeline.seam import ReviewItem, Seam, Segment
 from smartweldd.pipeline.segmentation import SegParams, resample_by_arclength, segment_points
 from smartweldd.pipeline.speed import seam_height_mm, shoelace_area_mm2, travel_speed_mm_s
@@ -532,7 +533,7 @@ def torch_headings(tr: ToolTrack, st: list[Stretch], mdl: SeamModel, geo: list[S
         idx = piece_sample_indices(pc, st)
         head = idx[: max(1, len(idx) // 4)].astype(int)
         rel = np.angle(np.exp(1j * (heading[head] - g.tan0 - h_rel)))
-        recorded.append(float(np.median(heading[head] - rel)))
+        recorded.append(median(heading[head] - rel))
     n = len(mdl.pieces)
     corner_before = [True] + [mdl.is_corner[k] for k in range(1, n)]
     return segment_headings([g.tan0 for g in geo], [g.sweep for g in geo], corner_before, h_rel, recorded)

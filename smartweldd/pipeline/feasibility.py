@@ -322,7 +322,7 @@ def assess(ml: MoveList, sim: Simulation, cfg: Config, model: RobotModel, *,
     hi = np.asarray(model.upper_deg)
     # joint limits: one problem per (move, joint), with the worst value, in move order
     bad = (q < lo - 1e-6) | (q > hi + 1e-6)
-    for k in np.unique(mi[np.any(bad, axis=1)]).tolist():
+    for k in sorted(set(mi[np.any(bad, axis=1)].tolist())):  # not np.unique: it imports numpy.ma
         for j in np.flatnonzero(np.any(bad[mi == k], axis=0)).tolist():
             sel = np.flatnonzero((mi == k) & bad[:, j])
             vals = q[sel, j]
@@ -341,7 +341,7 @@ def assess(ml: MoveList, sim: Simulation, cfg: Config, model: RobotModel, *,
     unreach = cart & ~sim.ok
     for kind, mask, what in (("unreachable", unreach, "IK did not converge"),
                              ("singular", sing, "near-singular"), ("singular", jump, "joint jump")):
-        for k in np.unique(mi[mask]).tolist():
+        for k in sorted(set(mi[mask].tolist())):
             sel = np.flatnonzero((mi == k) & mask)
             m = ml.moves[k]
             if what == "joint jump":

@@ -15,6 +15,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from smartweldd.kinematics import RobotModel, fk
+from smartweldd.pipeline.robust import median
 
 Array = NDArray[np.float64]
 BoolArray = NDArray[np.bool_]
@@ -55,7 +56,7 @@ def tool_path(q_deg: Array, model: RobotModel) -> ToolPath:
 
 def window_samples(t_s: Array, window_s: float, *, minimum: int = 3) -> int:
     """An odd number of samples spanning ``window_s`` at the recording's median rate."""
-    dt = float(np.median(np.diff(t_s)))
+    dt = median(np.diff(t_s))
     n = round(window_s / dt)
     n = max(minimum, n)
     if n % 2 == 0:

@@ -54,6 +54,7 @@ from smartweldd.pipeline.pattern import Pattern
 from smartweldd.pipeline.pieces import Stretch
 from smartweldd.pipeline.process import ProcessResult, checked_result, process, program_for_demo
 from smartweldd.pipeline.recording import Recording, validate_recording
+from smartweldd.pipeline.robust import median
 from smartweldd.pipeline.seam import Seam
 from smartweldd.pipeline.torch import torch_for_seam, torch_summary
 from smartweldd.pipeline.tuning import tuning_from_config
@@ -248,7 +249,7 @@ class IncrementalSession:
         """A cheap look at the raw TCP before the full track: has it stayed within ``still_mm`` lately?"""
         if self._n < 2:
             return False
-        dt = float(np.median(np.diff(self._t[max(0, self._n - 64):self._n])))
+        dt = median(np.diff(self._t[max(0, self._n - 64):self._n]))
         k = round(self.still_s / dt) if dt > 0 else 0
         if k < 2 or self._n < 4 * k:
             return False
@@ -273,7 +274,7 @@ class IncrementalSession:
             self._rest_from = t_now + _LOOK_AGAIN_S
             return False
         rec, tr = got
-        dt = float(np.median(np.diff(rec.t_s)))
+        dt = median(np.diff(rec.t_s))
         t_last = float(tr.t_s[tr.last_moving])
         age = t_now - t_last
         if age < self.settle_s - dt / 2:

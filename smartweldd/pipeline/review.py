@@ -40,6 +40,7 @@ from numpy.typing import NDArray
 
 from smartweldd.pipeline.fitting import Circle2, fit_circle_taubin, fit_line_tls
 from smartweldd.pipeline.pieces import Piece, Stretch, join_chunks, piece_points, piece_sample_indices
+from smartweldd.pipeline.robust import median
 from smartweldd.pipeline.seam import ReviewItem
 from smartweldd.pipeline.segmentation import SegParams, _Moments, hypothesis_costs
 from smartweldd.pipeline.tuning import DEFAULT as D
@@ -210,7 +211,7 @@ def _heading_off_deg(k: int, inp: ReviewInputs, st: list[Stretch]) -> float:
         travel = np.arctan2(P[:, 1] - c[1], P[:, 0] - c[0]) + np.sign(inp.sweeps_rad[k]) * np.pi / 2
     else:
         travel = np.full(len(h), inp.tangents_rad[k])
-    return float(np.median(np.degrees(np.angle(np.exp(1j * (h - inp.h_rel_rad - travel))))))
+    return median(np.degrees(np.angle(np.exp(1j * (h - inp.h_rel_rad - travel)))))
 
 
 def review_evidence(inp: ReviewInputs, st: list[Stretch], tun: Tuning) -> list[SegmentEvidence]:

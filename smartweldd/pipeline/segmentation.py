@@ -199,7 +199,9 @@ def segment_points(P: Array, prm: SegParams, step: float = STEP_MM,
         return [("line", 0, M - 1)]
     mom = _Moments(P, heading if prm.wobble_rad is not None else None)
     cstep = max(1, round(CAND_MM / step))
-    cand = np.unique(np.concatenate([np.arange(0, M, cstep), [M - 1]]))
+    cand = np.arange(0, M, cstep)  # sorted and unique; np.unique would import numpy.ma (pipeline.robust)
+    if cand[-1] != M - 1:
+        cand = np.append(cand, M - 1)
     K = len(cand)
     band = max(1, int(np.ceil(MAX_SEG_MM / CAND_MM)))
     # cost table C[b, k] for the segment cand[b - 1 - k] .. cand[b]

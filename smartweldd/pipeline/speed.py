@@ -10,6 +10,8 @@ from __future__ import annotations
 import numpy as np
 from numpy.typing import NDArray
 
+from smartweldd.pipeline.robust import median
+
 Array = NDArray[np.float64]
 BoolArray = NDArray[np.bool_]
 
@@ -24,7 +26,7 @@ def travel_speed_mm_s(speed_mm_s: Array, moving: BoolArray) -> float:
 def seam_height_mm(z_mm: Array, moving: BoolArray) -> float:
     """Seam height: median TCP z over the moving samples (robust to a torch lifted at a corner)."""
     zz = z_mm[moving] if moving.any() else z_mm
-    return float(np.median(zz))
+    return median(zz)
 
 
 def shoelace_area_mm2(xy: Array) -> float:

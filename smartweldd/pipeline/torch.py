@@ -29,6 +29,7 @@ from numpy.typing import NDArray
 
 from smartweldd.config import TorchConfig
 from smartweldd.kinematics import RobotModel, fk
+from smartweldd.pipeline.robust import median
 from smartweldd.pipeline.seam import Seam, tool_matrix_from_heading
 
 Array = NDArray[np.float64]
@@ -169,9 +170,9 @@ def fit_angles(seam: Seam, pos_mm: Array, R: Array, cfg: TorchConfig) -> list[An
             continue
         tan = sg.tangent_at(frac[j[use]])
         w, p = angles_from_tool(R[use], tan)
-        wm, pm = float(np.median(w)), float(np.median(p))
-        sw = float(np.median(np.abs(w - wm))) * 1.4826
-        spr = float(np.median(np.abs(p - pm))) * 1.4826
+        wm, pm = median(w), median(p)
+        sw = median(np.abs(w - wm)) * 1.4826
+        spr = median(np.abs(p - pm)) * 1.4826
         snap_w, snap_p = abs(wm - w_nom) < snap, abs(pm - p_nom) < snap
         fits.append(AngleFit(w_nom if snap_w else wm, p_nom if snap_p else pm, wm, pm, sw, spr,
                              int(np.count_nonzero(use)), snap_w, snap_p))
