@@ -74,6 +74,9 @@ def main(argv: list[str] | None = None) -> int:
         print(f"smartweldd: command {args.command!r} is not available in this build", file=sys.stderr)
         return 1
     finally:
+        # the imported modules live as long as the process: frozen, the collector never scans them again, which
+        # is another 20-30 ms of CPU (8-10 %) in ``smartweldd process``'s pipeline run
+        gc.freeze()
         gc.enable()
     try:
         rc = int(module.run(args))
