@@ -28,6 +28,7 @@ from __future__ import annotations
 import asyncio
 import contextlib
 import ctypes
+import gc
 import importlib
 import multiprocessing
 import os
@@ -76,6 +77,7 @@ def _child_main(conn: Connection, warm: str) -> None:
     die_with_parent(parent.sentinel if parent is not None else None)
     signal.signal(signal.SIGINT, signal.SIG_IGN)  # a Ctrl-C in the terminal is the parent's to handle
     importlib.import_module(warm)  # the expensive imports happen here, once
+    gc.freeze()  # they live as long as the child: the collector need not rescan them in every snapshot
 
     conn.send(("ready", os.getpid()))
     while True:
