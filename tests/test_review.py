@@ -125,8 +125,9 @@ def test_the_classifier_has_one_weight_per_feature() -> None:
 
 def test_the_verdict_names_an_ambiguous_segment_and_leaves_a_clear_one_alone() -> None:
     clear = _evidence()
-    doubtful = _evidence(segment=3, kind_margin=-25.0, merge_margin=-25.0, xy_margin=-25.0, heading_off_deg=40.0,
-                         uncert_mm=1.5, sigma_mm=0.4, length_mm=8.0)
+    # (no structural check fires on it: the classifier alone names it)
+    doubtful = _evidence(segment=3, kind_margin=-25.0, merge_margin=-25.0, xy_margin=-25.0, heading_off_deg=12.0,
+                         uncert_mm=1.5, sigma_mm=0.4, length_mm=12.0)
     assert doubt_probability(clear, DEFAULT) < DEFAULT.review_p <= doubt_probability(doubtful, DEFAULT)
     items = verdict([clear, doubtful], DEFAULT)
     assert [i.segment for i in items] == [3] and "doubt" in items[0].reason
@@ -147,3 +148,94 @@ def test_calibration_recovers_a_planted_rule_and_its_false_flag_bound() -> None:
     assert tun.review_weights[FEATURES.index("ambiguity")] > 0
     ww, nw, wr, nr = rates(rows, tun)
     assert ww == nw == 20 and wr <= 0.03 * nr
+
+
+# ------------------------------------------------------------------------------------------ structural checks
+def _inputs(P: "np.ndarray", pieces: list, heading: "np.ndarray | None" = None, **kw: object):  # type: ignore[no-untyped-def]
+    """ReviewInputs for points P (one stretch, 0.5 mm apart, one sample per point) cut into ``pieces``."""
+    import numpy as np
+
+    from smartweldd.pipeline.pieces import Stretch
+    from smartweldd.pipeline.review import ReviewInputs
+
+    n = len(pieces)
+    st = [Stretch(P=P, idx=np.arange(len(P), dtype=float), sample_range=(0, len(P)))]
+    h = np.zeros(len(P)) if heading is None else heading
+    geo = dict(dwell_before=[False] * n, is_corner=[False] * (n + 1), tangents_rad=[0.0] * n,
+               sweeps_rad=[0.0] * n, lengths_mm=[0.5 * (pc.chunks[0][2] - pc.chunks[0][1]) for pc in pieces],
+               joints=[P[pc.chunks[0][1]] for pc in pieces] + [P[-1]], turns_rad=[0.0] * (n + 1),
+               filtered_xy=P)
+    geo.update(kw)
+    return ReviewInputs(heading_rad=h, h_rel_rad=0.0, sigma_mm=0.1, pieces=pieces, **geo), st  # type: ignore[arg-type]
+
+
+def _polyline(corners: list[tuple[float, float]], step: float = 0.5) -> "np.ndarray":
+    import numpy as np
+
+    out = []
+    for a, b in zip(corners[:-1], corners[1:], strict=True):
+        a_, b_ = np.asarray(a, dtype=float), np.asarray(b, dtype=float)
+        m = max(2, round(np.hypot(*(b_ - a_)) / step))
+        out.append(a_ + (b_ - a_) * np.linspace(0, 1, m, endpoint=False)[:, None])
+    return np.vstack([*out, np.asarray(corners[-1], dtype=float)[None]])
+
+
+def test_an_arc_that_two_kinked_lines_explain_as_well_is_reviewed_and_a_real_arc_is_not() -> None:
+    # 60 mm with a 16 deg kink in the middle, fitted as one arc (what model A's b119 got); and a 90 deg arc
+    import numpy as np
+
+    from smartweldd.pipeline.fitting import fit_circle_taubin
+    from smartweldd.pipeline.pieces import Piece
+    from smartweldd.pipeline.review import review_evidence
+
+    def arc_piece(P: np.ndarray) -> Piece:
+        c, r = fit_circle_taubin(P)
+        return Piece("arc", [(0, 0, len(P) - 1)], prim=Circle2(np.asarray(c), float(r)))
+
+    from smartweldd.pipeline.fitting import Circle2
+
+    t = np.radians(16.0)
+    kinked = _polyline([(0.0, 0.0), (30.0, 0.0), (30.0 + 30.0 * np.cos(t), 30.0 * np.sin(t))])
+    inp, st = _inputs(kinked, [arc_piece(kinked)], sweeps_rad=[t])
+    ev = review_evidence(inp, st, DEFAULT)[0]
+    assert ev.kink_margin_xy < DEFAULT.review_kink_margin
+    assert "two lines meeting at a kink" in (verdict([ev], DEFAULT) or [ReviewItem(0, "")])[0].reason
+    u = np.linspace(0.0, np.pi / 2, 95)
+    real = np.column_stack([30.0 * np.sin(u), 30.0 * (1 - np.cos(u))])
+    inp, st = _inputs(real, [arc_piece(real)], u, sweeps_rad=[np.pi / 2])
+    ev = review_evidence(inp, st, DEFAULT)[0]
+    assert ev.kink_margin_xy > 10.0 and verdict([ev], DEFAULT) == []
+
+
+def test_a_corner_placed_away_from_where_the_torch_turned_is_reviewed() -> None:
+    # an L of two 40 mm lines; the torch turns by 90 deg at the corner (or 6 mm before it)
+    import numpy as np
+
+    from smartweldd.pipeline.fitting import fit_line_tls
+    from smartweldd.pipeline.pieces import Piece
+    from smartweldd.pipeline.review import review_evidence
+
+    P = _polyline([(0.0, 0.0), (40.0, 0.0), (40.0, 40.0)])
+    k = 80  # the corner's point index
+    pieces = [Piece("line", [(0, 0, k)], prim=fit_line_tls(P[:k + 1])),
+              Piece("line", [(0, k, len(P) - 1)], prim=fit_line_tls(P[k:]))]
+    for turn_at, flagged in ((k, False), (k - 12, True)):
+        heading = np.where(np.arange(len(P)) < turn_at, 0.0, np.pi / 2)
+        inp, st = _inputs(P, pieces, heading, is_corner=[False, True, False], tangents_rad=[0.0, np.pi / 2],
+                          turns_rad=[0.0, np.pi / 2, 0.0])
+        evs = review_evidence(inp, st, DEFAULT)
+        assert evs[0].turn_gap_mm == pytest.approx(0.5 * (k - turn_at), abs=0.6)
+        assert any("from where the torch turned" in i.reason for i in verdict(evs, DEFAULT)) is flagged
+
+
+@pytest.mark.parametrize(("kw", "words"), [
+    (dict(length_mm=8.0), "shorter than any straight seam"),
+    (dict(kind="arc", corners=2, sweep_deg=20.0, kink_margin_xy=6.0), "corner at both ends"),
+    (dict(turn_next_deg=6.3), "it may be one line"),
+    (dict(kind="arc", arc_end_turn_deg=19.5, kink_margin_xy=50.0), "without a corner"),
+    (dict(heading_off_deg=-18.0), "torch heading disagrees"),
+])
+def test_each_structural_check_names_its_reason(kw: dict, words: str) -> None:  # type: ignore[type-arg]
+    items = verdict([_evidence(segment=2, **kw)], DEFAULT)
+    assert [i.segment for i in items] == [2] and words in items[0].reason
+    assert verdict([_evidence(segment=2)], DEFAULT) == []

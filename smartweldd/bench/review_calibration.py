@@ -30,40 +30,96 @@ from smartweldd.bench.scoring import score
 from smartweldd.config import Config
 from smartweldd.errors import SmartweldError
 from smartweldd.pipeline.pattern import Pattern
-from smartweldd.pipeline.process import ProcessInfeasibleError, process
-from smartweldd.pipeline.review import FEATURES, SegmentEvidence, doubt_probability, features, verdict
+from smartweldd.pipeline.process import ProcessInfeasibleError, ProcessResult, checked_result, program_for_demo
+from smartweldd.pipeline.review import (
+    FEATURES,
+    SegmentEvidence,
+    doubt_probability,
+    features,
+    structural_doubt,
+    verdict,
+)
 from smartweldd.pipeline.tuning import DEFAULT, Tuning
 
 
-def _one(job: tuple[int, CaseSpec]) -> dict[str, Any]:
-    run_seed, spec = job
+def _extract(rec: Any, cfg: Config) -> tuple[Any, Any, Any]:
+    """:func:`~smartweldd.pipeline.extract.extract_seam`'s stages, keeping the objects the verdict looks at
+    (so ``--dump`` can store them and ``evidence`` can rerun the verdict without the extraction)."""
+    from smartweldd.pipeline import extract as ex
+    from smartweldd.pipeline.tuning import tuning_from_config
+
+    model = cfg.robot.model()
+    tun = tuning_from_config(cfg.pipeline)
+    tr = ex.track_tool(rec, tun, model)
+    st = ex.cut_stretches(tr, tun, rec.source)
+    seg = ex.segment_stretches(tr, st, tun)
+    fs = ex.fit_and_review(tr, st, seg, tun)
+    return tr, fs, ex.seam_of(rec, tr, fs)
+
+
+def _one(job: tuple[int, CaseSpec, str | None]) -> dict[str, Any]:
+
+    run_seed, spec, dump = job
     cfg = Config()
     case = build_case(spec)
     truth = case.truth
     row: dict[str, Any] = {"run_seed": run_seed, "name": spec.name, "operator": spec.operator, "seed": spec.seed,
                            "skill": spec.skill, "family": spec.family, "rate_hz": spec.rate_hz}
+    fs = tr = None
     try:
         try:
-            res = process(case.recording, Pattern.from_dict({"workpieces": truth["pattern"]}), cfg)
+            # process(), stage by stage (the same calls in the same order), keeping the extraction's objects
+            tr, fs, seam = _extract(case.recording, cfg)
+            pattern = Pattern.from_dict({"workpieces": truth["pattern"]})
+            seam, ml, report, _ = program_for_demo(seam, case.recording.q_deg, pattern, cfg, cfg.robot.model())
+            res = checked_result(ProcessResult(seam, ml, report))
             ok = True
         except ProcessInfeasibleError as exc:
             res, ok = exc.result, False
         s = score(res.movelist, truth, ok and res.report.ok)
         row.update(correct=s.correct, failed=s.failed(), evidence=res.seam.diagnostics.get("review_evidence", []),
-                   review=len(res.movelist.review))
+                   review=len(res.movelist.review), max_dev_mm=float(s.max_dev_mm), reasons=s.reasons[:8])
     except SmartweldError as exc:  # no program: wrong, and it says why (not silent)
         row.update(correct=False, failed=["error"], evidence=[], review=0, error=str(exc))
+    if dump is not None and fs is not None and tr is not None:
+        import gzip
+        import pickle
+
+        with gzip.open(Path(dump) / f"{run_seed}_{spec.name}.pkl.gz", "wb", compresslevel=3) as f:
+            pickle.dump({"row": row, "tr": tr, "fitted": fs, "truth": truth}, f, protocol=5)
     return row
 
 
-def collect(operator: str, seeds: list[int], n: int, jobs: int, out: Path) -> None:
-    specs = [(seed, s) for seed in seeds for s in case_specs(n, seed, operator)]
+def collect(operator: str, seeds: list[int], n: int, jobs: int, out: Path, dump: Path | None = None) -> None:
+    if dump is not None:
+        dump.mkdir(parents=True, exist_ok=True)
+    specs = [(seed, s, None if dump is None else str(dump)) for seed in seeds for s in case_specs(n, seed, operator)]
     with out.open("w", encoding="utf-8") as f, mp.get_context("fork").Pool(max(1, min(2, jobs))) as pool:
         for i, row in enumerate(pool.imap(_one, specs, chunksize=2)):
             f.write(json.dumps(row) + "\n")
             f.flush()
             if (i + 1) % 40 == 0:
                 print(f"{i + 1}/{len(specs)}", file=sys.stderr)
+
+
+def reevidence(dump: Path, out: Path) -> None:
+    """The review evidence of every case stored by ``collect --dump``, recomputed by the current
+    :mod:`smartweldd.pipeline.review` on the stored extraction (which does not change): the verdict's
+    evidence can be iterated on without rerunning the pipeline."""
+    import gzip
+    import pickle
+
+    from smartweldd.pipeline import extract as ex
+    from smartweldd.pipeline.review import review_evidence
+
+    with out.open("w", encoding="utf-8") as f:
+        for p in sorted(dump.glob("*.pkl.gz")):
+            with gzip.open(p, "rb") as g:
+                d = pickle.load(g)  # our own dump, written by collect
+            fs, tr, row = d["fitted"], d["tr"], d["row"]
+            inp = ex._review_inputs(tr, fs.segmentation, fs.model, fs.geometry)
+            row["evidence"] = [e.to_dict() for e in review_evidence(inp, fs.stretches, DEFAULT)]
+            f.write(json.dumps(row) + "\n")
 
 
 def load(paths: list[Path]) -> list[dict[str, Any]]:
@@ -130,19 +186,31 @@ def fit(rows: list[dict[str, Any]], l2: float = 1.0) -> tuple[Any, float]:
     return res.x[:nf], float(res.x[nf])
 
 
+def structurally_flagged(row: dict[str, Any], tun: Tuning) -> bool:
+    """Flagged by a sliver or a structural check (:func:`~smartweldd.pipeline.review.structural_doubt`),
+    whatever the classifier says."""
+    evs = [SegmentEvidence(**e) for e in row["evidence"]]
+    return bool(row.get("error")) or any(ev.length_mm < tun.sliver_mm or structural_doubt(ev, tun) for ev in evs)
+
+
 def threshold_for(rows: list[dict[str, Any]], tun: Tuning, max_false: float) -> float:
-    """The lowest segment doubt at which at most ``max_false`` of the correct programs get flagged."""
+    """The lowest segment doubt at which at most ``max_false`` of the correct programs get flagged, counting
+    those the structural checks flag already (above 1: the classifier flags nothing)."""
     import numpy as np
 
     right = [r for r in rows if r["correct"]]
+    left = [r for r in right if not structurally_flagged(r, tun)]
     pmax = np.sort([max((doubt_probability(SegmentEvidence(**e), tun) for e in r["evidence"]), default=0.0)
-                    for r in right])[::-1]
-    k = int(np.floor(max_false * len(right)))
+                    for r in left])[::-1]
+    k = int(np.floor(max_false * len(right))) - (len(right) - len(left))
+    if k < 0:
+        return 1.5
     return float(np.nextafter(pmax[k], 1.0)) if k < len(pmax) else 0.0
 
 
 def fitted_tuning(rows: list[dict[str, Any]], l2: float, max_false: float) -> Tuning:
-    w, b = fit(rows, l2)
+    # the classifier learns the wrong programs the structural checks miss (and every correct one)
+    w, b = fit([r for r in rows if r["correct"] or not structurally_flagged(r, DEFAULT)], l2)
     tun = dataclasses.replace(DEFAULT, review_weights=tuple(round(float(x), 3) for x in w), review_bias=round(b, 3))
     # not rounded: with well-separated classes the doubts of correct programs can be far below 1e-4
     return dataclasses.replace(tun, review_p=threshold_for(rows, tun, max_false))
@@ -173,15 +241,23 @@ def main(argv: list[str] | None = None) -> int:
     c.add_argument("--cases", type=int, default=120)
     c.add_argument("--jobs", type=int, default=2)
     c.add_argument("-o", "--out", type=Path, required=True)
+    c.add_argument("--dump", type=Path, default=None,
+                   help="also store each case's extraction objects here (for `evidence`, offline)")
     s = sub.add_parser("fit")
     s.add_argument("files", type=Path, nargs="+")
     s.add_argument("--max-false", type=float, default=0.03)
     s.add_argument("--l2", type=float, default=1.0)
+    e = sub.add_parser("evidence")
+    e.add_argument("dump", type=Path)
+    e.add_argument("-o", "--out", type=Path, required=True)
     r = sub.add_parser("rates")
     r.add_argument("files", type=Path, nargs="+")
     a = ap.parse_args(argv)
     if a.cmd == "collect":
-        collect(a.operator, a.seeds, a.cases, a.jobs, a.out)
+        collect(a.operator, a.seeds, a.cases, a.jobs, a.out, a.dump)
+        return 0
+    if a.cmd == "evidence":
+        reevidence(a.dump, a.out)
         return 0
     if a.cmd == "fit":
         rows = load(a.files)

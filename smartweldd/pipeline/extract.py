@@ -602,7 +602,7 @@ def _review_inputs(tr: ToolTrack, seg: Segmentation, mdl: SeamModel, geo: list[S
     # the first pass's noise: the second pass over-segments on purpose, so its residuals understate the wander
     return ReviewInputs(tr.heading_rad, seg.h_rel_rad, seg.sigma_measured_mm, mdl.pieces, mdl.dwell_before,
                         mdl.is_corner, [g.tan0 for g in geo], [g.sweep for g in geo], lengths,
-                        seg.st_heading, seg.wobble_rad)
+                        seg.st_heading, seg.wobble_rad, mdl.joints, mdl.turns, tr.filtered_mm[:, :2])
 
 
 @dataclass(frozen=True)

@@ -32,6 +32,7 @@ welded silently (issue 8). It runs in two steps:
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from dataclasses import asdict, dataclass
 
@@ -70,6 +71,9 @@ class ReviewInputs:
     lengths_mm: list[float]         # per segment, between its junctions
     st_heading: list[Array] | None = None  # per stretch: torch heading minus offset at each resampled point
     wobble_rad: float | None = None        # the operator's heading wobble (pass 1); None: heading not used
+    joints: list[Array] | None = None      # junction points, joints[k] between segment k-1 and k (n + 1)
+    turns_rad: list[float] | None = None   # signed turn at each junction (n + 1)
+    filtered_xy: Array | None = None       # the low-passed TCP per sample (N, 2)
 
 
 @dataclass(frozen=True)
@@ -88,6 +92,14 @@ class SegmentEvidence:
     resid_x_sigma: float
     uncert_mm: float
     heading_off_deg: float
+    # structural checks (issue 8: the wrong programs that carried no review were mostly these)
+    sweep_deg: float = 0.0             # |sweep| of an arc, 0 on a line
+    kink_margin: float = NO_ALTERNATIVE     # arc: cost of two lines with a kink minus the arc's (with heading)
+    kink_margin_xy: float = NO_ALTERNATIVE  # ... from the positions alone
+    turn_next_deg: float = NO_ALTERNATIVE   # line followed by a line without dwell or corner: their turn
+    turn_gap_mm: float = 0.0           # a corner at either end: its distance from where the torch turned
+    arc_end_turn_deg: float = 0.0      # arc: the program's turn at an end without a corner (0: tangent)
+    corners: int = 0                   # corners (MoveJ) at its two ends
 
     def to_dict(self) -> dict[str, object]:
         return asdict(self)
@@ -128,6 +140,15 @@ class _Hypotheses:
         l1, a1 = hypothesis_costs(self.mom, np.zeros_like(j), j, self.prm, self.step)
         l2, a2 = hypothesis_costs(self.mom, j, np.full_like(j, self.M - 1), self.prm, self.step)
         return float(np.min(np.minimum(l1, a1) + np.minimum(l2, a2)))
+
+    def best_two_lines(self, side: int) -> float:
+        """Cheapest two lines (a kink) cut at least ``side`` points from either end."""
+        if 2 * side + 2 > self.M:
+            return math.inf
+        j = np.arange(side, self.M - side)
+        l1, _ = hypothesis_costs(self.mom, np.zeros_like(j), j, self.prm, self.step)
+        l2, _ = hypothesis_costs(self.mom, j, np.full_like(j, self.M - 1), self.prm, self.step)
+        return float(np.min(l1 + l2))
 
 
 def _xy_cost(P: Array, kind: str, scale: float, tun: Tuning) -> float:
@@ -188,6 +209,75 @@ def _evidence_costs(k: int, inp: ReviewInputs, st: list[Stretch], tun: Tuning,
     return kind_margin, merge_margin, float(split_gain) if math.isfinite(split_gain) else -NO_ALTERNATIVE
 
 
+def _kink_margins(k: int, inp: ReviewInputs, st: list[Stretch], tun: Tuning,
+                  prm: SegParams) -> tuple[float, float]:
+    """An arc against two lines meeting at a kink, both refitted on the arc's own points: the cost of the
+    kink hypothesis minus that of the arc (noise units, the segmentation's criterion), with the torch heading
+    and from the positions alone. Small: a gentle arc and a small kink explain the points nearly equally."""
+    pc = inp.pieces[k]
+    if pc.kind != "arc":
+        return NO_ALTERNATIVE, NO_ALTERNATIVE
+    side = max(2, round(tun.kink_side_mm / tun.step_mm))
+    P, H = _points(pc, st, inp.st_heading)
+    out = []
+    for hyp in (_Hypotheses(P, H, prm, tun.step_mm),
+                _Hypotheses(P, None, dataclasses.replace(prm, wobble_rad=None), tun.step_mm)):
+        _, c_arc = hyp.whole()
+        out.append(_margin(hyp.best_two_lines(side) - c_arc) if math.isfinite(c_arc) else -NO_ALTERNATIVE)
+    return out[0], out[1]
+
+
+def _turn_next_deg(k: int, inp: ReviewInputs) -> float:
+    """The turn from line k to line k + 1 where nothing but the geometry separates them (no dwell, no corner):
+    the smallest kink in a seam is ``kink_min_deg``, so a turn near it is as likely one line bowed by the
+    operator's wander as two."""
+    n = len(inp.pieces)
+    if inp.turns_rad is None or k + 1 >= n or inp.pieces[k].kind != "line" or inp.pieces[k + 1].kind != "line":
+        return NO_ALTERNATIVE
+    if inp.dwell_before[k + 1] or inp.is_corner[k + 1]:
+        return NO_ALTERNATIVE
+    return float(abs(np.degrees(inp.turns_rad[k + 1])))
+
+
+def _turn_gap_mm(k: int, inp: ReviewInputs, st: list[Stretch], tun: Tuning) -> float:
+    """At a corner at either end of segment k (a MoveJ there, placed where the neighbouring fits meet): how
+    far it lies from where the torch had done half of its turn (mm, the worse end; 0 without a corner or a
+    torch turn). Operators turn the torch at the corner, so a corner point several mm from the turn was put
+    there by fits that do not meet where the seam turns."""
+    if inp.joints is None or inp.filtered_xy is None:
+        return 0.0
+    n = len(inp.pieces)
+    gap = 0.0
+    for j in (k, k + 1):
+        if not 0 < j <= n or not inp.is_corner[j]:  # is_corner[n]: only a closed seam's closing corner
+            continue
+        ia, ib = piece_sample_indices(inp.pieces[j - 1], st), piece_sample_indices(inp.pieces[j % n], st)
+        # the samples from 20 mm before the junction to 20 mm after it (0.5 mm resampling: 40 points)
+        lo, hi = int(ia[max(0, len(ia) - 40)]), math.ceil(ib[min(len(ib) - 1, 40)])
+        if hi - lo < 4:
+            continue
+        h = np.unwrap(inp.heading_rad[lo:hi + 1])
+        m = max(2, (hi - lo) // 8)
+        h_a, h_b = float(np.median(h[:m])), float(np.median(h[-m:]))
+        if abs(h_b - h_a) < math.radians(tun.reorient_min_deg):
+            continue
+        s = int(np.argmax((h - h_a) / (h_b - h_a) >= 0.5))
+        gap = max(gap, float(np.hypot(*(inp.filtered_xy[lo + s] - np.asarray(inp.joints[j])))))
+    return gap
+
+
+def _arc_end_turn_deg(k: int, inp: ReviewInputs) -> float:
+    """An arc's largest turn into a neighbour at an end that is no corner (deg): an arc joins its neighbours
+    tangentially or at a corner, and the move at a junction that turns without a MoveJ carries the heading of
+    one side only."""
+    n = len(inp.pieces)
+    if inp.turns_rad is None or inp.pieces[k].kind != "arc":
+        return 0.0
+    return max([abs(math.degrees(inp.turns_rad[j])) for j in (k, k + 1)
+                if 0 < j < len(inp.turns_rad) and (j < n or inp.is_corner[n] or inp.turns_rad[n] != 0.0)
+                and not inp.is_corner[j]], default=0.0)
+
+
 def _residual_mm(pc: Piece, st: list[Stretch], tun: Tuning) -> float:
     assert pc.prim is not None
     d = np.abs(pc.prim.distance(piece_points(pc, st, trim=True)))
@@ -226,13 +316,18 @@ def review_evidence(inp: ReviewInputs, st: list[Stretch], tun: Tuning) -> list[S
         km, mm, sg = _evidence_costs(k, inp, st, tun, prm)
         res = _residual_mm(pc, st, tun)
         L = max(inp.lengths_mm[k], tun.step_mm)
+        kmg = _kink_margins(k, inp, st, tun, prm)
         out.append(SegmentEvidence(
             segment=k, kind=pc.kind, length_mm=float(inp.lengths_mm[k]), sigma_mm=float(sigma),
             kind_margin=float(km), merge_margin=float(mm),
             xy_margin=_xy_margin(k, inp, st, tun, tun.step_mm / (sigma ** 2 * tun.l_corr_mm)),
             split_gain=sg,
             resid_mm=res, resid_x_sigma=res / sigma, uncert_mm=float(2 * sigma * math.sqrt(tun.l_corr_mm / L)),
-            heading_off_deg=_heading_off_deg(k, inp, st)))
+            heading_off_deg=_heading_off_deg(k, inp, st),
+            sweep_deg=float(abs(np.degrees(inp.sweeps_rad[k]))),
+            kink_margin=kmg[0], kink_margin_xy=kmg[1], turn_next_deg=_turn_next_deg(k, inp),
+            turn_gap_mm=_turn_gap_mm(k, inp, st, tun), arc_end_turn_deg=_arc_end_turn_deg(k, inp),
+            corners=sum(bool(inp.is_corner[j]) for j in (k, k + 1) if 0 < j < len(inp.is_corner))))
     return out
 
 
@@ -269,10 +364,42 @@ def doubt_probability(ev: SegmentEvidence, tun: Tuning) -> float:
     return float(1.0 / (1.0 + math.exp(-max(min(z, 50.0), -50.0))))
 
 
+def structural_doubt(ev: SegmentEvidence, tun: Tuning) -> str | None:
+    """The structural checks (issue 8): a segmentation that a plausible alternative explains as well, or that
+    contradicts what the seam families and the torch say. Each names its reason; fixed thresholds with a
+    physical meaning (``review_*`` in :class:`~smartweldd.pipeline.tuning.Tuning`), not fitted."""
+    if ev.kind == "line" and ev.length_mm < tun.review_min_line_mm:
+        return (f"a line only {ev.length_mm:.1f} mm long: shorter than any straight seam ({tun.review_min_line_mm:.0f} "
+                f"mm); it may belong to its neighbour")
+    if ev.kind == "arc" and ev.corners == 2:
+        return (f"an arc of {ev.sweep_deg:.0f} deg with a corner at both ends: an arc rounds a corner or joins "
+                f"its neighbours smoothly; two lines meeting at a kink explain its points too (margin "
+                f"{ev.kink_margin_xy:.1f} noise units)")
+    if ev.kind == "arc" and ev.kink_margin_xy < tun.review_kink_margin:
+        return (f"arc or two lines meeting at a kink: both explain the points nearly equally well (margin "
+                f"{ev.kink_margin_xy:.1f} noise units)")
+    if ev.turn_next_deg < tun.kink_min_deg:
+        return (f"this line and the next turn by only {ev.turn_next_deg:.1f} deg, with no dwell or corner "
+                f"between them: less than the smallest kink ({tun.kink_min_deg:.0f} deg); it may be one line")
+    if ev.arc_end_turn_deg > tun.review_heading_deg:
+        return (f"this arc turns by {ev.arc_end_turn_deg:.0f} deg into its neighbour without a corner: an arc meets "
+                f"a neighbour tangentially or at a corner, so its end may be misplaced (and the move there has "
+                f"the heading of one side only)")
+    if ev.turn_gap_mm > tun.review_turn_gap_mm:
+        return (f"the corner at an end of this {ev.kind} is {ev.turn_gap_mm:.1f} mm from where the torch turned: "
+                f"the corner may be misplaced")
+    if abs(ev.heading_off_deg) >= tun.review_heading_deg:
+        return f"the torch heading disagrees with the seam by {ev.heading_off_deg:+.0f} deg over this segment"
+    return None
+
+
 def _reason(ev: SegmentEvidence, tun: Tuning) -> str | None:
     """Why one segment is doubtful, or None: the feature that adds most to its doubt, in words."""
     if ev.length_mm < tun.sliver_mm:
         return f"a {ev.kind} only {ev.length_mm:.1f} mm long between its junctions"
+    why = structural_doubt(ev, tun)
+    if why:
+        return why
     p = doubt_probability(ev, tun)
     if p < tun.review_p:
         return None

@@ -118,14 +118,24 @@ class Tuning:
     merge_line_rms_add_mm: float = _t(0.1, "mm", "... plus this")
 
     # ---- confidence verdict (the move list's "review"; smartweldd.pipeline.review)
+    review_min_line_mm: float = _t(10.0, "mm", "a line shorter than this between its junctions is reviewed: "
+                                   "no straight seam is shorter (min_line_mm, sliver_mm)")
+    review_kink_margin: float = _t(1.0, "noise units", "an arc is reviewed when two lines meeting at a kink, "
+                                   "refitted on its points, cost less than this more than the arc (positions "
+                                   "alone): the kink is then as likely")
+    review_turn_gap_mm: float = _t(2.0, "mm", "a corner farther than this from where the torch turned (half its "
+                                   "turn) is reviewed: twice the path tolerance")
+    review_heading_deg: float = _t(15.0, "deg", "a segment whose torch heading disagrees with the seam by this "
+                                   "much (median), or an arc turning this much into a neighbour without a "
+                                   "corner, is reviewed: the heading tolerance of a correct program")
     review_weights: tuple[float, ...] = _t(
-        (0.377, 0.775, 0.0, 0.0, 0.102, 0.489, 0.762, 0.257, 0.998), "1 / feature unit",
+        (0.691, 0.708, 0.109, 0.0, 0.0, 0.148, 0.144, 0.042, 0.55), "1 / feature unit",
         "logistic weights of review.FEATURES (ambiguity, ambiguity_xy, split, resid_x_sigma, resid_mm, "
         "uncert_mm, heading, sigma_mm, short), fitted by noisy-OR maximum likelihood, L2 1.0, no weight below "
         "0, on operator model A, bench run seeds 1-4 (480 cases, 21 wrong programs): python -m "
         "smartweldd.bench.review_calibration fit")
-    review_bias: float = _t(-3.348, "logit", "the classifier's intercept (same fit)")
-    review_p: float = _t(0.1517, "probability", "a segment whose doubt reaches this is reviewed: the doubt "
+    review_bias: float = _t(-4.13, "logit", "the classifier's intercept (same fit)")
+    review_p: float = _t(0.06174, "probability", "a segment whose doubt reaches this is reviewed: the doubt "
                          "above which 3 % of the correct programs of the tuning seeds lie (leave-one-seed-out "
                          "on seeds 1-4: 8/21 wrong and 17/459 correct flagged)")
 
