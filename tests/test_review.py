@@ -4,8 +4,10 @@
 from __future__ import annotations
 
 import dataclasses
+import itertools
 import json
 
+import numpy as np
 import pytest
 from program_seams import slot, square
 
@@ -16,9 +18,19 @@ from smartweldd.commands.watch import WatchState, confirm_question, event_line, 
 from smartweldd.config import Config
 from smartweldd.errors import BadInputError
 from smartweldd.movelist import MoveList, ReviewEntry
+from smartweldd.pipeline.fitting import Circle2, fit_circle_taubin, fit_line_tls
 from smartweldd.pipeline.pattern import Pattern, WorkpiecePose
+from smartweldd.pipeline.pieces import Piece, Stretch
 from smartweldd.pipeline.program import WorkpiecePlan, build_program
-from smartweldd.pipeline.review import FEATURES, SegmentEvidence, doubt_probability, features, verdict
+from smartweldd.pipeline.review import (
+    FEATURES,
+    ReviewInputs,
+    SegmentEvidence,
+    doubt_probability,
+    features,
+    review_evidence,
+    verdict,
+)
 from smartweldd.pipeline.seam import ReviewItem, Seam
 from smartweldd.pipeline.tuning import DEFAULT
 
@@ -151,13 +163,9 @@ def test_calibration_recovers_a_planted_rule_and_its_false_flag_bound() -> None:
 
 
 # ------------------------------------------------------------------------------------------ structural checks
-def _inputs(P: "np.ndarray", pieces: list, heading: "np.ndarray | None" = None, **kw: object):  # type: ignore[no-untyped-def]
+def _inputs(P: np.ndarray, pieces: list[Piece], heading: np.ndarray | None = None,
+            **kw: object) -> tuple[ReviewInputs, list[Stretch]]:
     """ReviewInputs for points P (one stretch, 0.5 mm apart, one sample per point) cut into ``pieces``."""
-    import numpy as np
-
-    from smartweldd.pipeline.pieces import Stretch
-    from smartweldd.pipeline.review import ReviewInputs
-
     n = len(pieces)
     st = [Stretch(P=P, idx=np.arange(len(P), dtype=float), sample_range=(0, len(P)))]
     h = np.zeros(len(P)) if heading is None else heading
@@ -169,11 +177,9 @@ def _inputs(P: "np.ndarray", pieces: list, heading: "np.ndarray | None" = None, 
     return ReviewInputs(heading_rad=h, h_rel_rad=0.0, sigma_mm=0.1, pieces=pieces, **geo), st  # type: ignore[arg-type]
 
 
-def _polyline(corners: list[tuple[float, float]], step: float = 0.5) -> "np.ndarray":
-    import numpy as np
-
+def _polyline(corners: list[tuple[float, float]], step: float = 0.5) -> np.ndarray:
     out = []
-    for a, b in zip(corners[:-1], corners[1:], strict=True):
+    for a, b in itertools.pairwise(corners):
         a_, b_ = np.asarray(a, dtype=float), np.asarray(b, dtype=float)
         m = max(2, round(np.hypot(*(b_ - a_)) / step))
         out.append(a_ + (b_ - a_) * np.linspace(0, 1, m, endpoint=False)[:, None])
@@ -182,17 +188,9 @@ def _polyline(corners: list[tuple[float, float]], step: float = 0.5) -> "np.ndar
 
 def test_an_arc_that_two_kinked_lines_explain_as_well_is_reviewed_and_a_real_arc_is_not() -> None:
     # 60 mm with a 16 deg kink in the middle, fitted as one arc (what model A's b119 got); and a 90 deg arc
-    import numpy as np
-
-    from smartweldd.pipeline.fitting import fit_circle_taubin
-    from smartweldd.pipeline.pieces import Piece
-    from smartweldd.pipeline.review import review_evidence
-
     def arc_piece(P: np.ndarray) -> Piece:
         c, r = fit_circle_taubin(P)
         return Piece("arc", [(0, 0, len(P) - 1)], prim=Circle2(np.asarray(c), float(r)))
-
-    from smartweldd.pipeline.fitting import Circle2
 
     t = np.radians(16.0)
     kinked = _polyline([(0.0, 0.0), (30.0, 0.0), (30.0 + 30.0 * np.cos(t), 30.0 * np.sin(t))])
@@ -209,12 +207,6 @@ def test_an_arc_that_two_kinked_lines_explain_as_well_is_reviewed_and_a_real_arc
 
 def test_a_corner_placed_away_from_where_the_torch_turned_is_reviewed() -> None:
     # an L of two 40 mm lines; the torch turns by 90 deg at the corner (or 6 mm before it)
-    import numpy as np
-
-    from smartweldd.pipeline.fitting import fit_line_tls
-    from smartweldd.pipeline.pieces import Piece
-    from smartweldd.pipeline.review import review_evidence
-
     P = _polyline([(0.0, 0.0), (40.0, 0.0), (40.0, 40.0)])
     k = 80  # the corner's point index
     pieces = [Piece("line", [(0, 0, k)], prim=fit_line_tls(P[:k + 1])),

@@ -258,7 +258,7 @@ def _turn_gap_mm(k: int, inp: ReviewInputs, st: list[Stretch], tun: Tuning) -> f
             continue
         h = np.unwrap(inp.heading_rad[lo:hi + 1])
         m = max(2, (hi - lo) // 8)
-        h_a, h_b = float(np.median(h[:m])), float(np.median(h[-m:]))
+        h_a, h_b = median(h[:m]), median(h[-m:])
         if abs(h_b - h_a) < math.radians(tun.reorient_min_deg):
             continue
         s = int(np.argmax((h - h_a) / (h_b - h_a) >= 0.5))
