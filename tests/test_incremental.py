@@ -68,10 +68,10 @@ def test_incremental_gives_the_batch_move_list(family: str) -> None:
     assert got.seam == batch.seam
     # the diagnostics cover the whole recording, not the snapshot's part of it
     assert len(got.seam.diagnostics["t_s"]) == len(rec.t_s)
-    # a closed seam's program was planned before the stop press; an open seam's end dwell is redone
-    assert got.timings["incremental"] == (1.0 if family == "open" else 2.0)
-    if family != "open":
-        assert got.timings["plan_s"] == 0.0
+    # the program was planned before the stop press (an open seam's end anchor reads only the first 0.4 s of
+    # the end dwell, which the snapshot at the settle has)
+    assert got.timings["incremental"] == 2.0
+    assert got.timings["plan_s"] == 0.0
 
 
 def test_demonstrated_torch_angles_also_give_the_batch_move_list() -> None:

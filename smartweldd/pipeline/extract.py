@@ -358,6 +358,13 @@ def find_tangencies(tr: ToolTrack, st: list[Stretch], mdl: SeamModel, seg: Segme
     return tangencies
 
 
+def end_dwell_stop(tr: ToolTrack, tun: Tuning) -> int:
+    """One past the last sample of the end dwell that the open seam's end anchor averages: the first
+    ``end_anchor_s`` of it (a fixed span, so a later stop press does not move the anchor)."""
+    lm = tr.last_moving
+    return int(np.searchsorted(tr.t_s, tr.t_s[lm] + tun.end_anchor_s, side="right"))
+
+
 def _slow_corner_anchor(tr: ToolTrack, st: list[Stretch], pc: Piece, J: Array, tun: Tuning) -> Array | None:
     """A sharp corner without a detected dwell: the operator still stopped there, only not long or still
     enough for the dwell detector; the slow samples near the corner sit on it, while two lines meeting at
@@ -380,7 +387,8 @@ def collect_anchors(tr: ToolTrack, st: list[Stretch], mdl: SeamModel,
     if mdl.closed and not mdl.tied:
         anchors.append((block[n - 1], pos[0, :2], tun.start_anchor_weight))
     if not mdl.closed and tr.last_moving + 1 < len(tr.t_s):
-        anchors.append((block[n - 1], pos[tr.last_moving + 1:, :2].mean(axis=0), tun.dwell_anchor_weight))
+        anchors.append((block[n - 1], pos[tr.last_moving + 1:end_dwell_stop(tr, tun), :2].mean(axis=0),
+                        tun.dwell_anchor_weight))
     for k in range(1, n):
         if not mdl.is_corner[k]:
             continue

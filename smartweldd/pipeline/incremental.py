@@ -8,16 +8,17 @@ while the operator records:
 - **FK as the samples arrive.** :class:`IncrementalSession` computes the tool pose of every sample when it
   comes in (the FK of one sample does not depend on any other), so the stop press never pays for it.
 - **A snapshot at every settled dwell.** Whenever the torch has come to rest (a corner, or the end of the
-  seam), the stages of :func:`smartweldd.pipeline.extract.extract_seam` run on the recording so far, and when
-  that seam is closed, its program is planned and checked too (:func:`process.program_for_demo`).
+  seam), the stages of :func:`smartweldd.pipeline.extract.extract_seam` run on the recording so far, and
+  its program is planned and checked too (:func:`process.program_for_demo`).
 - **A program is planned once per seam.** Planning and checking depend on nothing but the seam (with its torch
   angles), the pattern and the config, so a seam equal to one planned before takes that program.
 - **At the stop press, only what the end of the recording changes is redone.** The stages read the track
-  only up to its last moving sample (the samples of the end dwell only enter the end anchor of an open seam).
-  So when the full recording's track is bit-for-bit the snapshot's up to its last moving sample, and nothing
-  moves after it, the snapshot's stretches and segmentation are the batch ones; a closed seam's whole result
-  is too (only its diagnostics, which cover every sample, are rebuilt). Otherwise the open tail is redone from
-  the snapshot's segmentation (an open seam's end anchor), or everything from the cached FK.
+  only up to its last moving sample, and an open seam's end anchor the first ``Tuning.end_anchor_s`` (0.4 s)
+  of the end dwell, which the snapshot at the settle (0.42 s) has. So when the full recording's track is
+  bit-for-bit the snapshot's up to its last moving sample, and nothing moves after it, the snapshot's
+  stretches and segmentation are the batch ones, and so is its whole result (only the diagnostics, which
+  cover every sample, are rebuilt). Otherwise the fit is redone from the snapshot's segmentation (a snapshot
+  taken before its end anchor was complete), or everything from the cached FK.
 
 The result is the batch :func:`process.process` result, not an approximation of it: every reuse is taken only
 after an exact comparison of its inputs, and ``tests/test_incremental.py`` checks that the two give the same
@@ -44,6 +45,7 @@ from smartweldd.pipeline.extract import (
     Segmentation,
     ToolTrack,
     cut_stretches,
+    end_dwell_stop,
     fit_and_review,
     seam_of,
     segment_stretches,
@@ -130,8 +132,9 @@ def extract_stages(rec: Recording, cfg: Config, tr: ToolTrack, reuse: Extraction
 
     ``reuse``: an extraction whose track is ``tr`` up to the last moving sample (:func:`settled_equal`); its
     stretches and segmentation are taken instead of computed, and with ``refit`` False its fitted stages too
-    (valid for a closed seam: the fit reads the track after the last moving sample only for an open seam's
-    end anchor). Only the seam is then rebuilt, for its diagnostics of every sample.
+    (valid when the fit had every sample it reads: after the last moving sample, only an open seam's end
+    anchor reads the first ``end_anchor_s`` of the end dwell). Only the seam is then rebuilt, for its
+    diagnostics of every sample.
     """
     tun = tuning_from_config(cfg.pipeline)
     if reuse is None:
@@ -312,7 +315,7 @@ class IncrementalSession:
             ex = extract_stages(rec, self.cfg, tr)
         except SmartweldError:
             return False  # too little seam so far; the stop press will say what is wrong, if anything
-        if ex.seam.closed:  # an open seam's end anchor is the end dwell: its program is planned at the stop
+        if self._final(ex.seam, tr):  # else planned at the stop press
             self._program(ex.seam, rec.q_deg)
         dur, cpu = time.perf_counter() - t0, time.process_time() - cpu0
         if cpu > _SLOW_SNAPSHOT_S:  # a long recording: keep the worker mostly free for the stop press
@@ -322,6 +325,14 @@ class IncrementalSession:
         self.snapshots += 1
         self.snapshot_s += dur
         return True
+
+    def _final(self, seam: Seam, tr: ToolTrack) -> bool:
+        """True when the fit of ``seam`` (from track ``tr``) read every sample it ever will: a closed seam reads
+        none after the last moving sample, an open one the first ``end_anchor_s`` of its end dwell (its end
+        anchor), which must all be in ``tr``."""
+        if seam.closed:
+            return True
+        return float(tr.t_s[-1]) >= float(tr.t_s[tr.last_moving]) + self.tun.end_anchor_s
 
     def matches(self, rec: Recording) -> bool:
         """True when ``rec`` starts with the samples fed so far."""
@@ -341,9 +352,12 @@ class IncrementalSession:
         tr = track_tool(rec, self.tun, self.model, tool)
         snap = self.snapshot
         reuse = snap is not None and settled_equal(snap.extraction.track, tr)
-        closed = snap is not None and reuse and snap.extraction.seam.closed
+        # the same samples up to the end of what the fit read (end_dwell_stop <= the snapshot's samples: equal
+        # FK of equal joints, checked by matches()), so its fitted stages are the batch ones
+        final = snap is not None and reuse and self._final(snap.extraction.seam, snap.extraction.track) and \
+            end_dwell_stop(tr, self.tun) <= snap.n
         ex = extract_stages(rec, self.cfg, tr, reuse=snap.extraction if snap is not None and reuse else None,
-                            refit=not closed)
+                            refit=not final)
         t1 = time.perf_counter()
         (seam, ml, report, timings), planned_before = self._program(ex.seam, rec.q_deg)
         if planned_before:
@@ -353,7 +367,7 @@ class IncrementalSession:
         else:
             timings = {"extract_s": t1 - t0, **timings}
         # the CPU time too: on a loaded machine the wall time says more about the other jobs than about this
-        timings.update({"incremental": 2.0 if closed else float(reuse), "snapshots": float(self.snapshots),
+        timings.update({"incremental": 2.0 if final else float(reuse), "snapshots": float(self.snapshots),
                         "snapshots_s": self.snapshot_s, "stop_cpu_s": time.process_time() - cpu0,
                         "total_s": time.perf_counter() - t0})
         return checked_result(ProcessResult(seam, ml, report, timings))

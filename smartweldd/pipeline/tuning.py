@@ -104,6 +104,9 @@ class Tuning:
     start_anchor_weight: float = _t(100.0, "points", "the first TCP sample is on the first weld point "
                                     "(bench-public README; 0.02-0.12 mm)")
     dwell_anchor_weight: float = _t(60.0, "points", "the operator holds the torch on a corner while dwelling")
+    end_anchor_s: float = _t(0.4, "s", "an open seam's end anchor is the mean TCP over this much of the end "
+                             "dwell (the operator is on the end point by then), not over all of it: so the "
+                             "stop press, however late, changes nothing the pipeline read (issue 10)")
     slow_corner_radius_mm: float = _t(3.0, "mm", "a corner without a dwell: slow samples this near anchor it")
     slow_corner_speed_factor: float = _t(2.0, "x dwell speed", "what counts as slow near such a corner")
     slow_corner_min_s: float = _t(0.3, "s", "the slow samples must span this long (a brief stop)")
