@@ -85,6 +85,28 @@ async def test_a_child_killed_from_outside_is_reported_and_replaced(worker: Pipe
     assert await worker.run(operator.add, 3, 3) == 6 and worker.child_pid != old
 
 
+def _aside_pid() -> int | None:
+    """In the worker's child: start the aside process (as a recording's first feed does), return its pid."""
+    from smartweldd.pipeline import process
+
+    aside = process._aside
+    if aside is None:
+        return None
+    aside.start()
+    return aside.pid  # type: ignore[attr-defined, no-any-return]
+
+
+async def test_the_aside_process_dies_with_the_worker_child(worker: PipelineWorker) -> None:
+    # the copies' planner (issue 10) is the child's own child: killing the child (an abort, a timeout)
+    # must not leave it behind
+    aside = await worker.run(_aside_pid)
+    assert aside is not None and not _gone(aside)
+    child = worker.child_pid
+    assert child is not None
+    os.kill(child, signal.SIGKILL)
+    await _until_gone(aside)
+
+
 PARENT = textwrap.dedent("""
     import asyncio, sys, time
     from smartweldd.adapters.worker import PipelineWorker

@@ -2,9 +2,13 @@
 
 from __future__ import annotations
 
+import os
+import signal
+
 import numpy as np
 from program_seams import square
 
+from smartweldd.adapters.worker import AsideWorker
 from smartweldd.config import Config
 from smartweldd.pipeline.feasibility import WalkCache, check_program
 from smartweldd.pipeline.pattern import Pattern, WorkpiecePose
@@ -51,3 +55,35 @@ def test_the_cache_is_bounded() -> None:
     cache = WalkCache(max_runs=2)
     plan_program(s, PATTERN, CFG, MODEL, cache=cache)
     assert sum(len(v) for v in cache._runs.values()) <= 2
+
+
+def test_copies_planned_in_an_aside_process_give_the_same_program_and_cache() -> None:
+    # issue 10: the daemon's worker plans every second workpiece in a second process; the move list, the
+    # final check and the cache it reuses must be the ones planned here, bit for bit
+    s = square()
+    pattern = Pattern((*PATTERN.workpieces, WorkpiecePose(60.0, -140.0, 180.0)))
+    here = WalkCache()
+    ml_here = assemble(s, plan_program(s, pattern, CFG, MODEL, cache=here).parts, CFG)
+    aside = AsideWorker("smartweldd.pipeline.planning")
+    aside.start()
+    try:
+        assert aside.ready(60.0), "the aside process did not warm up"
+        there = WalkCache()
+        ml_there = assemble(s, plan_program(s, pattern, CFG, MODEL, cache=there, aside=aside).parts, CFG)
+        assert aside.jobs == 1  # workpiece 2 went there
+        assert ml_there.to_dict() == ml_here.to_dict()
+        assert (there.hits, there.misses) == (here.hits, here.misses)
+        rep_here, rep_there = check_program(ml_here, CFG, MODEL, cache=here), \
+            check_program(ml_there, CFG, MODEL, cache=there)
+        assert rep_there.problems == rep_here.problems
+        assert np.array_equal(rep_there.joint_trajectory_deg, rep_here.joint_trajectory_deg)
+        # the process gone (killed from outside): the workpiece is planned here instead, with the same result
+        pid = aside.pid
+        assert pid is not None
+        os.kill(pid, signal.SIGKILL)
+        aside._child.proc.join(10.0)  # type: ignore[union-attr]
+        again = assemble(s, plan_program(s, pattern, CFG, MODEL, aside=aside).parts, CFG)
+        assert again.to_dict() == ml_here.to_dict()
+        assert aside.jobs == 1
+    finally:
+        aside._lost()

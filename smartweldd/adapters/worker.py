@@ -72,11 +72,14 @@ def die_with_parent(parent_sentinel: int | None) -> None:
         os._exit(70)
 
 
-def _child_main(conn: Connection, warm: str) -> None:
+def _child_main(conn: Connection, warm: str, aside: bool = False) -> None:
     parent = multiprocessing.parent_process()
     die_with_parent(parent.sentinel if parent is not None else None)
     signal.signal(signal.SIGINT, signal.SIG_IGN)  # a Ctrl-C in the terminal is the parent's to handle
-    importlib.import_module(warm)  # the expensive imports happen here, once
+    mod = importlib.import_module(warm)  # the expensive imports happen here, once
+    setup = getattr(mod, "worker_child_setup", None)
+    if aside and setup is not None:
+        setup(AsideWorker(warm))
     gc.freeze()  # they live as long as the child: the collector need not rescan them in every snapshot
 
     conn.send(("ready", os.getpid()))
@@ -114,11 +117,10 @@ def _sigint_ignored() -> Iterator[None]:
 class _Child:
     """One spawned child process and our end of its pipe."""
 
-    def __init__(self, warm: str) -> None:
+    def __init__(self, warm: str, aside: bool = False, name: str = "smartweldd-pipeline") -> None:
         ctx = multiprocessing.get_context("spawn")
         self.conn, child_conn = ctx.Pipe(duplex=True)
-        self.proc = ctx.Process(target=_child_main, args=(child_conn, warm), name="smartweldd-pipeline",
-                                daemon=True)
+        self.proc = ctx.Process(target=_child_main, args=(child_conn, warm, aside), name=name, daemon=True)
         with _sigint_ignored():
             self.proc.start()
         child_conn.close()
@@ -142,6 +144,107 @@ class _Child:
         self.conn.close()
 
 
+class AsideWorker:
+    """A second process for the independent parts of a job in the worker's child (issue 10: the copies of a
+    snapshot's program are planned there, :func:`smartweldd.pipeline.planning.plan_program`), so that a
+    2-core machine gives the snapshot both cores.
+
+    Made by the child (``warm``'s ``worker_child_setup(aside)`` hook), started by :meth:`start` (the pipeline
+    calls it when a recording begins, so its 0.6 s warm-up is over by the first snapshot) and killed with the
+    child: it is the child's own child and :func:`die_with_parent` (an abort kills the child, and so it).
+    ``aside(fn, *args)`` sends the job and returns a call that waits for its result. Whenever it cannot take
+    a job (not warm yet, died, unpicklable), that call returns None and the caller does the work itself: the
+    result is the same, only later. Used from the child's one job thread only.
+    """
+
+    def __init__(self, warm: str) -> None:
+        self._warm = warm
+        self._child: _Child | None = None
+        self._sent = 0      # jobs sent, and replies received: they come back in order
+        self._received = 0
+        self._replies: dict[int, tuple[str, Any]] = {}
+        #: jobs it took (for the tests)
+        self.jobs = 0
+
+    def start(self) -> None:
+        if self._child is not None and self._child.alive():
+            return
+        self._lost()
+        # multiprocessing refuses children to a daemonic process (the worker's child is one) because it could
+        # not clean them up; this one dies with its parent by itself (die_with_parent), and is daemonic too,
+        # so the child's exit terminates it
+        config = multiprocessing.current_process()._config  # type: ignore[attr-defined]
+        daemonic = config.get("daemon")
+        config["daemon"] = False
+        try:
+            self._child = _Child(self._warm, name="smartweldd-pipeline-aside")
+        except Exception:  # no second process: everything is done in this one, as before
+            self._child = None
+        finally:
+            config["daemon"] = daemonic
+
+    @property
+    def pid(self) -> int | None:
+        return None if self._child is None else self._child.pid
+
+    def ready(self, timeout_s: float = 0.0) -> bool:
+        """True once the process has warmed up (waits up to ``timeout_s`` for it)."""
+        child = self._child
+        if child is None or not child.alive():
+            return False
+        if not child.ready:
+            if not child.conn.poll(timeout_s):
+                return False
+            child.conn.recv()  # "ready"
+            child.ready = True
+        return True
+
+    def _lost(self) -> None:
+        child, self._child = self._child, None
+        self._sent = self._received = 0
+        self._replies.clear()
+        if child is not None:
+            with contextlib.suppress(OSError):
+                child.kill(0.2)
+
+    def __call__(self, fn: Callable[..., Any], *args: Any) -> Callable[[], Any]:
+        child = self._child
+        if child is None or not child.alive():
+            return _none
+        try:
+            if not self.ready():
+                return _none  # still warming up: not worth waiting for
+            child.conn.send((fn, args))
+        except Exception:  # a pipe gone, or a job that does not pickle: done here instead
+            self._lost()
+            return _none
+        ticket = self._sent
+        self._sent += 1
+        self.jobs += 1
+        return lambda: self._wait(child, ticket)
+
+    def _wait(self, child: _Child, ticket: int) -> Any:
+        if child is not self._child:
+            return None
+        try:
+            while ticket not in self._replies:
+                self._replies[self._received] = child.conn.recv()
+                self._received += 1
+        except (EOFError, OSError):
+            self._lost()
+            return None
+        kind, value = self._replies.pop(ticket)
+        for old in [k for k in self._replies if k < ticket]:  # replies nobody waits for any more
+            del self._replies[old]
+        if kind == "err":
+            raise value
+        return value
+
+
+def _none() -> None:
+    return None
+
+
 class PipelineWorker:
     """``await worker.run(fn, *args, timeout_s=...)``: in the child when enabled and healthy, else in a thread.
 
@@ -150,8 +253,10 @@ class PipelineWorker:
     """
 
     def __init__(self, enabled: bool = True, *, kill_grace_s: float = 1.0,
-                 warm: str = "smartweldd.pipeline.process") -> None:
+                 warm: str = "smartweldd.pipeline.process", aside: bool = True) -> None:
         self._enabled = enabled
+        #: the child may start an :class:`AsideWorker` (when ``warm`` has the hook)
+        self._aside = aside
         #: the module the child imports before its first job (the jobs' expensive imports)
         self._warm = warm
         self._kill_grace_s = kill_grace_s
@@ -168,7 +273,7 @@ class PipelineWorker:
         if not self._enabled or self._child is not None:
             return
         try:
-            self._child = _Child(self._warm)
+            self._child = _Child(self._warm, self._aside)
         except (OSError, RuntimeError):
             self._child = None
             self._failed_starts += 1

@@ -92,12 +92,26 @@ class WalkCache:
 
     def put(self, q_start: Array, T_prev: Array, moves: Sequence[Move], model: RobotModel, step_mm: float,
             step_deg: float, result: IKResult) -> None:
+        self._put(self._key(T_prev, moves, model, step_mm, step_deg), np.array(q_start, dtype=float), result)
+
+    def _put(self, key: tuple[object, ...], q_start: Array, result: IKResult) -> None:
         if self._size >= self._max:  # bounded: drop the oldest run
             oldest = next(iter(self._runs))
             self._size -= len(self._runs.pop(oldest))
-        self._runs.setdefault(self._key(T_prev, moves, model, step_mm, step_deg), []).append(
-            (np.array(q_start, dtype=float), result))
+        self._runs.setdefault(key, []).append((q_start, result))
         self._size += 1
+
+    def absorb(self, other: WalkCache) -> None:
+        """Add ``other``'s walks after ours, in the order it stored them, and its counts.
+
+        The planner plans each workpiece with a cache of its own and joins them in pattern order for the final
+        check, so that a workpiece planned in another process (:func:`planning.plan_program`'s ``aside``)
+        leaves the same cache as one planned here."""
+        for key, runs in other._runs.items():
+            for q0, res in runs:
+                self._put(key, q0, res)
+        self.hits += other.hits
+        self.misses += other.misses
 
 
 @dataclass(frozen=True)

@@ -40,6 +40,7 @@ from smartweldd.errors import SmartweldError
 from smartweldd.kinematics import fk
 from smartweldd.movelist import MoveList
 from smartweldd.pipeline import filtering as flt
+from smartweldd.pipeline import process as process_mod
 from smartweldd.pipeline.extract import (
     FittedSeam,
     Segmentation,
@@ -406,6 +407,8 @@ def session_feed(key: str, t_s: Array, q_deg: Array, n_before: int, cfg: Config 
         if cfg is None or pattern is None:
             raise ValueError("the first feed of a session brings its config and pattern")
         _session = (key, IncrementalSession(cfg, pattern))
+        if process_mod._aside is not None:  # the copies' planner on the other core: warm by the first snapshot
+            process_mod._aside.start()
     if _session is None or _session[0] != key or len(_session[1]) != n_before:
         return None
     _session[1].add(t_s, q_deg)

@@ -23,8 +23,9 @@ feasibility simulation.
 from __future__ import annotations
 
 import math
-from collections.abc import Iterator
+from collections.abc import Callable, Iterator
 from dataclasses import dataclass
+from typing import Any, Protocol
 
 from smartweldd.config import Config
 from smartweldd.errors import Infeasibility
@@ -171,12 +172,39 @@ def plan_workpiece(seam: Seam, pose: WorkpiecePose, workpiece: int, cfg: Config,
     return best[0], best[1], sims
 
 
+class Aside(Protocol):
+    """Another process for independent work (:class:`smartweldd.adapters.worker.AsideWorker`, given by the
+    daemon's pipeline worker; the pipeline itself starts no process)."""
+
+    def start(self) -> None:
+        """Get ready (a recording has begun: the first job comes with its first snapshot)."""
+
+    def __call__(self, fn: Callable[..., Any], *args: Any) -> Callable[[], Any]:
+        """Run ``fn(*args)`` there; returns a call that waits for its result, or gives None when the other
+        process could not take the job (then the caller runs ``fn`` itself)."""
+        ...
+
+
+def planned_alone(seam: Seam, pose: WorkpiecePose, workpiece: int, cfg: Config, model: RobotModel,
+                  ) -> tuple[PlannedWorkpiece, list[Infeasibility], int, WalkCache]:
+    """:func:`plan_workpiece` with a walk cache of its own, which it returns (a job for the aside process)."""
+    cache = WalkCache()
+    part, probs, n = plan_workpiece(seam, pose, workpiece, cfg, model, cache=cache, steps={})
+    return part, probs, n, cache
+
+
 def plan_program(seam: Seam, pattern: Pattern, cfg: Config, model: RobotModel | None = None, *,
-                 cache: WalkCache | None = None) -> PlanOutcome:
+                 cache: WalkCache | None = None, aside: Aside | None = None) -> PlanOutcome:
     """Plan every workpiece (independently: they are joined by joint-space MoveJs) and assemble them.
 
     ``cache`` collects the walks simulated here, so that the final check of the assembled program can
-    reuse them (see :class:`feasibility.WalkCache`).
+    reuse them (see :class:`feasibility.WalkCache`). Each workpiece is planned with a cache of its own (its
+    walks never serve another workpiece: the poses differ), joined into ``cache`` in pattern order.
+
+    ``aside``: every second workpiece (2, 4, ...) is planned in another process meanwhile (issue 10: the
+    copies of the end dwell's snapshot on the second core). The result is the same either way: a workpiece's
+    plan depends on nothing but the seam, its pose, its number and the config, and its cache is joined in the
+    same place.
     """
     model = cfg.robot.model() if model is None else model
     parts = []
@@ -184,8 +212,26 @@ def plan_program(seam: Seam, pattern: Pattern, cfg: Config, model: RobotModel | 
     sims = 0
     offset = 0
     steps: dict[WorkpiecePlan, list[_Step]] = {}
+    waits: dict[int, Callable[[], Any]] = {}
+    if aside is not None and len(pattern.workpieces) > 1:
+        for k, pose in enumerate(pattern.workpieces):
+            if k % 2 == 1:
+                waits[k] = aside(planned_alone, seam, pose, k + 1, cfg, model)
+    done: dict[int, tuple[PlannedWorkpiece, list[Infeasibility], int, WalkCache]] = {}
     for k, pose in enumerate(pattern.workpieces):
-        part, probs, n = plan_workpiece(seam, pose, k + 1, cfg, model, cache=cache, steps=steps)
+        if k not in waits:
+            own = WalkCache()
+            part, probs, n = plan_workpiece(seam, pose, k + 1, cfg, model, cache=own, steps=steps)
+            done[k] = (part, probs, n, own)
+    for k, pose in enumerate(pattern.workpieces):
+        got = done.get(k)
+        if got is None:
+            got = waits[k]()
+            if got is None:  # the aside process is gone: plan it here
+                got = planned_alone(seam, pose, k + 1, cfg, model)
+        part, probs, n, own = got
+        if cache is not None:
+            cache.absorb(own)
         for p in probs:
             if p.move_index >= 0:
                 p.move_index += offset

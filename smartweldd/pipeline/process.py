@@ -19,7 +19,7 @@ from smartweldd.movelist import MoveList
 from smartweldd.pipeline.extract import extract_seam
 from smartweldd.pipeline.feasibility import FeasibilityReport, WalkCache, check_program
 from smartweldd.pipeline.pattern import Pattern
-from smartweldd.pipeline.planning import plan_program
+from smartweldd.pipeline.planning import Aside, plan_program
 from smartweldd.pipeline.program import assemble
 from smartweldd.pipeline.recording import Recording
 from smartweldd.pipeline.seam import Seam
@@ -48,13 +48,25 @@ class ProcessInfeasibleError(InfeasibleError):
         return (ProcessInfeasibleError, (self.result,))
 
 
+#: the daemon's pipeline worker process sets this (:func:`worker_child_setup`): the copies are then planned in a
+#: second process meanwhile (:func:`planning.plan_program`); None everywhere else (``smartweldd process``)
+_aside: Aside | None = None
+
+
+def worker_child_setup(aside: Aside) -> None:
+    """Called by :mod:`smartweldd.adapters.worker` in its child process, which warms this module: from then on
+    the workpieces' planning is shared with ``aside`` (the same result; on the other core)."""
+    global _aside
+    _aside = aside
+
+
 def program_for_seam(seam: Seam, pattern: Pattern, cfg: Config,
                      model: RobotModel | None = None) -> tuple[MoveList, FeasibilityReport, dict[str, float]]:
     """Plan, build and check the program for an extracted seam (no extraction); does not raise on problems."""
     model = cfg.robot.model() if model is None else model
     cache = WalkCache()  # the planner's walks, reused by the final check; lives for this call only
     t0 = time.perf_counter()
-    outcome = plan_program(seam, pattern, cfg, model, cache=cache)
+    outcome = plan_program(seam, pattern, cfg, model, cache=cache, aside=_aside)
     # the weld process (none: unchanged) before the final check, so stitch and weave motion is checked too
     ml = assemble(seam, outcome.parts, cfg)
     if cfg.weld.process != "none":
