@@ -359,7 +359,8 @@ def latency_item(cfg: Config, out: Path, families: list[str], long_min: list[int
                     print(f"- {n} workpiece(s), {minutes} min, press -> {what}: **{max(lr):.0f} ms**")
 
 
-def incremental_item(cfg: Config, families: list[str], long_min: list[int] | None = None) -> None:
+def incremental_item(cfg: Config, families: list[str], long_min: list[int] | None = None, *,
+                     aside: bool = False) -> None:
     """Item 5: the incremental session on its own, in CPU time (load-independent): the 250 Hz demonstration of
     each family (and ``long_min`` minutes of the tiled open seam) fed in 0.1 s batches as the daemon feeds its
     worker, three workpieces.
@@ -370,25 +371,41 @@ def incremental_item(cfg: Config, families: list[str], long_min: list[int] | Non
     the CPU time each took here, and the stop press (at the last sample) is answered when the finish has run
     after whatever job was still running. That is the stop press latency of a worker that has a core to
     itself, without the hops.
+
+    ``aside``: the copies are planned in a second process as in the daemon's worker
+    (:class:`smartweldd.adapters.worker.AsideWorker`); its CPU is not this process's, so the timeline is then
+    that of a worker with the second core free for them.
     """
     from smartweldd.daemon.processing import FEED_PERIOD_S, LOOK_MARGIN_S
+    from smartweldd.pipeline import process as process_mod
     from smartweldd.pipeline.incremental import IncrementalSession
 
+    if aside:
+        from smartweldd.adapters.worker import AsideWorker
+
+        worker = AsideWorker("smartweldd.pipeline.process")
+        worker.start()
+        if not worker.ready(60.0):
+            raise SystemExit("the aside process did not start")
+        process_mod._aside = worker
     pattern = load_pattern(REPO / "config" / "pattern-sim.json")
     cases = [(f"{fam}:{seed}", rec) for fam in families for seed, rec in [demo_near(fam, 60.0)]]
     fam, seed = LONG_BASE
     for minutes in long_min or []:
         cases.append((f"{fam}:{seed} x{minutes} min", whole_passes(make_case(fam, seed, "novice", 250.0).recording,
                                                                    60.0 * minutes)))
-    print("\n### 5. The incremental session in CPU time (250 Hz, 0.1 s batches, 3 workpieces)\n")
+    print("\n### 5. The incremental session in CPU time (250 Hz, 0.1 s batches, 3 workpieces"
+          f"{', every second one planned in an aside process' if aside else ''})\n")
     print("| demonstration | end dwell, s | snapshots | their CPU, ms | last snapshot's CPU, ms | **stop press "
           "CPU**, ms | **press -> result (worker timeline)**, ms | at the stop | `process()` CPU, ms | "
           "same move list | load |")
     print("|---|---|---|---|---|---|---|---|---|---|---|")
     for name, rec in cases:
+        held, process_mod._aside = process_mod._aside, None  # the batch result and its CPU: all here
         c0 = time.process_time()
         batch = _process_any(rec, pattern, cfg)
         c_batch = time.process_time() - c0
+        process_mod._aside = held
         s = IncrementalSession(cfg, pattern)
         t = rec.t_s
         last_cpu, c_snap, free_at, n = 0.0, 0.0, -np.inf, 0
@@ -443,6 +460,8 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--fast-forward", type=float, default=2.5,
                     help="latency: stream this many times faster than real time until 8 s before each stop "
                          "press (1 = real speed throughout; at most 2.5; socket stream only)")
+    ap.add_argument("--aside", action="store_true",
+                    help="incremental: plan every second workpiece in a second process, as the daemon does")
     ap.add_argument("--stream", choices=("socket", "egm"), default="socket",
                     help="latency: the joint stream the daemon records: the socket stream (100 Hz) or EGM "
                          "(250 Hz; real speed throughout, about 10 min)")
@@ -498,7 +517,8 @@ def main(argv: list[str] | None = None) -> int:
                   f"{t_ex * 1e3 / minutes:.0f} | {tot:.0f} | {tot / minutes:.0f} | "
                   f"{'yes' if results[-1].report.ok else 'no'} | {load()} |", flush=True)
     if "incremental" not in skip:
-        incremental_item(cfg, [f for f in args.families.split(",") if f], [int(x) for x in args.long.split(",") if x])
+        incremental_item(cfg, [f for f in args.families.split(",") if f], [int(x) for x in args.long.split(",") if x],
+                         aside=args.aside)
     if "latency" not in skip:
         ff = args.fast_forward
         if args.stream == "egm":  # the sim's EGM sample is one per servo tick: no fast-forward

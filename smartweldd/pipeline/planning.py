@@ -24,7 +24,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Callable, Iterator
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from typing import Any, Protocol
 
 from smartweldd.config import Config
@@ -214,9 +214,10 @@ def plan_program(seam: Seam, pattern: Pattern, cfg: Config, model: RobotModel | 
     steps: dict[WorkpiecePlan, list[_Step]] = {}
     waits: dict[int, Callable[[], Any]] = {}
     if aside is not None and len(pattern.workpieces) > 1:
+        bare = replace(seam, diagnostics={})  # planning reads none of them, and they are 1 MB a minute
         for k, pose in enumerate(pattern.workpieces):
             if k % 2 == 1:
-                waits[k] = aside(planned_alone, seam, pose, k + 1, cfg, model)
+                waits[k] = aside(planned_alone, bare, pose, k + 1, cfg, model)
     done: dict[int, tuple[PlannedWorkpiece, list[Infeasibility], int, WalkCache]] = {}
     for k, pose in enumerate(pattern.workpieces):
         if k not in waits:
