@@ -446,7 +446,7 @@ def _track_of(rec: Recording, cfg: Config) -> Any:
     return track_tool(rec, tuning_from_config(cfg.pipeline), cfg.robot.model())
 
 
-def main(argv: list[str] | None = None) -> int:
+def _parser() -> argparse.ArgumentParser:
     ap = argparse.ArgumentParser(prog="python -m smartweldd.bench.perf", description=__doc__.splitlines()[0])
     ap.add_argument("--runs", type=int, default=5, help="runs per figure (median)")
     ap.add_argument("--dir", default="/tmp/smartweldd-perf", help="where the generated recordings go")
@@ -465,7 +465,11 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--stream", choices=("socket", "egm"), default="socket",
                     help="latency: the joint stream the daemon records: the socket stream (100 Hz) or EGM "
                          "(250 Hz; real speed throughout, about 10 min)")
-    args = ap.parse_args(argv)
+    return ap
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = _parser().parse_args(argv)
     skip = set(filter(None, args.skip.split(",")))
     if args.only != "all":
         skip |= set(ITEMS) - set(args.only.split(","))
