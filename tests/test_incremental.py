@@ -7,6 +7,8 @@ whole recording, and the snapshot must really have been used (else the test prov
 
 from __future__ import annotations
 
+import dataclasses
+
 import numpy as np
 import pytest
 
@@ -72,6 +74,20 @@ def test_incremental_gives_the_batch_move_list(family: str) -> None:
     # the end dwell, which the snapshot at the settle has)
     assert got.timings["incremental"] == 2.0
     assert got.timings["plan_s"] == 0.0
+
+
+def test_an_open_seam_snapshot_without_its_whole_end_anchor_is_re_fitted_at_the_stop() -> None:
+    # the session treats the end anchor as longer than the settle: the end dwell's snapshot then lacks part
+    # of what the fit reads, so the stop press re-fits from the snapshot's segmentation (and plans)
+    rec, pattern = _case("open")
+    s = IncrementalSession(CFG, pattern)
+    s.tun = dataclasses.replace(s.tun, end_anchor_s=s.settle_s + 0.5)
+    for a in range(0, len(rec.t_s), BATCH):
+        s.add(rec.t_s[a:a + BATCH], rec.q_deg[a:a + BATCH])
+    got = _either(s.finish, rec)
+    assert got.timings["incremental"] == 1.0
+    assert got.timings["plan_s"] > 0.0
+    assert got.movelist.to_dict() == _either(process, rec, pattern, CFG).movelist.to_dict()
 
 
 def test_demonstrated_torch_angles_also_give_the_batch_move_list() -> None:
