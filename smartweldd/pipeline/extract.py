@@ -62,7 +62,9 @@ from smartweldd.pipeline.pieces import (
     fit_piece,
     heading_turn_rad,
     join_chunks,
+    kink_for_gentle_arc,
     merged_if_one_primitive,
+    merged_if_torch_straight,
     move_breaks,
     noise_estimate_mm,
     piece_points,
@@ -247,6 +249,8 @@ def clean_pieces(pieces: list[Piece], dwell_before: list[bool], st: list[Stretch
         for k in range(len(pieces) - 1):
             m = merged_if_one_primitive(pieces[k], pieces[k + 1], st, tun.merge_max_deg,
                                         end_point(pieces[k], st, first=False))
+            if m is None:
+                m = merged_if_torch_straight(pieces[k], pieces[k + 1], st, tun, heading)
             if m is not None:
                 pieces[k:k + 2] = [m]
                 dwell_before[k:k + 2] = [dwell_before[k]]
@@ -346,15 +350,25 @@ def find_tangencies(tr: ToolTrack, st: list[Stretch], mdl: SeamModel, seg: Segme
     n, block = len(mdl.pieces), _blocks(mdl)
     tangencies = []
     for k in range(1, n + 1 if mdl.closed else n):
-        if (k == n and mdl.tied) or mdl.is_corner[k]:
+        if k == n and mdl.tied:
             continue
         pa, pb = mdl.pieces[k - 1], mdl.pieces[k % n]
-        if "arc" in (pa.kind, pb.kind) and abs(np.degrees(mdl.turns[k])) < tun.corner_min_deg and \
-                (tangency_plausible(pa, pb, st, seg.sigma_mm) or
-                 abs(np.degrees(heading_turn_rad(pa, pb, st, mdl.joints[k], tr.heading_rad, seg.h_rel_rad)))
-                 < tun.heading_smooth_deg):
-            tangencies.append(Tangency(block[k - 1], block[k % n]))
-            mdl.tangent_at.add(k)
+        if "arc" not in (pa.kind, pb.kind):
+            continue
+        if mdl.is_corner[k]:
+            # a sharp turn into an arc without a dwell: where a line ran into a small fillet while the torch
+            # turned (issue 8), the free fits meet at 30-45 deg; the points decide, with the break moved
+            if mdl.dwell_before[k % n] or abs(np.degrees(mdl.turns[k])) >= tun.tangent_corner_max_deg or \
+                    not tangency_plausible(pa, pb, st, seg.sigma_mm):
+                continue
+            mdl.is_corner[k] = False
+        elif not (abs(np.degrees(mdl.turns[k])) < tun.corner_min_deg and
+                  (tangency_plausible(pa, pb, st, seg.sigma_mm) or
+                   abs(np.degrees(heading_turn_rad(pa, pb, st, mdl.joints[k], tr.heading_rad, seg.h_rel_rad)))
+                   < tun.heading_smooth_deg)):
+            continue
+        tangencies.append(Tangency(block[k - 1], block[k % n]))
+        mdl.tangent_at.add(k)
     return tangencies
 
 
@@ -486,17 +500,45 @@ def absorb_degenerate(mdl: SeamModel, st: list[Stretch], tun: Tuning) -> bool:
     return False
 
 
+def split_gentle_arcs(mdl: SeamModel, st: list[Stretch], sigma: float, tun: Tuning) -> bool:
+    """Replace each gentle arc between non-tangent junctions that is a rounded kink
+    (:func:`~smartweldd.pipeline.pieces.kink_for_gentle_arc`) by two lines; True if any (the model is then
+    refitted)."""
+    n, pieces = len(mdl.pieces), mdl.pieces
+    found: list[tuple[int, int]] = []
+    for k, pc in enumerate(pieces):
+        before = k if k > 0 else (n if mdl.closed else -1)
+        if not isinstance(pc.prim, Circle2) or before in mdl.tangent_at or (k + 1) in mdl.tangent_at:
+            continue
+        p0, p1 = pc.prim.project(mdl.joints[k]), pc.prim.project(mdl.joints[k + 1])
+        sweep = float(np.degrees(arc_sweep_rad(pc.prim, p0, p1, piece_points(pc, st, trim=False))))
+        mk = kink_for_gentle_arc(pc, st, sigma, tun, sweep)
+        if mk is not None:
+            found.append((k, mk))
+    for k, mk in reversed(found):
+        s_, i0, i1 = pieces[k].chunks[0]
+        a, b = Piece("line", [(s_, i0, mk)]), Piece("line", [(s_, mk, i1)])
+        fit_piece(a, st)
+        fit_piece(b, st)
+        pieces[k:k + 1] = [a, b]
+        mdl.dwell_before[k:k + 1] = [mdl.dwell_before[k], False]
+    return bool(found)
+
+
 def fit_seam_model(tr: ToolTrack, st: list[Stretch], seg: Segmentation, tun: Tuning,
                    max_rounds: int = 3) -> SeamModel:
     """Merge / classify / refine until the model is stable: the refinement can show that two pieces are one
     primitive after all, or that an "arc" bends less than an arc must (then it is a line and we go again).
     A round that leaves a degenerate piece (:func:`absorb_degenerate`) is redone without it (at most twice,
     not counted in ``max_rounds``)."""
-    rounds, redone = 0, 0
+    rounds, redone, split = 0, 0, False
     while True:
         mdl, changed = _model_round(tr, st, seg, tun)
         if redone < 2 and absorb_degenerate(mdl, st, tun):
             redone += 1
+            continue
+        if not split and split_gentle_arcs(mdl, st, seg.sigma_mm, tun):
+            split = True
             continue
         rounds += 1
         if not changed or rounds >= max_rounds:

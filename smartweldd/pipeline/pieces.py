@@ -99,6 +99,26 @@ def merged_if_one_primitive(a: Piece, b: Piece, st: list[Stretch], merge_deg: fl
     return m
 
 
+def merged_if_torch_straight(a: Piece, b: Piece, st: list[Stretch], tun: Tuning, heading: Array) -> Piece | None:
+    """The merged line if two lines meeting within ``tun.merge_max_deg`` are one line by the torch.
+
+    A shaky operator's wander (up to 1 mm over 20-30 mm) bows one line into two that turn 6-8 deg and fit
+    their points far better than one; the torch, which follows the travel direction, does not turn there
+    (its corrected turn, :func:`heading_turn_rad`, is below ``D.torch_straight_deg``), while at a seam kink
+    (>= ``tun.kink_min_deg``) it turns with the seam."""
+    if not (a.kind == b.kind == "line") or a.prim is None or b.prim is None:
+        return None
+    J = end_point(a, st, first=False)
+    if abs(np.degrees(turn_angle_rad(a.prim, b.prim, J))) > tun.merge_max_deg:
+        return None
+    torch = abs(float(np.degrees(heading_turn_rad(a, b, st, J, heading, 0.0))))
+    if not torch < D.torch_straight_deg:
+        return None
+    m = Piece("line", join_chunks(a.chunks + b.chunks))
+    fit_piece(m, st)
+    return m
+
+
 def noise_estimate_mm(pieces: list[Piece]) -> float:
     """Length-weighted median of the pieces' fit RMS: the operator's wander, robust to unfit features."""
     rms = np.array([pc.rms for pc in pieces])
@@ -293,6 +313,46 @@ def kink_in_arc(pc: Piece, st: list[Stretch], sigma: float, tun: Tuning,
     turn = abs(float(np.degrees(np.arctan2(u[0] * v[1] - u[1] * v[0], u @ v))))
     turn = min(turn, 180.0 - turn)  # fitted line directions carry no travel sense
     if turn < tun.kink_min_deg:
+        return None
+    return i0 + mk
+
+
+def kink_for_gentle_arc(pc: Piece, st: list[Stretch], sigma: float, tun: Tuning, sweep_deg: float) -> int | None:
+    """The resampled index of the kink of a gentle "arc" between two non-tangent junctions, or None.
+
+    The seam families' arcs are fillets, slots and circles: they meet at least one neighbour tangentially or
+    sweep >= 40 deg. An arc sweeping less than ``D.gentle_arc_deg`` with a corner, a kink or a seam end at
+    both ends is a line-kink-line rounded by the operator: a shaky operator's hand bows two lines meeting at
+    8-25 deg into a wide arc (r 150-230 mm) that fits its points *better* than the two lines by 2-3 noise
+    units, and the torch, which blends its heading over the whole kink, cannot tell either. Model selection
+    then takes the two lines unless the arc beats them by more than ``D.gentle_kink_margin`` noise units, a
+    prior against arcs no seam family has. The split must turn by ``tun.kink_min_deg`` .. ``corner_min_deg``
+    and leave each line ``D.kink_side_mm`` long."""
+    if pc.kind != "arc" or len(pc.chunks) != 1 or not isinstance(pc.prim, Circle2) or \
+            abs(sweep_deg) >= D.gentle_arc_deg:
+        return None
+    s_, i0, i1 = pc.chunks[0]
+    P = st[s_].P[i0:i1 + 1]
+    n, side = len(P), round(D.kink_side_mm / D.step_mm)
+    if n < 2 * side + 3:
+        return None
+    mom = _Moments(P)
+    m = np.arange(side, n - side)
+    line_a, _, _ = mom.costs(np.zeros_like(m), m)
+    line_b, _, _ = mom.costs(m, np.full_like(m, n - 1))
+    scale = D.step_mm / (sigma**2 * D.l_corr_mm)
+    two = (line_a + line_b) * scale
+    j = int(np.argmin(two))
+    arc = float(np.sum(pc.prim.distance(P) ** 2)) * scale
+    if not two[j] - arc < D.gentle_kink_margin:
+        return None
+    mk = int(m[j])
+    la, lb = fit_primitive("line", P[:mk + 1]), fit_primitive("line", P[mk:])
+    assert isinstance(la, Line2) and isinstance(lb, Line2)
+    u, v = la.direction, lb.direction
+    turn = abs(float(np.degrees(np.arctan2(u[0] * v[1] - u[1] * v[0], u @ v))))
+    turn = min(turn, 180.0 - turn)  # fitted line directions carry no travel sense
+    if not tun.kink_min_deg <= turn < tun.corner_min_deg:
         return None
     return i0 + mk
 

@@ -83,6 +83,9 @@ class Tuning:
     zigzag_max_rms: float = _t(1.25, "x sigma", "a zigzag of lines is one line if it fits within this many "
                                "times the measured wander")
     tangency_max_cost: float = _t(8.0, "noise units", "forcing a tangency costing more than this: a kink")
+    tangent_corner_max_deg: float = _t(60.0, "deg", "a turn into an arc without a dwell up to this sharp may still "
+                                       "be a tangent junction if the points allow it (a line run into a small "
+                                       "fillet: the free fits meet at 30-45 deg; model A seeds 1-4)")
     tangent_break_reach_mm: float = _t(8.0, "mm", "the tangent hypothesis may move the segmentation's break this far "
                                        "(a shaky operator's line runs 5-7 mm into a fillet before the DP cuts)")
     tangent_break_step_mm: float = _t(2.0, "mm", "spacing of the moved breaks tried (the fits change little "
@@ -93,6 +96,13 @@ class Tuning:
     gentle_arc_deg: float = _t(30.0, "deg", "arcs sweeping less must beat a line by the arc penalty")
     kink_heading_ratio: float = _t(0.35, "SSE ratio", "a kink hidden in an arc: the heading fits a step this "
                                    "much better than a ramp")
+    gentle_kink_margin: float = _t(8.0, "noise units", "a gentle arc (< gentle_arc_deg) between non-tangent "
+                                   "junctions must fit better than the best line-kink-line by this much (one line's "
+                                   "penalty: no seam family has such an arc, a shaky operator bows a kink into one "
+                                   "that fits 2-3 units better; model A seeds 1-4)")
+    torch_straight_deg: float = _t(2.0, "deg", "two lines turning <= merge_max_deg are one when the torch's "
+                                   "corrected turn at their junction is below this (a kink >= 8 deg turns the torch "
+                                   "with it; model A seeds 1-4)")
     kink_blend_mm: float = _t(3.0, "mm", "heading blend either side of a kink, left out of the step test")
     kink_side_mm: float = _t(5.0, "mm", "each line of a split kinked arc is at least this long")
 
