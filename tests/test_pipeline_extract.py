@@ -234,6 +234,35 @@ def test_a_hesitation_is_no_corner_and_cuts_nothing() -> None:
     assert D.min(0).max() < 1.0
 
 
+@pytest.mark.parametrize(("seed", "index", "want", "sharp"), [
+    # b119 (run seed 1): two 26 mm lines meeting at a 14 deg kink between two corner dwells, which a shaky
+    # operator's hand bowed into an r 145 mm "arc" sweeping 20 deg (it fitted the points better than the two
+    # lines); before: a MoveC there, 1.05 mm off and the heading 16 deg off
+    (1, 119, "LLLLLLLAL", 4),
+    # b017 (run seed 1): a slot's 70 mm line bowed by 1 mm of wander into two lines turning 6 deg, where the
+    # torch did not turn (0.4 deg); before: two MoveL, 1.02 mm off
+    (1, 17, "ALAL", 0),
+    # b064 (run seed 2): a line run 8 mm into a r 16 mm fillet while the torch turned, no dwell: the free fits
+    # met at 41 deg; before: a MoveJ inside the rounded corner, 1.62 mm off
+    (2, 64, "LALLAL", 2),
+])
+def test_shaky_operator_symptoms_of_issue_8(seed: int, index: int, want: str, sharp: int) -> None:
+    # model A cases of the tuning seeds (docs/accuracy.md), one per symptom the issue lists; ``sharp``: the
+    # corners (MoveJ, the closing junction included) the seam must have; ``want``: its primitives in travel order
+    from smartweldd.bench.cases import build_case, case_specs
+    from smartweldd.bench.scoring import dist_matrix, sample_truth
+
+    case = build_case(case_specs(index + 1, seed, "A")[index])
+    seam = extract_seam(case.recording, CFG.pipeline, MODEL)
+    assert kinds(seam) == want
+    assert sum(seam.corner_after) == sharp
+    ours = np.vstack([sg.point_at(np.linspace(0, 1, 200))[:, :2] for sg in seam.segments])
+    D, _ = dist_matrix(ours, case.truth["prims"])
+    assert D.min(0).max() < 1.0
+    D, _ = dist_matrix(sample_truth(case.truth["prims"]), _truth_like(seam))
+    assert D.min(0).max() < 1.0
+
+
 def _truth_like(seam: Seam) -> list[dict[str, object]]:
     """The seam's segments as the benchmark's truth primitives (for its distance functions)."""
     out: list[dict[str, object]] = []

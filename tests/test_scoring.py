@@ -183,6 +183,10 @@ def test_bench_exports_a_case_that_process_reads(tmp_path: Path) -> None:
     assert rec.q_deg.shape[0] == pytest.approx(truth["duration_s"] * truth["rate_hz"] + 1, abs=1)
     assert json.loads((folder / "pattern.json").read_text())["workpieces"] == truth["pattern"]
     assert main(["bench", "--cases", "3", "--only", "zzz", "--out", "-"]) == 2
+    # --skills keeps the cases of those skills only: of the first 17, case 16 is the one shaky case
+    assert main(["bench", "--cases", "17", "--models", "A", "--skills", "shaky", "--export",
+                 str(tmp_path / "s")]) == 0
+    assert [p.name.split("_")[0] for p in (tmp_path / "s").iterdir()] == ["b016"]
 
 
 def test_a_demonstration_the_pipeline_rejects_is_a_failed_case_not_a_crash() -> None:

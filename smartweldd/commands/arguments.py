@@ -31,6 +31,9 @@ def bench_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--quiet", action="store_true", help="no per-case progress on stderr")
     p.add_argument("--only", nargs="+", default=None, metavar="NAME",
                    help="run only the cases whose names start with these prefixes")
+    # the skills of smartweldd.bench.cases.SKILLS (spelt out: this module imports no numpy)
+    p.add_argument("--skills", nargs="+", default=None, choices=["expert", "novice", "shaky"],
+                   help="run only the cases of these operator skills (e.g. --skills shaky)")
     p.add_argument("--export", default=None, metavar="DIR", help="write the cases as folders, do not score")
 
 

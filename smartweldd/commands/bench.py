@@ -1,11 +1,13 @@
 """``smartweldd bench``: the accuracy benchmark (issue 2 item 9); writes docs/accuracy.md.
 
     smartweldd bench [--cases N] [--seed S] [--models A B] [--jobs J] [--out docs/accuracy.md]
-                     [--public DIR] [--config FILE] [--only NAME...] [--export DIR]
+                     [--public DIR] [--config FILE] [--only NAME...] [--skills SKILL...] [--export DIR]
 
 ``--cases N`` cases per operator model (A, calibrated on bench-public; B, the held-out model).
 Prints the markdown table to stdout and writes it to ``--out``. ``--only b114 b080`` runs just the cases
-whose names start with those prefixes (same seeds, so a failure reproduces alone); ``--export DIR`` writes
+whose names start with those prefixes (same seeds, so a failure reproduces alone); ``--skills shaky`` runs
+just the cases of those operator skills (expert, novice, shaky), a quick check where the failures are;
+``--export DIR`` writes
 every case as a bench-public style folder (demo.csv, pattern.json, truth.json) for ``smartweldd process``
 and does not score. Exit code 0 whenever the benchmark ran (the numbers are the result); 2 for bad
 arguments or config.
@@ -53,6 +55,8 @@ def run(args: argparse.Namespace) -> int:
         specs = [s for s in specs if any(s.name.startswith(p) for p in args.only)]
         if not specs:
             raise BadInputError(f"no case name starts with {' or '.join(args.only)}")
+    if args.skills:
+        specs = [s for s in specs if s.skill in args.skills]
     if args.export:
         for s in specs:
             d = export_case(build_case(s), Path(args.export) / s.name)
@@ -76,6 +80,8 @@ def run(args: argparse.Namespace) -> int:
         cmd += " --models " + " ".join(args.models)
     if args.only:
         cmd += " --only " + " ".join(args.only)
+    if args.skills:
+        cmd += " --skills " + " ".join(args.skills)
     md = report_markdown(rows, public, command=cmd, wall_s=wall)
     print(md)
     for line in summary_lines(rows):
