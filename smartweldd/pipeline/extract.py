@@ -346,7 +346,11 @@ def _blocks(mdl: SeamModel) -> list[int]:
 
 def find_tangencies(tr: ToolTrack, st: list[Stretch], mdl: SeamModel, seg: Segmentation,
                     tun: Tuning) -> list[Tangency]:
-    """Smooth junctions touching an arc are tangent (line-arc, S-curves); records them in ``mdl.tangent_at``."""
+    """Smooth junctions touching an arc are tangent (line-arc, S-curves); records them in ``mdl.tangent_at``.
+
+    The tangency test weighs its misfit in units of the first pass's noise (``sigma_measured_mm``): the second
+    pass over-segments on purpose, so its pieces' residuals understate the operator's wander (by 20-40 % for
+    a shaky operator) and would call a tangent junction whose arc ran a few mm into the line a kink."""
     n, block = len(mdl.pieces), _blocks(mdl)
     tangencies = []
     for k in range(1, n + 1 if mdl.closed else n):
@@ -359,11 +363,11 @@ def find_tangencies(tr: ToolTrack, st: list[Stretch], mdl: SeamModel, seg: Segme
             # a sharp turn into an arc without a dwell: where a line ran into a small fillet while the torch
             # turned (issue 8), the free fits meet at 30-45 deg; the points decide, with the break moved
             if mdl.dwell_before[k % n] or abs(np.degrees(mdl.turns[k])) >= tun.tangent_corner_max_deg or \
-                    not tangency_plausible(pa, pb, st, seg.sigma_mm):
+                    not tangency_plausible(pa, pb, st, seg.sigma_measured_mm):
                 continue
             mdl.is_corner[k] = False
         elif not (abs(np.degrees(mdl.turns[k])) < tun.corner_min_deg and
-                  (tangency_plausible(pa, pb, st, seg.sigma_mm) or
+                  (tangency_plausible(pa, pb, st, seg.sigma_measured_mm) or
                    abs(np.degrees(heading_turn_rad(pa, pb, st, mdl.joints[k], tr.heading_rad, seg.h_rel_rad)))
                    < tun.heading_smooth_deg)):
             continue
@@ -501,14 +505,14 @@ def absorb_degenerate(mdl: SeamModel, st: list[Stretch], tun: Tuning) -> bool:
 
 
 def split_gentle_arcs(mdl: SeamModel, st: list[Stretch], sigma: float, tun: Tuning) -> bool:
-    """Replace each gentle arc between non-tangent junctions that is a rounded kink
+    """Replace each gentle arc not tangent at both ends that is a rounded kink
     (:func:`~smartweldd.pipeline.pieces.kink_for_gentle_arc`) by two lines; True if any (the model is then
     refitted)."""
     n, pieces = len(mdl.pieces), mdl.pieces
     found: list[tuple[int, int]] = []
     for k, pc in enumerate(pieces):
         before = k if k > 0 else (n if mdl.closed else -1)
-        if not isinstance(pc.prim, Circle2) or before in mdl.tangent_at or (k + 1) in mdl.tangent_at:
+        if not isinstance(pc.prim, Circle2) or (before in mdl.tangent_at and (k + 1) in mdl.tangent_at):
             continue
         p0, p1 = pc.prim.project(mdl.joints[k]), pc.prim.project(mdl.joints[k + 1])
         sweep = float(np.degrees(arc_sweep_rad(pc.prim, p0, p1, piece_points(pc, st, trim=False))))

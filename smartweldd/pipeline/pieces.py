@@ -318,11 +318,11 @@ def kink_in_arc(pc: Piece, st: list[Stretch], sigma: float, tun: Tuning,
 
 
 def kink_for_gentle_arc(pc: Piece, st: list[Stretch], sigma: float, tun: Tuning, sweep_deg: float) -> int | None:
-    """The resampled index of the kink of a gentle "arc" between two non-tangent junctions, or None.
+    """The resampled index of the kink of a gentle "arc" that is not tangent at both ends, or None.
 
-    The seam families' arcs are fillets, slots and circles: they meet at least one neighbour tangentially or
+    The seam families' arcs are fillets, slots and circles: they meet their neighbours tangentially and
     sweep >= 40 deg. An arc sweeping less than ``D.gentle_arc_deg`` with a corner, a kink or a seam end at
-    both ends is a line-kink-line rounded by the operator: a shaky operator's hand bows two lines meeting at
+    one end at least is a line-kink-line rounded by the operator: a shaky operator's hand bows two lines meeting at
     8-25 deg into a wide arc (r 150-230 mm) that fits its points *better* than the two lines by 2-3 noise
     units, and the torch, which blends its heading over the whole kink, cannot tell either. Model selection
     then takes the two lines unless the arc beats them by more than ``D.gentle_kink_margin`` noise units, a

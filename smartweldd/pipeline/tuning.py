@@ -9,7 +9,9 @@ changed per cell.
 
 Held-out discipline (issue 8): these values were tuned on operator model A (:mod:`smartweldd.sim.operator`)
 with bench seed 1 and the seven bench-public recordings only; the review classifier (``review_weights``,
-``review_bias``, ``review_p``) was fitted on model A bench seeds 1-4 (:mod:`smartweldd.bench.review_calibration`).
+``review_bias``, ``review_p``) was fitted on model A bench seeds 1-4 (:mod:`smartweldd.bench.review_calibration`), and
+the values the later issue-8 rounds added or changed (``gentle_kink_margin``, ``torch_straight_deg``,
+``tangent_corner_max_deg``) were chosen on model A bench seeds 1-4.
 Operator model B (:mod:`smartweldd.sim.operator_b`)
 is the held-out check and was never used to choose a value here.
 """
@@ -96,8 +98,8 @@ class Tuning:
     gentle_arc_deg: float = _t(30.0, "deg", "arcs sweeping less must beat a line by the arc penalty")
     kink_heading_ratio: float = _t(0.35, "SSE ratio", "a kink hidden in an arc: the heading fits a step this "
                                    "much better than a ramp")
-    gentle_kink_margin: float = _t(8.0, "noise units", "a gentle arc (< gentle_arc_deg) between non-tangent "
-                                   "junctions must fit better than the best line-kink-line by this much (one line's "
+    gentle_kink_margin: float = _t(8.0, "noise units", "a gentle arc (< gentle_arc_deg) not tangent at both "
+                                   "ends must fit better than the best line-kink-line by this much (one line's "
                                    "penalty: no seam family has such an arc, a shaky operator bows a kink into one "
                                    "that fits 2-3 units better; model A seeds 1-4)")
     torch_straight_deg: float = _t(2.0, "deg", "two lines turning <= merge_max_deg are one when the torch's "
