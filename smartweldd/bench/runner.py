@@ -301,7 +301,8 @@ NOTES = [
     "torch; it is the held-out check: no pipeline threshold was tuned on it.",
     "- Held-out discipline (issue 8): the extraction's thresholds (`smartweldd/pipeline/tuning.py`) were chosen on "
     "model A with run seed 1 (cases b000-b119) and on bench-public, and the issue-8 changes (hesitations, "
-    "tangent junctions cut late) were checked on model A run seeds 1-4; the review verdict's classifier (weights, "
+    "tangent junctions cut late, kinks bowed into gentle arcs, lines bowed in two, lines run into fillets) were "
+    "chosen and checked on model A run seeds 1-4; the review verdict's classifier (weights, "
     "threshold) was fitted on model A run seeds 1, 2, 3 and 4 (480 cases) with "
     "`python -m smartweldd.bench.review_calibration fit` and nothing else. Model B's cases (run seed 1, seeds "
     "`case_seed(1, i, 'B')`) and model A run seed 5 were only run to report. Model "
