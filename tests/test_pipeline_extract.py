@@ -234,6 +234,24 @@ def test_a_hesitation_is_no_corner_and_cuts_nothing() -> None:
     assert D.min(0).max() < 1.0
 
 
+def test_going_back_along_the_seam_is_no_hesitation() -> None:
+    # an open seam (the simulator's 30 s novice demonstration, 250 Hz) played forwards, backwards, forwards:
+    # the operator stops at each end and goes back without turning the torch. Those stops are reversals, not
+    # hesitations, so each pass is a stretch of its own; joined (before), the recording was one stretch of
+    # hairpins whose tangency tests made a 5 min recording 4x dearer to process (issue 10)
+    from smartweldd.bench.perf import ping_pong
+    from smartweldd.pipeline.extract import moving_runs, track_tool
+    from smartweldd.pipeline.tuning import tuning_from_config
+    from smartweldd.sim.demo import make_case
+
+    one = make_case("open", 5, "novice", 250.0).recording
+    rec = ping_pong(one, 3 * one.duration_s)
+    tun = tuning_from_config(CFG.pipeline)
+    single = moving_runs(track_tool(one, tun, MODEL), tun)
+    runs = moving_runs(track_tool(rec, tun, MODEL), tun)
+    assert len(runs) == 3 * len(single)
+
+
 @pytest.mark.parametrize(("seed", "index", "want", "sharp"), [
     # b119 (run seed 1): two 26 mm lines meeting at a 14 deg kink between two corner dwells, which a shaky
     # operator's hand bowed into an r 145 mm "arc" sweeping 20 deg (it fitted the points better than the two

@@ -139,7 +139,10 @@ def moving_runs(tr: ToolTrack, tun: Tuning) -> list[tuple[int, int]]:
     corners; a pause inside a line or an arc is no evidence of a seam feature, and cutting the stretch there
     would let it split a line in two, or give the last few mm of an arc to the line after it and call the
     pause a corner. The segmentation finds any corner inside the joined stretch from the geometry, as it does
-    where the torch turns without a dwell."""
+    where the torch turns without a dwell. A stop where the path goes on in another direction (by
+    ``hesitation_max_turn_deg``: a sharp corner, or the operator going back along the seam) is no hesitation
+    even when the torch did not turn, and stays a cut: joined, a back-and-forth recording became one stretch of
+    hairpins whose tangency tests cost 4x the whole extraction (issue 10's 5 and 10 min recordings)."""
     s_mm = np.concatenate([[0.0], np.cumsum(np.linalg.norm(np.diff(tr.filtered_mm[:, :2], axis=0), axis=1))])
     out: list[tuple[int, int]] = []
     for a, b, val in flt.runs(tr.moving):
@@ -147,11 +150,28 @@ def moving_runs(tr: ToolTrack, tun: Tuning) -> list[tuple[int, int]]:
             continue
         if out:
             turned = abs(float(np.degrees(tr.heading_rad[a] - tr.heading_rad[out[-1][1] - 1])))
-            if turned < tun.reorient_min_deg:
+            if turned < tun.reorient_min_deg and \
+                    _travel_turn_deg(tr.filtered_mm, s_mm, out[-1][1] - 1, a) < tun.hesitation_max_turn_deg:
                 out[-1] = (out[-1][0], b)
                 continue
         out.append((a, b))
     return out
+
+
+#: the path length over which the travel direction into and out of a stop is taken (mm)
+_TRAVEL_DIR_MM = 2.0
+
+
+def _travel_turn_deg(pf: Array, s_mm: Array, e: int, a: int) -> float:
+    """The angle between the travel direction into sample ``e`` (over the last ``_TRAVEL_DIR_MM`` before it)
+    and out of sample ``a`` (over the first ``_TRAVEL_DIR_MM`` after it), deg: 0 straight on, 180 back."""
+    i0 = min(int(np.searchsorted(s_mm, s_mm[e] - _TRAVEL_DIR_MM)), e - 1)
+    j1 = max(int(np.searchsorted(s_mm, s_mm[a] + _TRAVEL_DIR_MM)), a + 1)
+    d_in, d_out = pf[e, :2] - pf[max(0, i0), :2], pf[min(len(pf) - 1, j1), :2] - pf[a, :2]
+    n = float(np.linalg.norm(d_in) * np.linalg.norm(d_out))
+    if n == 0.0:
+        return 0.0
+    return float(np.degrees(np.arccos(np.clip(float(np.dot(d_in, d_out)) / n, -1.0, 1.0))))
 
 
 def cut_stretches(tr: ToolTrack, tun: Tuning, source: str) -> list[Stretch]:

@@ -72,6 +72,10 @@ class Tuning:
 
     # ---- stretches and fits
     min_stretch_mm: float = _t(3.0, "mm", "movement between two dwells shorter than this is a nudge")
+    hesitation_max_turn_deg: float = _t(60.0, "deg", "a stop where the path leaves this far from the way it "
+                                        "came is a corner or a reversal even when the torch did not turn; "
+                                        "a hesitation goes on the way it went (model A seeds 1-4: the one "
+                                        "joined stop turns 28 deg; the tiled long recordings reverse 180)")
     trim_mm: float = _t(0.5, "mm", "points this near a junction stay out of the fits: the filter rounds it")
     sliver_mm: float = _t(5.0, "mm", "pieces shorter than this are the approach into a dwell (true lines "
                           ">= 10 mm, arcs >= 6 mm)")
