@@ -132,23 +132,15 @@ class _Hypotheses:
         c_line, c_arc = hypothesis_costs(self.mom, np.array([0]), np.array([self.M - 1]), self.prm, self.step)
         return float(c_line[0]), float(c_arc[0])
 
-    def best_split(self, side: int) -> float:
-        """Cheapest two primitives (each line or arc) cut at least ``side`` points from either end."""
+    def best_split(self, side: int) -> tuple[float, float]:
+        """Cheapest two primitives (each line or arc), and cheapest two lines (a kink), cut at least ``side``
+        points from either end."""
         if 2 * side + 2 > self.M:
-            return math.inf
+            return math.inf, math.inf
         j = np.arange(side, self.M - side)
         l1, a1 = hypothesis_costs(self.mom, np.zeros_like(j), j, self.prm, self.step)
         l2, a2 = hypothesis_costs(self.mom, j, np.full_like(j, self.M - 1), self.prm, self.step)
-        return float(np.min(np.minimum(l1, a1) + np.minimum(l2, a2)))
-
-    def best_two_lines(self, side: int) -> float:
-        """Cheapest two lines (a kink) cut at least ``side`` points from either end."""
-        if 2 * side + 2 > self.M:
-            return math.inf
-        j = np.arange(side, self.M - side)
-        l1, _ = hypothesis_costs(self.mom, np.zeros_like(j), j, self.prm, self.step)
-        l2, _ = hypothesis_costs(self.mom, j, np.full_like(j, self.M - 1), self.prm, self.step)
-        return float(np.min(l1 + l2))
+        return float(np.min(np.minimum(l1, a1) + np.minimum(l2, a2))), float(np.min(l1 + l2))
 
 
 def _xy_cost(P: Array, kind: str, scale: float, tun: Tuning) -> float:
@@ -186,8 +178,9 @@ def _margin(x: float) -> float:
 
 
 def _evidence_costs(k: int, inp: ReviewInputs, st: list[Stretch], tun: Tuning,
-                    prm: SegParams) -> tuple[float, float, float]:
-    """(kind_margin, merge_margin, split_gain) of segment k, all in noise units."""
+                    prm: SegParams) -> tuple[float, float, float, float]:
+    """(kind_margin, merge_margin, split_gain, kink_margin) of segment k, all in noise units; the kink margin
+    (an arc against two lines meeting at a kink, refitted on its points) only for an arc."""
     pc = inp.pieces[k]
     side = max(2, round(tun.kink_side_mm / tun.step_mm))
     hyp = _Hypotheses(*_points(pc, st, inp.st_heading), prm, tun.step_mm)
@@ -197,7 +190,11 @@ def _evidence_costs(k: int, inp: ReviewInputs, st: list[Stretch], tun: Tuning,
         # the chosen kind is not valid for the moment costs (an arc the DP's Kasa radius calls too flat)
         own = min(c_line, c_arc)
     kind_margin = _margin(other - own)
-    split_gain = own - hyp.best_split(side)
+    best_two, best_lines = hyp.best_split(side)
+    split_gain = own - best_two
+    kink_margin = NO_ALTERNATIVE
+    if pc.kind == "arc":
+        kink_margin = _margin(best_lines - c_arc) if math.isfinite(c_arc) else -NO_ALTERNATIVE
     merge_margin = NO_ALTERNATIVE
     if k + 1 < len(inp.pieces) and not inp.dwell_before[k + 1] and not inp.is_corner[k + 1]:
         nb = inp.pieces[k + 1]
@@ -206,25 +203,22 @@ def _evidence_costs(k: int, inp: ReviewInputs, st: list[Stretch], tun: Tuning,
         merged = Piece(pc.kind, join_chunks(pc.chunks + nb.chunks))
         hm = _Hypotheses(*_points(merged, st, inp.st_heading), prm, tun.step_mm)
         merge_margin = _margin(min(hm.whole()) - (own + nb_own))
-    return kind_margin, merge_margin, float(split_gain) if math.isfinite(split_gain) else -NO_ALTERNATIVE
+    split = float(split_gain) if math.isfinite(split_gain) else -NO_ALTERNATIVE
+    return kind_margin, merge_margin, split, kink_margin
 
 
-def _kink_margins(k: int, inp: ReviewInputs, st: list[Stretch], tun: Tuning,
-                  prm: SegParams) -> tuple[float, float]:
-    """An arc against two lines meeting at a kink, both refitted on the arc's own points: the cost of the
-    kink hypothesis minus that of the arc (noise units, the segmentation's criterion), with the torch heading
-    and from the positions alone. Small: a gentle arc and a small kink explain the points nearly equally."""
+def _kink_margin_xy(k: int, inp: ReviewInputs, st: list[Stretch], tun: Tuning, prm: SegParams) -> float:
+    """An arc against two lines meeting at a kink, both refitted on the arc's own points, from the positions
+    alone: the cost of the kink hypothesis minus that of the arc (noise units, the segmentation's criterion).
+    Small: a gentle arc and a small kink explain the points nearly equally, whatever the torch did."""
     pc = inp.pieces[k]
     if pc.kind != "arc":
-        return NO_ALTERNATIVE, NO_ALTERNATIVE
+        return NO_ALTERNATIVE
     side = max(2, round(tun.kink_side_mm / tun.step_mm))
-    P, H = _points(pc, st, inp.st_heading)
-    out = []
-    for hyp in (_Hypotheses(P, H, prm, tun.step_mm),
-                _Hypotheses(P, None, dataclasses.replace(prm, wobble_rad=None), tun.step_mm)):
-        _, c_arc = hyp.whole()
-        out.append(_margin(hyp.best_two_lines(side) - c_arc) if math.isfinite(c_arc) else -NO_ALTERNATIVE)
-    return out[0], out[1]
+    hyp = _Hypotheses(piece_points(pc, st, trim=True), None, dataclasses.replace(prm, wobble_rad=None),
+                      tun.step_mm)
+    _, c_arc = hyp.whole()
+    return _margin(hyp.best_split(side)[1] - c_arc) if math.isfinite(c_arc) else -NO_ALTERNATIVE
 
 
 def _turn_next_deg(k: int, inp: ReviewInputs) -> float:
@@ -313,10 +307,9 @@ def review_evidence(inp: ReviewInputs, st: list[Stretch], tun: Tuning) -> list[S
                     wobble_rad=inp.wobble_rad if inp.st_heading is not None else None)
     out = []
     for k, pc in enumerate(inp.pieces):
-        km, mm, sg = _evidence_costs(k, inp, st, tun, prm)
+        km, mm, sg, kink = _evidence_costs(k, inp, st, tun, prm)
         res = _residual_mm(pc, st, tun)
         L = max(inp.lengths_mm[k], tun.step_mm)
-        kmg = _kink_margins(k, inp, st, tun, prm)
         out.append(SegmentEvidence(
             segment=k, kind=pc.kind, length_mm=float(inp.lengths_mm[k]), sigma_mm=float(sigma),
             kind_margin=float(km), merge_margin=float(mm),
@@ -325,7 +318,8 @@ def review_evidence(inp: ReviewInputs, st: list[Stretch], tun: Tuning) -> list[S
             resid_mm=res, resid_x_sigma=res / sigma, uncert_mm=float(2 * sigma * math.sqrt(tun.l_corr_mm / L)),
             heading_off_deg=_heading_off_deg(k, inp, st),
             sweep_deg=float(abs(np.degrees(inp.sweeps_rad[k]))),
-            kink_margin=kmg[0], kink_margin_xy=kmg[1], turn_next_deg=_turn_next_deg(k, inp),
+            kink_margin=kink, kink_margin_xy=_kink_margin_xy(k, inp, st, tun, prm),
+            turn_next_deg=_turn_next_deg(k, inp),
             turn_gap_mm=_turn_gap_mm(k, inp, st, tun), arc_end_turn_deg=_arc_end_turn_deg(k, inp),
             corners=sum(bool(inp.is_corner[j]) for j in (k, k + 1) if 0 < j < len(inp.is_corner))))
     return out
