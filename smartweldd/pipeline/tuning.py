@@ -148,15 +148,16 @@ class Tuning:
                                    "much (median), or an arc turning this much into a neighbour without a "
                                    "corner, is reviewed: the heading tolerance of a correct program")
     review_weights: tuple[float, ...] = _t(
-        (0.691, 0.708, 0.109, 0.0, 0.0, 0.148, 0.144, 0.042, 0.55), "1 / feature unit",
+        (0.167, 0.189, 0.015, 0.0, 0.014, 0.02, 0.025, 0.008, 0.06), "1 / feature unit",
         "logistic weights of review.FEATURES (ambiguity, ambiguity_xy, split, resid_x_sigma, resid_mm, "
-        "uncert_mm, heading, sigma_mm, short), fitted by noisy-OR maximum likelihood, L2 1.0, no weight below "
-        "0, on operator model A, bench run seeds 1-4 (480 cases, 21 wrong programs): python -m "
-        "smartweldd.bench.review_calibration fit")
-    review_bias: float = _t(-4.13, "logit", "the classifier's intercept (same fit)")
-    review_p: float = _t(0.06174, "probability", "a segment whose doubt reaches this is reviewed: the doubt "
-                         "above which 3 % of the correct programs of the tuning seeds lie (leave-one-seed-out "
-                         "on seeds 1-4: 8/21 wrong and 17/459 correct flagged)")
+        "uncert_mm, heading, sigma_mm, short), fitted by noisy-OR maximum likelihood, no weight below 0, on "
+        "operator model A, bench run seeds 1-4 (480 cases; the 4 wrong programs the structural checks miss, and "
+        "every correct one), L2 10 (the best leave-one-seed-out of 0.1, 1, 10): python -m "
+        "smartweldd.bench.review_calibration fit --l2 10")
+    review_bias: float = _t(-5.605, "logit", "the classifier's intercept (same fit)")
+    review_p: float = _t(0.004836, "probability", "a segment whose doubt reaches this is reviewed: with the "
+                         "structural checks, 3 % of the correct programs of the tuning seeds are flagged "
+                         "(leave-one-seed-out on seeds 1-4: 12/15 wrong and 15/465 correct flagged)")
 
     @property
     def wobble_floor_rad(self) -> float:
