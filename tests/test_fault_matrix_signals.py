@@ -119,8 +119,9 @@ class Rig:
                 await self.wait_state("recording")
                 t0 = sim.t_sim
                 await _until(lambda: sim.t_sim - t0 >= 2.5)  # long enough to be processed
-                # and one flush of the file (daemon.mcap_flush_s), so a kill leaves something to recover
-                await _until(lambda: any(p.stat().st_size > 0 for p in self.parts()))
+                # and one flush of messages into the file (daemon.mcap_flush_s), so a kill leaves something to
+                # recover: a non-empty file may hold only the header, which recovers into a .broken file
+                await _until(lambda: any(_has_message(p) for p in self.parts()))
                 if state == "processing":
                     for pid in self.workers():
                         os.kill(pid, signal.SIGSTOP)  # the job waits in the pipe
@@ -151,6 +152,19 @@ class Rig:
 
     def files(self) -> set[Path]:
         return set(self.data_dir.glob("*.mcap"))
+
+
+def _has_message(part: Path) -> bool:
+    """Does the growing ``.part`` file already hold a readable message (read-only, as recovery reads it)?"""
+    from mcap.reader import NonSeekingReader
+
+    try:
+        with open(part, "rb") as f:
+            for _ in NonSeekingReader(f).iter_messages(log_time_order=False):
+                return True
+    except Exception:  # a record cut in the middle of a write: not yet
+        return False
+    return False
 
 
 @pytest_asyncio.fixture(loop_scope="module", scope="module")
