@@ -22,7 +22,7 @@ from smartweldd.pipeline.fitting import (
     refine_jointly,
     turn_angle_rad,
 )
-from smartweldd.pipeline.segmentation import _Moments
+from smartweldd.pipeline.segmentation import IntArray, _Moments
 from smartweldd.pipeline.tuning import DEFAULT as D
 from smartweldd.pipeline.tuning import Tuning
 
@@ -296,25 +296,35 @@ def kink_in_arc(pc: Piece, st: list[Stretch], sigma: float, tun: Tuning,
         return None
     # the points: best two-line split near the heading step, exact costs in the segmentation's noise units
     P = st[s_].P[i0:i1 + 1]
-    mom = _Moments(P)
     near = m[np.abs(m - m[kh]) <= 2 * blend]
-    line_a, _, _ = mom.costs(np.zeros_like(near), near)
-    line_b, _, _ = mom.costs(near, np.full_like(near, n - 1))
     scale = D.step_mm / (sigma**2 * D.l_corr_mm)
-    two = (line_a + line_b) * scale
+    two = _split_lines_cost(P, near) * scale
     arc = float(np.sum(pc.prim.distance(P) ** 2)) * scale
     j = int(np.argmin(two))
     if not two[j] < arc:
         return None
     mk = int(near[j])
+    if _split_turn_deg(P, mk) < tun.kink_min_deg:
+        return None
+    return i0 + mk
+
+
+def _split_lines_cost(P: Array, m: IntArray) -> Array:
+    """The squared-distance cost of two lines fitted to ``P[:k + 1]`` and ``P[k:]``, for each split k in m."""
+    mom = _Moments(P)
+    line_a, _, _ = mom.costs(np.zeros_like(m), m)
+    line_b, _, _ = mom.costs(m, np.full_like(m, len(P) - 1))
+    return line_a + line_b
+
+
+def _split_turn_deg(P: Array, mk: int) -> float:
+    """The turn between lines fitted to ``P[:mk + 1]`` and ``P[mk:]`` (deg, 0-90: a fitted line's direction
+    carries no travel sense)."""
     la, lb = fit_primitive("line", P[:mk + 1]), fit_primitive("line", P[mk:])
     assert isinstance(la, Line2) and isinstance(lb, Line2)
     u, v = la.direction, lb.direction
     turn = abs(float(np.degrees(np.arctan2(u[0] * v[1] - u[1] * v[0], u @ v))))
-    turn = min(turn, 180.0 - turn)  # fitted line directions carry no travel sense
-    if turn < tun.kink_min_deg:
-        return None
-    return i0 + mk
+    return min(turn, 180.0 - turn)
 
 
 def kink_for_gentle_arc(pc: Piece, st: list[Stretch], sigma: float, tun: Tuning, sweep_deg: float) -> int | None:
@@ -336,23 +346,15 @@ def kink_for_gentle_arc(pc: Piece, st: list[Stretch], sigma: float, tun: Tuning,
     n, side = len(P), round(D.kink_side_mm / D.step_mm)
     if n < 2 * side + 3:
         return None
-    mom = _Moments(P)
     m = np.arange(side, n - side)
-    line_a, _, _ = mom.costs(np.zeros_like(m), m)
-    line_b, _, _ = mom.costs(m, np.full_like(m, n - 1))
     scale = D.step_mm / (sigma**2 * D.l_corr_mm)
-    two = (line_a + line_b) * scale
+    two = _split_lines_cost(P, m) * scale
     j = int(np.argmin(two))
     arc = float(np.sum(pc.prim.distance(P) ** 2)) * scale
     if not two[j] - arc < D.gentle_kink_margin:
         return None
     mk = int(m[j])
-    la, lb = fit_primitive("line", P[:mk + 1]), fit_primitive("line", P[mk:])
-    assert isinstance(la, Line2) and isinstance(lb, Line2)
-    u, v = la.direction, lb.direction
-    turn = abs(float(np.degrees(np.arctan2(u[0] * v[1] - u[1] * v[0], u @ v))))
-    turn = min(turn, 180.0 - turn)  # fitted line directions carry no travel sense
-    if not tun.kink_min_deg <= turn < tun.corner_min_deg:
+    if not tun.kink_min_deg <= _split_turn_deg(P, mk) < tun.corner_min_deg:
         return None
     return i0 + mk
 
