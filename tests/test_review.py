@@ -206,18 +206,47 @@ def test_an_arc_that_two_kinked_lines_explain_as_well_is_reviewed_and_a_real_arc
 
 
 def test_a_corner_placed_away_from_where_the_torch_turned_is_reviewed() -> None:
-    # an L of two 40 mm lines; the torch turns by 90 deg at the corner (or 6 mm before it)
+    # an L of two 40 mm lines; the torch turns by 90 deg at once at the corner (or 6 mm before it), or
+    # gradually over the last 15 mm before it while still moving (issue 8: real operators do): only the
+    # corner 6 mm away from the whole turn is doubtful
     P = _polyline([(0.0, 0.0), (40.0, 0.0), (40.0, 40.0)])
     k = 80  # the corner's point index
     pieces = [Piece("line", [(0, 0, k)], prim=fit_line_tls(P[:k + 1])),
               Piece("line", [(0, k, len(P) - 1)], prim=fit_line_tls(P[k:]))]
-    for turn_at, flagged in ((k, False), (k - 12, True)):
-        heading = np.where(np.arange(len(P)) < turn_at, 0.0, np.pi / 2)
+    i = np.arange(len(P))
+    ramp = np.clip((i - (k - 30)) / 30.0, 0.0, 1.0) * np.pi / 2
+    for heading, gap, flagged in ((np.where(i < k, 0.0, np.pi / 2), 0.0, False),
+                                  (np.where(i < k - 12, 0.0, np.pi / 2), 6.0, True),
+                                  (ramp, 1.5, False)):
         inp, st = _inputs(P, pieces, heading, is_corner=[False, True, False], tangents_rad=[0.0, np.pi / 2],
                           turns_rad=[0.0, np.pi / 2, 0.0])
         evs = review_evidence(inp, st, DEFAULT)
-        assert evs[0].turn_gap_mm == pytest.approx(0.5 * (k - turn_at), abs=0.6)
+        assert evs[0].turn_gap_mm == pytest.approx(gap, abs=0.6)
         assert any("from where the torch turned" in i.reason for i in verdict(evs, DEFAULT)) is flagged
+
+
+def test_the_fit_pinning_and_the_torch_trend_evidence() -> None:
+    # a clean 60 mm line is pinned to a few micrometres; the same line with a 1 mm bump over its last 10 mm
+    # has ends that move when a block is left out (jackknife) and a free fit away from a line held straight
+    P = _polyline([(0.0, 0.0), (60.0, 0.0)])
+    piece = Piece("line", [(0, 0, len(P) - 1)], prim=fit_line_tls(P))
+    ev = review_evidence(*_inputs(P, [piece]), DEFAULT)[0]
+    assert ev.se_end_mm < 0.01 and ev.pin_mm < 0.01 and ev.drift_mm < 0.01
+    B = P.copy()
+    B[:, 1] += np.clip((B[:, 0] - 50.0) / 10.0, 0.0, 1.0)
+    bumped = Piece("line", [(0, 0, len(B) - 1)], prim=fit_line_tls(P))
+    ev = review_evidence(*_inputs(B, [bumped]), DEFAULT)[0]
+    assert ev.se_end_mm > 0.1 and ev.pin_mm > 0.2 and ev.end_drift_mm > 0.5
+    # 60 mm with a 16 deg kink in the middle fitted as one arc, the torch turning at the kink: the torch's
+    # heading against the arc's tangent (lagging it before the kink, leading it after) grows by about half
+    # the sweep from the first half to the second
+    t = np.radians(16.0)
+    kinked = _polyline([(0.0, 0.0), (30.0, 0.0), (30.0 + 30.0 * np.cos(t), 30.0 * np.sin(t))])
+    c, r = fit_circle_taubin(kinked)
+    arc = Piece("arc", [(0, 0, len(kinked) - 1)], prim=Circle2(np.asarray(c), float(r)))
+    heading = np.where(np.arange(len(kinked)) < 60, 0.0, t)
+    ev = review_evidence(*_inputs(kinked, [arc], heading, sweeps_rad=[t]), DEFAULT)[0]
+    assert ev.heading_trend_deg == pytest.approx(8.0, abs=3.0)
 
 
 @pytest.mark.parametrize(("kw", "words"), [

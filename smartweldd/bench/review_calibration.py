@@ -148,11 +148,12 @@ def _matrices(rows: list[dict[str, Any]]) -> tuple[list[Any], Any]:
     return X, np.array([not r["correct"] for r in rows], dtype=float)
 
 
-def fit(rows: list[dict[str, Any]], l2: float = 1.0) -> tuple[Any, float]:
+def fit(rows: list[dict[str, Any]], l2: float = 1.0, use: tuple[str, ...] | None = None) -> tuple[Any, float]:
     """Noisy-OR logistic regression: a case's program is wrong unless no segment makes it wrong,
     ``P(wrong) = 1 - prod_k (1 - sigmoid(w . x_k + b))``; maximum likelihood with an L2 penalty ``l2`` on w
     (few wrong cases: keep the weights small), and no weight below zero. Cases without a program are left
-    out (they are never silent: exit 2 with the reason)."""
+    out (they are never silent: exit 2 with the reason). ``use``: the features that may get a weight (the
+    others stay at 0; None: all)."""
     import numpy as np
     from scipy.optimize import minimize
 
@@ -182,7 +183,8 @@ def fit(rows: list[dict[str, Any]], l2: float = 1.0) -> tuple[Any, float]:
     # every feature grows with the doubt, so no weight may be negative: more evidence against a segment never
     # makes it look safer (without this, features that merely correlate with easy cases on model A, such as
     # a long line's split gain, get negative weights that need not hold for other operators)
-    res = minimize(nll, theta0, jac=True, method="L-BFGS-B", bounds=[(0.0, None)] * nf + [(None, None)])
+    bounds = [(0.0, None) if use is None or f in use else (0.0, 0.0) for f in FEATURES] + [(None, None)]
+    res = minimize(nll, theta0, jac=True, method="L-BFGS-B", bounds=bounds)
     return res.x[:nf], float(res.x[nf])
 
 
@@ -208,22 +210,24 @@ def threshold_for(rows: list[dict[str, Any]], tun: Tuning, max_false: float) -> 
     return float(np.nextafter(pmax[k], 1.0)) if k < len(pmax) else 0.0
 
 
-def fitted_tuning(rows: list[dict[str, Any]], l2: float, max_false: float) -> Tuning:
+def fitted_tuning(rows: list[dict[str, Any]], l2: float, max_false: float,
+                  use: tuple[str, ...] | None = None) -> Tuning:
     # the classifier learns the wrong programs the structural checks miss (and every correct one)
-    w, b = fit([r for r in rows if r["correct"] or not structurally_flagged(r, DEFAULT)], l2)
+    w, b = fit([r for r in rows if r["correct"] or not structurally_flagged(r, DEFAULT)], l2, use)
     tun = dataclasses.replace(DEFAULT, review_weights=tuple(round(float(x), 3) for x in w), review_bias=round(b, 3))
     # not rounded: with well-separated classes the doubts of correct programs can be far below 1e-4
     return dataclasses.replace(tun, review_p=threshold_for(rows, tun, max_false))
 
 
-def cross_validate(rows: list[dict[str, Any]], l2: float, max_false: float) -> tuple[int, int, int, int]:
+def cross_validate(rows: list[dict[str, Any]], l2: float, max_false: float,
+                   use: tuple[str, ...] | None = None) -> tuple[int, int, int, int]:
     """Leave one run seed out: fit on the others, count on the one left out (summed over seeds)."""
     groups: dict[int, list[dict[str, Any]]] = {}
     for r in rows:
         groups.setdefault(int(r["run_seed"]), []).append(r)
     tot = [0, 0, 0, 0]
     for seed, held in groups.items():
-        tun = fitted_tuning([r for s, g in groups.items() if s != seed for r in g], l2, max_false)
+        tun = fitted_tuning([r for s, g in groups.items() if s != seed for r in g], l2, max_false, use)
         tot = [a + b for a, b in zip(tot, rates(held, tun), strict=True)]
     return tot[0], tot[1], tot[2], tot[3]
 
@@ -247,6 +251,8 @@ def main(argv: list[str] | None = None) -> int:
     s.add_argument("files", type=Path, nargs="+")
     s.add_argument("--max-false", type=float, default=0.03)
     s.add_argument("--l2", type=float, default=1.0)
+    s.add_argument("--features", nargs="+", choices=FEATURES, default=None,
+                   help="only these features may get a weight (default: all)")
     e = sub.add_parser("evidence")
     e.add_argument("dump", type=Path)
     e.add_argument("-o", "--out", type=Path, required=True)
@@ -261,11 +267,12 @@ def main(argv: list[str] | None = None) -> int:
         return 0
     if a.cmd == "fit":
         rows = load(a.files)
+        use = None if a.features is None else tuple(a.features)
         for l2 in (0.1, 1.0, 10.0):
-            cv = cross_validate(rows, l2, a.max_false)
+            cv = cross_validate(rows, l2, a.max_false, use)
             print(f"l2 {l2}: leave-one-seed-out wrong flagged {_pct(cv[0], cv[1])}, correct flagged "
                   f"{_pct(cv[2], cv[3])}")
-        tun = fitted_tuning(rows, a.l2, a.max_false)
+        tun = fitted_tuning(rows, a.l2, a.max_false, use)
         print(f"review_weights = {tun.review_weights}  # {', '.join(FEATURES)}")
         print(f"review_bias = {tun.review_bias}")
         print(f"review_p = {tun.review_p}")

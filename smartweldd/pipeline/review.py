@@ -39,7 +39,7 @@ from dataclasses import asdict, dataclass
 import numpy as np
 from numpy.typing import NDArray
 
-from smartweldd.pipeline.fitting import Circle2, fit_circle_taubin, fit_line_tls
+from smartweldd.pipeline.fitting import Circle2, Line2, fit_circle_taubin, fit_line_tls
 from smartweldd.pipeline.pieces import Piece, Stretch, join_chunks, piece_points, piece_sample_indices
 from smartweldd.pipeline.robust import median
 from smartweldd.pipeline.seam import ReviewItem
@@ -100,6 +100,12 @@ class SegmentEvidence:
     turn_gap_mm: float = 0.0           # a corner at either end: its distance from where the torch turned
     arc_end_turn_deg: float = 0.0      # arc: the program's turn at an end without a corner (0: tangent)
     corners: int = 0                   # corners (MoveJ) at its two ends
+    # how well the fit is pinned at the 1 mm level (issue 8: most held-out misses are 1.0-1.6 mm off)
+    drift_mm: float = 0.0              # worst l_corr-window mean of the signed residual to the final primitive
+    end_drift_mm: float = 0.0          # ... over the first / last end_window_mm (the worse end)
+    se_end_mm: float = 0.0             # block-jackknife standard error of the free fit at its two ends (worse)
+    pin_mm: float = 0.0                # the final primitive's ends from the segment's own free fit (worse)
+    heading_trend_deg: float = 0.0     # torch-minus-seam heading, second half minus first half of the segment
 
     def to_dict(self) -> dict[str, object]:
         return asdict(self)
@@ -235,9 +241,11 @@ def _turn_next_deg(k: int, inp: ReviewInputs) -> float:
 
 def _turn_gap_mm(k: int, inp: ReviewInputs, st: list[Stretch], tun: Tuning) -> float:
     """At a corner at either end of segment k (a MoveJ there, placed where the neighbouring fits meet): how
-    far it lies from where the torch had done half of its turn (mm, the worse end; 0 without a corner or a
-    torch turn). Operators turn the torch at the corner, so a corner point several mm from the turn was put
-    there by fits that do not meet where the seam turns."""
+    far it lies from the stretch of path over which the torch did its turn, from 10 % to 90 % of it (mm, the
+    worse end; 0 without a corner or a torch turn). The torch turns with the seam: at the corner for an
+    operator who stops there, spread over the approach or the departure for one who turns it while still
+    moving (issue 8 names both). A corner point several mm outside that whole stretch was put there by fits
+    that do not meet where the seam turns."""
     if inp.joints is None or inp.filtered_xy is None:
         return 0.0
     n = len(inp.pieces)
@@ -255,8 +263,10 @@ def _turn_gap_mm(k: int, inp: ReviewInputs, st: list[Stretch], tun: Tuning) -> f
         h_a, h_b = median(h[:m]), median(h[-m:])
         if abs(h_b - h_a) < math.radians(tun.reorient_min_deg):
             continue
-        s = int(np.argmax((h - h_a) / (h_b - h_a) >= 0.5))
-        gap = max(gap, float(np.hypot(*(inp.filtered_xy[lo + s] - np.asarray(inp.joints[j])))))
+        frac = (h - h_a) / (h_b - h_a)
+        s0, s1 = int(np.argmax(frac >= 0.1)), int(np.argmax(frac >= 0.9))
+        span = inp.filtered_xy[lo + min(s0, s1):lo + max(s0, s1) + 1]
+        gap = max(gap, float(np.min(np.hypot(*(span - np.asarray(inp.joints[j])).T))))
     return gap
 
 
@@ -272,6 +282,75 @@ def _arc_end_turn_deg(k: int, inp: ReviewInputs) -> float:
                 and not inp.is_corner[j]], default=0.0)
 
 
+def _signed_distance(prim: Line2 | Circle2, P: Array) -> Array:
+    if isinstance(prim, Circle2):
+        return np.asarray(np.hypot(P[:, 0] - prim.center[0], P[:, 1] - prim.center[1]) - prim.radius)
+    d = P - prim.point
+    return np.asarray(d[:, 0] * prim.direction[1] - d[:, 1] * prim.direction[0])
+
+
+def _free_fit(kind: str, P: Array) -> Line2 | Circle2 | None:
+    """The segment's own fit from positions alone (TLS line, Taubin circle; None: no valid circle)."""
+    if kind == "line":
+        return fit_line_tls(P)
+    c, r = fit_circle_taubin(P)
+    return Circle2(np.asarray(c), r) if np.isfinite(r) and r > 0 else None
+
+
+def _moving_mean(x: Array, w: int) -> Array:
+    if len(x) <= w:
+        return np.array([float(np.mean(x))])
+    c = np.concatenate([[0.0], np.cumsum(x)])
+    return np.asarray((c[w:] - c[:-w]) / w)
+
+
+def _fit_uncertainty(k: int, inp: ReviewInputs, st: list[Stretch], tun: Tuning) -> tuple[float, float, float, float]:
+    """(drift_mm, end_drift_mm, se_end_mm, pin_mm) of segment k: how well its fit is pinned at the 1 mm level.
+
+    The fit can only be as good as the operator's slow wander lets it: tremor averages out, a drift or a lag
+    over ``l_corr_mm`` does not. ``drift``: the signed residual to the final primitive averaged over
+    ``l_corr_mm`` (tremor removed; what is left is a stretch the final primitive does not follow - a bump, a
+    lag, an end pulled by a tangency or a neighbour). ``end_drift``: the same over the first and last
+    ``review_end_window_mm`` (where the program's move ends). ``se_end``: leave out one ``l_corr_mm`` block
+    of points at a time, refit, and see how far the fit moves at the segment's ends (a block jackknife: the
+    standard error of the end positions given the recording's own correlated wander, not an assumed one).
+    ``pin``: how far the final primitive's ends lie from the segment's own free fit (constraints and
+    neighbours pulling the fit away from its points)."""
+    pc = inp.pieces[k]
+    assert pc.prim is not None
+    P = piece_points(pc, st, trim=True)
+    d = _signed_distance(pc.prim, P)
+    w = max(2, round(tun.l_corr_mm / tun.step_mm))
+    we = max(2, round(tun.review_end_window_mm / tun.step_mm))
+    drift = float(np.max(np.abs(_moving_mean(d, w))))
+    end_drift = max(abs(float(np.mean(d[:we]))), abs(float(np.mean(d[-we:]))))
+    if inp.joints is None:
+        return drift, end_drift, 0.0, 0.0
+    ends = np.array([pc.prim.project(np.asarray(inp.joints[k])), pc.prim.project(np.asarray(inp.joints[k + 1]))])
+    free = _free_fit(pc.kind, P)
+    if free is None:
+        return drift, end_drift, 0.0, 0.0
+    pin = float(np.max(np.abs(_signed_distance(free, ends))))
+    nb = len(P) // w
+    if nb < 3:
+        # too short for a jackknife: the wander's pinning error over so few correlation lengths
+        return drift, end_drift, float(inp.sigma_mm * math.sqrt(2.0)), pin
+    base = _signed_distance(free, ends)
+    dev = []
+    for b in range(nb):
+        keep = np.ones(len(P), bool)
+        keep[b * w:(b + 1) * w if b < nb - 1 else len(P)] = False
+        f = _free_fit(pc.kind, P[keep])
+        if f is None:
+            continue
+        dev.append(_signed_distance(f, ends) - base)
+    if len(dev) < 3:
+        return drift, end_drift, float(inp.sigma_mm * math.sqrt(2.0)), pin
+    D_ = np.array(dev)
+    se = np.sqrt((len(D_) - 1) / len(D_) * np.sum((D_ - D_.mean(axis=0)) ** 2, axis=0))
+    return drift, end_drift, float(np.max(se)), pin
+
+
 def _residual_mm(pc: Piece, st: list[Stretch], tun: Tuning) -> float:
     assert pc.prim is not None
     d = np.abs(pc.prim.distance(piece_points(pc, st, trim=True)))
@@ -281,13 +360,20 @@ def _residual_mm(pc: Piece, st: list[Stretch], tun: Tuning) -> float:
     return float(np.max(np.convolve(d, np.ones(w) / w, mode="valid")))
 
 
-def _heading_off_deg(k: int, inp: ReviewInputs, st: list[Stretch]) -> float:
+def _heading_off_deg(k: int, inp: ReviewInputs, st: list[Stretch], tun: Tuning) -> tuple[float, float]:
+    """(median, trend) of the torch heading against the seam tangent over segment k (deg): the median of
+    torch heading minus offset minus travel direction, and how much that difference changes from the first
+    half of the segment to the second (its ``heading_side_far_mm`` at each end left out, where an operator
+    may turn the torch while still moving). The torch follows the seam: on a true arc it turns with the
+    tangent, on a true line it does not turn. Two lines meeting at a kink fitted as one arc show a trend of
+    about half the sweep (the torch turned at once and the arc gradually, so the torch lags the arc's tangent
+    before the kink and leads it after); an arc fitted as a line shows most of its sweep."""
     pc = inp.pieces[k]
     assert pc.prim is not None
     idx = piece_sample_indices(pc, st)
     P = piece_points(pc, st, trim=False)
     if len(idx) < 8:
-        return 0.0
+        return 0.0, 0.0
     h = np.interp(idx, np.arange(len(inp.heading_rad)), inp.heading_rad)
     if isinstance(pc.prim, Circle2):
         # travel on an arc: perpendicular to the radius, in the sense the segment sweeps
@@ -295,7 +381,14 @@ def _heading_off_deg(k: int, inp: ReviewInputs, st: list[Stretch]) -> float:
         travel = np.arctan2(P[:, 1] - c[1], P[:, 0] - c[0]) + np.sign(inp.sweeps_rad[k]) * np.pi / 2
     else:
         travel = np.full(len(h), inp.tangents_rad[k])
-    return median(np.degrees(np.angle(np.exp(1j * (h - inp.h_rel_rad - travel)))))
+    rel = np.degrees(np.angle(np.exp(1j * (h - inp.h_rel_rad - travel))))
+    s = np.concatenate([[0.0], np.cumsum(np.hypot(*np.diff(P, axis=0).T))])
+    side = min(tun.heading_side_far_mm, s[-1] / 4)
+    mid = (s >= side) & (s <= s[-1] - side)
+    half = s < s[-1] / 2
+    a, b = rel[mid & half], rel[mid & ~half]
+    trend = median(b) - median(a) if len(a) >= 3 and len(b) >= 3 else 0.0
+    return median(rel), float(trend)
 
 
 def review_evidence(inp: ReviewInputs, st: list[Stretch], tun: Tuning) -> list[SegmentEvidence]:
@@ -310,32 +403,38 @@ def review_evidence(inp: ReviewInputs, st: list[Stretch], tun: Tuning) -> list[S
         km, mm, sg, kink = _evidence_costs(k, inp, st, tun, prm)
         res = _residual_mm(pc, st, tun)
         L = max(inp.lengths_mm[k], tun.step_mm)
+        drift, end_drift, se_end, pin = _fit_uncertainty(k, inp, st, tun)
+        head_off, head_trend = _heading_off_deg(k, inp, st, tun)
         out.append(SegmentEvidence(
             segment=k, kind=pc.kind, length_mm=float(inp.lengths_mm[k]), sigma_mm=float(sigma),
             kind_margin=float(km), merge_margin=float(mm),
             xy_margin=_xy_margin(k, inp, st, tun, tun.step_mm / (sigma ** 2 * tun.l_corr_mm)),
             split_gain=sg,
             resid_mm=res, resid_x_sigma=res / sigma, uncert_mm=float(2 * sigma * math.sqrt(tun.l_corr_mm / L)),
-            heading_off_deg=_heading_off_deg(k, inp, st),
+            heading_off_deg=head_off, heading_trend_deg=head_trend,
             sweep_deg=float(abs(np.degrees(inp.sweeps_rad[k]))),
             kink_margin=kink, kink_margin_xy=_kink_margin_xy(k, inp, st, tun, prm),
             turn_next_deg=_turn_next_deg(k, inp),
             turn_gap_mm=_turn_gap_mm(k, inp, st, tun), arc_end_turn_deg=_arc_end_turn_deg(k, inp),
-            corners=sum(bool(inp.is_corner[j]) for j in (k, k + 1) if 0 < j < len(inp.is_corner))))
+            corners=sum(bool(inp.is_corner[j]) for j in (k, k + 1) if 0 < j < len(inp.is_corner)),
+            drift_mm=drift, end_drift_mm=end_drift, se_end_mm=se_end, pin_mm=pin))
     return out
 
 
 # ------------------------------------------------------------------------------------------ verdict
 #: the features the classifier weighs (per segment, each larger when the segment is more doubtful)
 FEATURES = ("ambiguity", "ambiguity_xy", "split", "resid_x_sigma", "resid_mm", "uncert_mm", "heading", "sigma_mm",
-            "short")
+            "short", "se_end", "pin", "end_drift", "heading_trend")
 
 
 def features(ev: SegmentEvidence) -> Array:
     """The evidence as bounded numbers of order 1 (see :data:`FEATURES`): the margin to the second-best
     hypothesis turned into an ambiguity (10 noise units = 1), the split gain (20 = 1), the residual against
     the recording's own noise (5 sigma = 1) and in mm, the wander's pinning error (mm), the heading
-    disagreement (10 deg = 1), the operator's wander (mm) and shortness (20 mm / length)."""
+    disagreement (10 deg = 1), the operator's wander (mm), shortness (20 mm / length), and the fit's pinning
+    at the 1 mm level: the jackknife standard error of its ends, its ends' distance from its own free fit,
+    and the residual drift at its ends (mm, capped at 3), and the torch's turn against the seam's along the
+    segment (10 deg = 1)."""
     amb = -min(ev.kind_margin, ev.merge_margin)
     return np.array([
         np.clip(amb, -30.0, 30.0) / 10.0,
@@ -347,6 +446,10 @@ def features(ev: SegmentEvidence) -> Array:
         min(abs(ev.heading_off_deg), 90.0) / 10.0,
         ev.sigma_mm,
         min(20.0 / max(ev.length_mm, 1e-3), 4.0),
+        min(ev.se_end_mm, 3.0),
+        min(ev.pin_mm, 3.0),
+        min(ev.end_drift_mm, 3.0),
+        min(abs(ev.heading_trend_deg), 90.0) / 10.0,
     ])
 
 
@@ -380,8 +483,8 @@ def structural_doubt(ev: SegmentEvidence, tun: Tuning) -> str | None:
                 f"a neighbour tangentially or at a corner, so its end may be misplaced (and the move there has "
                 f"the heading of one side only)")
     if ev.turn_gap_mm > tun.review_turn_gap_mm:
-        return (f"the corner at an end of this {ev.kind} is {ev.turn_gap_mm:.1f} mm from where the torch turned: "
-                f"the corner may be misplaced")
+        return (f"the corner at an end of this {ev.kind} is {ev.turn_gap_mm:.1f} mm from where the torch turned "
+                f"(anywhere in its turn): the corner may be misplaced")
     if abs(ev.heading_off_deg) >= tun.review_heading_deg:
         return f"the torch heading disagrees with the seam by {ev.heading_off_deg:+.0f} deg over this segment"
     return None

@@ -9,7 +9,7 @@ changed per cell.
 
 Held-out discipline (issue 8): these values were tuned on operator model A (:mod:`smartweldd.sim.operator`)
 with bench seed 1 and the seven bench-public recordings only; the review classifier (``review_weights``,
-``review_bias``, ``review_p``) was fitted on model A bench seeds 1-4 (:mod:`smartweldd.bench.review_calibration`), and
+``review_bias``, ``review_p``) was fitted on model A bench seeds 1-4 and 7-14 (:mod:`smartweldd.bench.review_calibration`), and
 the values the later issue-8 rounds added or changed (``gentle_kink_margin``, ``torch_straight_deg``,
 ``tangent_corner_max_deg``) were chosen on model A bench seeds 1-4.
 Operator model B (:mod:`smartweldd.sim.operator_b`)
@@ -147,17 +147,20 @@ class Tuning:
     review_heading_deg: float = _t(15.0, "deg", "a segment whose torch heading disagrees with the seam by this "
                                    "much (median), or an arc turning this much into a neighbour without a "
                                    "corner, is reviewed: the heading tolerance of a correct program")
+    review_end_window_mm: float = _t(5.0, "mm", "the stretch at each end of a segment whose mean residual is "
+                                     "its end drift (review): the length a weld start or end must be right over")
     review_weights: tuple[float, ...] = _t(
-        (0.167, 0.189, 0.015, 0.0, 0.014, 0.02, 0.025, 0.008, 0.06), "1 / feature unit",
+        (0.318, 0.239, 1.443, 0.0, 0.876, 1.793, 1.377, 0.728, 1.92, 1.745, 0.581, 0.0, 1.226), "1 / feature unit",
         "logistic weights of review.FEATURES (ambiguity, ambiguity_xy, split, resid_x_sigma, resid_mm, "
-        "uncert_mm, heading, sigma_mm, short), fitted by noisy-OR maximum likelihood, no weight below 0, on "
-        "operator model A, bench run seeds 1-4 (480 cases; the 4 wrong programs the structural checks miss, and "
-        "every correct one), L2 10 (the best leave-one-seed-out of 0.1, 1, 10): python -m "
-        "smartweldd.bench.review_calibration fit --l2 10")
-    review_bias: float = _t(-5.605, "logit", "the classifier's intercept (same fit)")
-    review_p: float = _t(0.004836, "probability", "a segment whose doubt reaches this is reviewed: with the "
-                         "structural checks, 3 % of the correct programs of the tuning seeds are flagged "
-                         "(leave-one-seed-out on seeds 1-4: 12/15 wrong and 15/465 correct flagged)")
+        "uncert_mm, heading, sigma_mm, short, se_end, pin, end_drift, heading_trend), fitted by noisy-OR maximum "
+        "likelihood, no weight below 0, on operator model A, bench run seeds 1-4 and 7-14 (1440 cases; the 38 "
+        "wrong programs the structural checks miss, and every correct one), L2 0.1 (with 0.01, 1 and 10 and "
+        "feature subsets compared by leave-one-seed-out): python -m smartweldd.bench.review_calibration fit "
+        "--l2 0.1 --max-false 0.04")
+    review_bias: float = _t(-8.031, "logit", "the classifier's intercept (same fit)")
+    review_p: float = _t(0.090103, "probability", "a segment whose doubt reaches this is reviewed: with the "
+                         "structural checks, 4 % of the correct programs of the tuning seeds are flagged "
+                         "(leave-one-seed-out on the 12 tuning seeds: 40/61 wrong and 55/1379 correct flagged)")
 
     @property
     def wobble_floor_rad(self) -> float:
