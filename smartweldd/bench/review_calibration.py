@@ -10,8 +10,8 @@ that flags at most ``--max-false`` of the correct programs.
 Held-out discipline: ``fit`` is run on operator model A's seeds only; model B and a fresh A seed are only
 ``collect``-ed and scored with ``rates`` afterwards (docs/accuracy.md says which seeds).
 
-    python -m smartweldd.bench.review_calibration collect --operator A --seeds 1 2 3 4 -o a1-4.jsonl
-    python -m smartweldd.bench.review_calibration fit a1-4.jsonl
+    python -m smartweldd.bench.review_calibration collect --operator A --seeds 1 2 3 4 7 8 9 10 11 12 13 14 -o at.jsonl
+    python -m smartweldd.bench.review_calibration fit at.jsonl --l2 0.1 --max-false 0.04
     python -m smartweldd.bench.review_calibration rates a5.jsonl b1.jsonl
 """
 
@@ -249,8 +249,8 @@ def main(argv: list[str] | None = None) -> int:
                    help="also store each case's extraction objects here (for `evidence`, offline)")
     s = sub.add_parser("fit")
     s.add_argument("files", type=Path, nargs="+")
-    s.add_argument("--max-false", type=float, default=0.03)
-    s.add_argument("--l2", type=float, default=1.0)
+    s.add_argument("--max-false", type=float, default=0.04)
+    s.add_argument("--l2", type=float, default=0.1)
     s.add_argument("--features", nargs="+", choices=FEATURES, default=None,
                    help="only these features may get a weight (default: all)")
     e = sub.add_parser("evidence")

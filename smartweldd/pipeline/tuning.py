@@ -9,7 +9,8 @@ changed per cell.
 
 Held-out discipline (issue 8): these values were tuned on operator model A (:mod:`smartweldd.sim.operator`)
 with bench seed 1 and the seven bench-public recordings only; the review classifier (``review_weights``,
-``review_bias``, ``review_p``) was fitted on model A bench seeds 1-4 and 7-14 (:mod:`smartweldd.bench.review_calibration`), and
+``review_bias``, ``review_p``) was fitted on model A bench seeds 1-4 and 7-14
+(:mod:`smartweldd.bench.review_calibration`), and
 the values the later issue-8 rounds added or changed (``gentle_kink_margin``, ``torch_straight_deg``,
 ``tangent_corner_max_deg``) were chosen on model A bench seeds 1-4.
 Operator model B (:mod:`smartweldd.sim.operator_b`)
