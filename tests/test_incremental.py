@@ -14,6 +14,7 @@ import pytest
 
 from smartweldd.config import Config, TorchConfig
 from smartweldd.pipeline import filtering as flt
+from smartweldd.pipeline import process as process_mod
 from smartweldd.pipeline.incremental import IncrementalFK, IncrementalSession, session_feed, session_finish
 from smartweldd.pipeline.pattern import Pattern
 from smartweldd.pipeline.process import ProcessInfeasibleError, ProcessResult, process
@@ -173,3 +174,20 @@ def test_fed_when_the_session_asks_the_end_snapshot_is_taken_at_the_settle() -> 
     got = _either(s.finish, rec)
     assert got.timings["incremental"] == 2.0
     assert got.movelist.to_dict() == _either(process, rec, pattern, CFG).movelist.to_dict()
+
+
+def test_walks_seeded_from_the_snapshot_before_give_the_batch_move_list(monkeypatch: pytest.MonkeyPatch) -> None:
+    # a long recording (process.long_recording) plans each snapshot's walks from the joints of the one before
+    # (feasibility.WalkHints); here every recording counts as long, and the 60 s demonstration's move list
+    # must still be process()'s, its joints process()'s to the IK tolerance
+    monkeypatch.setattr(process_mod, "LONG_RECORDING_S", 0.0)
+    rec, pattern = _case("wp3")
+    s = _fed(rec, pattern)
+    assert s.snapshots >= 2
+    got = _either(s.finish, rec)
+    want = _either(process, rec, pattern, CFG)
+    assert got.timings["incremental"] == 2.0  # planned before the press
+    assert s._programs[0][3][3]["walks_seeded"] > 0
+    assert got.movelist.to_dict() == want.movelist.to_dict()
+    assert got.report.problems == want.report.problems
+    np.testing.assert_allclose(got.report.joint_trajectory_deg, want.report.joint_trajectory_deg, atol=1e-3)

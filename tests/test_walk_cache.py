@@ -2,18 +2,22 @@
 
 from __future__ import annotations
 
+import math
 import os
 import signal
+from dataclasses import replace
 
 import numpy as np
 from program_seams import square
 
 from smartweldd.adapters.worker import AsideWorker
 from smartweldd.config import Config
-from smartweldd.pipeline.feasibility import WalkCache, check_program
+from smartweldd.movelist import MoveList
+from smartweldd.pipeline.feasibility import FeasibilityReport, WalkCache, WalkHints, check_program
 from smartweldd.pipeline.pattern import Pattern, WorkpiecePose
 from smartweldd.pipeline.planning import plan_program
 from smartweldd.pipeline.program import assemble
+from smartweldd.pipeline.seam import Seam
 
 CFG = Config()
 MODEL = CFG.robot.model()
@@ -87,3 +91,48 @@ def test_copies_planned_in_an_aside_process_give_the_same_program_and_cache() ->
         assert aside.jobs == 1
     finally:
         aside._lost()
+
+
+def _program_and_cache(seam: Seam, cache: WalkCache) -> tuple[MoveList, FeasibilityReport]:
+    ml = assemble(seam, plan_program(seam, PATTERN, CFG, MODEL, cache=cache).parts, CFG)
+    return ml, check_program(ml, CFG, MODEL, cache=cache)
+
+
+def test_walks_seeded_from_an_earlier_program_give_its_move_list_and_joints() -> None:
+    # issue 10: a long demonstration's end snapshot plans with the walks of the snapshot before it as IK
+    # seeds; its seam is a little different (here: the torch heading offset 4 deg further round, the square
+    # 1.5 mm larger), and the walks must still be the sequential ones to the IK tolerance, with the same
+    # move list (the confdata at J4 ~ 0 included: with hints, with_conf puts a joint at a quadrant edge on it)
+    earlier = WalkCache()
+    _program_and_cache(replace(square(size=78.5), heading_rel_rad=math.radians(-4.0)), earlier)
+    s = square()
+    plain_cache = WalkCache(hints=WalkHints(()))  # no seeds: every walk sequential, the confdata read alike
+    ml_plain, rep_plain = _program_and_cache(s, plain_cache)
+    seeded = WalkCache(hints=WalkHints.of(earlier))
+    ml_seeded, rep_seeded = _program_and_cache(s, seeded)
+    assert seeded.seeded > 0 and plain_cache.seeded == 0
+    assert seeded.seeded == seeded.misses  # every walk solved from its seeds
+    assert ml_seeded.to_dict() == ml_plain.to_dict()
+    assert rep_seeded.ok and rep_plain.ok
+    assert not np.array_equal(rep_seeded.joint_trajectory_deg, rep_plain.joint_trajectory_deg)  # really seeded
+    np.testing.assert_allclose(rep_seeded.joint_trajectory_deg, rep_plain.joint_trajectory_deg, atol=1e-3)
+
+
+def test_a_walk_whose_seeds_leave_the_branch_is_walked_point_after_point() -> None:
+    s = square()
+    cache = WalkCache()
+    ml, _rep = _program_and_cache(s, cache)
+    bad = []
+    for moves, counts, q in cache.walks():
+        flipped = q.copy()
+        half = len(q) // 2
+        flipped[half:, 3] += 180.0  # the wrist-flipped branch from mid-run on: the same poses, other joints
+        flipped[half:, 4] *= -1.0
+        flipped[half:, 5] += 180.0
+        bad.append((moves, counts, flipped))
+    hinted = WalkCache(hints=WalkHints(tuple(bad)))
+    got = check_program(ml, CFG, MODEL, cache=hinted)
+    assert hinted.misses > 0 and hinted.seeded == 0  # every seeded walk jumped branches: none was taken
+    want = check_program(ml, CFG, MODEL)
+    assert got.problems == want.problems
+    assert np.array_equal(got.joint_trajectory_deg, want.joint_trajectory_deg)  # the sequential walks, exactly

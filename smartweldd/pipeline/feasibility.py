@@ -18,7 +18,7 @@ solution its confdata selects. Every problem is reported, each naming the move, 
 from __future__ import annotations
 
 from collections.abc import Callable, Mapping, Sequence
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 import numpy as np
 from numpy.typing import NDArray
@@ -59,14 +59,21 @@ class WalkCache:
     let a second call on the same recording skip its simulations and made benchmarks clear it by hand).
     """
 
-    def __init__(self, start_tol_deg: float = 1e-3, max_runs: int = 256) -> None:
+    def __init__(self, start_tol_deg: float = 1e-3, max_runs: int = 256, *,
+                 hints: WalkHints | None = None) -> None:
         self._runs: dict[tuple[object, ...], list[tuple[Array, IKResult]]] = {}
+        #: the moves and per-move sample counts of each stored walk (:class:`WalkHints` of a later program)
+        self._shape: dict[tuple[object, ...], tuple[tuple[Move, ...], tuple[int, ...]]] = {}
         self._tol = start_tol_deg
         self._max = max_runs
         self._size = 0
+        #: walks of an earlier, similar program, used as IK seeds on a miss (None: every miss walks)
+        self.hints = hints
         #: lookups answered from the cache, and walks solved (for the benchmark and the tests)
         self.hits = 0
         self.misses = 0
+        #: of the walks solved, those solved from :attr:`hints` (the rest walked point after point)
+        self.seeded = 0
 
     @staticmethod
     def _key(T_prev: Array, moves: Sequence[Move], model: RobotModel, step_mm: float,
@@ -91,13 +98,17 @@ class WalkCache:
         return runs[0][1] if runs else None
 
     def put(self, q_start: Array, T_prev: Array, moves: Sequence[Move], model: RobotModel, step_mm: float,
-            step_deg: float, result: IKResult) -> None:
-        self._put(self._key(T_prev, moves, model, step_mm, step_deg), np.array(q_start, dtype=float), result)
+            step_deg: float, result: IKResult, counts: Sequence[int] | None = None) -> None:
+        key = self._key(T_prev, moves, model, step_mm, step_deg)
+        self._put(key, np.array(q_start, dtype=float), result)
+        if counts is not None and key in self._runs:
+            self._shape[key] = (tuple(moves), tuple(int(c) for c in counts))
 
     def _put(self, key: tuple[object, ...], q_start: Array, result: IKResult) -> None:
         if self._size >= self._max:  # bounded: drop the oldest run
             oldest = next(iter(self._runs))
             self._size -= len(self._runs.pop(oldest))
+            self._shape.pop(oldest, None)
         self._runs.setdefault(key, []).append((q_start, result))
         self._size += 1
 
@@ -110,8 +121,91 @@ class WalkCache:
         for key, runs in other._runs.items():
             for q0, res in runs:
                 self._put(key, q0, res)
+            if key in other._shape and key in self._runs:
+                self._shape[key] = other._shape[key]
         self.hits += other.hits
         self.misses += other.misses
+        self.seeded += other.seeded
+
+    def walks(self) -> list[tuple[tuple[Move, ...], tuple[int, ...], Array]]:
+        """(moves, samples per move, joints) of every walk stored with its counts, the first from each start."""
+        return [(*self._shape[key], runs[0][1].q_deg) for key, runs in self._runs.items() if key in self._shape]
+
+
+@dataclass(frozen=True)
+class WalkHints:
+    """The walks of an earlier program, as IK seeds for the walks of a similar one (issue 10).
+
+    During a long demonstration the pipeline worker plans the seam at every dwell; the seam at the end dwell
+    differs from the one planned 30 s earlier by its new tail and, in the settled part, by a few mm and
+    degrees at most (statistics of the whole recording move a little). Its walks are then solved in one batch
+    from the earlier joints of the matching moves instead of point after point (the walk was most of the
+    planning). A seeded walk is used only when it is clean: every point converged, no joint steps more than
+    ``max_step_deg`` between samples nor more than ``2 x`` what its seeds step (+2 deg; a branch change is
+    tens of degrees), and no manipulability below ``min_manipulability``. Then it is the sequential walk's
+    root at every point, to the IK tolerance (1e-4 mm / 1e-4 deg), not bit for bit; anything else, and every
+    walk with a problem, is walked point after point as without hints, so every problem the check reports
+    comes from the sequential walk.
+    """
+
+    walks: tuple[tuple[tuple[Move, ...], tuple[int, ...], Array], ...]
+    max_step_deg: float = 2.5
+    #: the program's confdata is read with this tolerance at a quadrant edge (``program.with_conf``): its
+    #: walks are known to the IK tolerance only. Empty hints plan a program exactly as seeded hints would
+    #: read it, with every walk sequential (:func:`process.process` of a long recording)
+    conf_edge_deg: float = 1e-3
+    min_manipulability: float = 0.04
+    #: two moves match when of one kind with targets this close (mm, deg)
+    match_mm: float = 5.0
+    match_deg: float = 20.0
+
+    @staticmethod
+    def of(cache: WalkCache, **kw: float) -> WalkHints:
+        return WalkHints(tuple(cache.walks()), **kw)
+
+    def for_workpiece(self, workpiece: int) -> WalkHints:
+        """Only the walks of one workpiece (what its planning can use; a smaller job for the aside process)."""
+        return replace(self, walks=tuple(w for w in self.walks if w[0] and w[0][0].workpiece == workpiece))
+
+    def _same(self, a: Move, b: Move) -> bool:
+        if a.kind != b.kind or a.workpiece != b.workpiece:
+            return False
+        if float(np.linalg.norm(np.subtract(a.target.pos_mm, b.target.pos_mm))) > self.match_mm:
+            return False
+        d = abs(float(np.dot(a.target.quat_wxyz, b.target.quat_wxyz)))
+        return float(np.degrees(2 * np.arccos(min(1.0, d)))) <= self.match_deg
+
+    def seeds(self, moves: Sequence[Move], counts: Sequence[int]) -> Array | None:
+        """Seeds (N, 6) for the poses of ``moves`` (``counts`` per move), NaN where no hint matches; None when
+        nothing does. The hint walk matching the most moves at the start and end of the run is taken (a new
+        tail, or a new head for a workpiece welded backwards), move for move, resampled along each move."""
+        best: tuple[int, int, int] = (0, 0, -1)
+        for w, (old, _c, _q) in enumerate(self.walks):
+            p = 0
+            while p < min(len(old), len(moves)) and self._same(moves[p], old[p]):
+                p += 1
+            s = 0
+            while s < min(len(old), len(moves)) - p and self._same(moves[-1 - s], old[-1 - s]):
+                s += 1
+            if p + s > best[0] + best[1]:
+                best = (p, s, w)
+        p, s, w = best
+        if w < 0:
+            return None
+        old, oc, oq = self.walks[w]
+        o_start = np.concatenate([[0], np.cumsum(oc)])
+        n_start = np.concatenate([[0], np.cumsum(counts)])
+        out = np.full((int(n_start[-1]), 6), np.nan)
+        pairs = [(k, k) for k in range(p)] + [(len(moves) - 1 - k, len(old) - 1 - k) for k in range(s)]
+        for kn, ko in pairs:
+            cn, co = int(counts[kn]), int(oc[ko])
+            qo = oq[o_start[ko]:o_start[ko] + co]
+            # the same fraction along the move: sample i of cn ends at (i + 1) / cn
+            f_new = np.arange(1, cn + 1) / cn
+            f_old = np.arange(1, co + 1) / co
+            for j in range(6):
+                out[n_start[kn]:n_start[kn] + cn, j] = np.interp(f_new, f_old, qo[:, j])
+        return out
 
 
 @dataclass(frozen=True)
@@ -175,9 +269,15 @@ def simulate(moves: Sequence[Move], home_deg: Sequence[float], model: RobotModel
             j += 1
         poses, counts, vias, T_start = _run_poses(moves, i, j, T_prev, step_mm, step_deg, problems)
         cached = None if cache is None else cache.get(q_prev, T_prev, moves[i:j], model, step_mm, step_deg)
-        r = cached if cached is not None else ik_path(np.concatenate(poses), q_prev, model, block=_IK_BLOCK)
+        r = cached
+        if r is None and cache is not None and cache.hints is not None:
+            seeds = cache.hints.seeds(moves[i:j], counts)
+            r = None if seeds is None else seeded_walk(np.concatenate(poses), q_prev, seeds, model, cache.hints)
+            cache.seeded += r is not None
+        if r is None:
+            r = ik_path(np.concatenate(poses), q_prev, model, block=_IK_BLOCK)
         if cached is None and cache is not None:
-            cache.put(q_prev, T_prev, moves[i:j], model, step_mm, step_deg, r)
+            cache.put(q_prev, T_prev, moves[i:j], model, step_mm, step_deg, r, counts)
         qs.append(r.q_deg)
         idx.append(np.repeat(np.arange(i, j), counts))
         oks.append(r.ok)
@@ -190,6 +290,39 @@ def simulate(moves: Sequence[Move], home_deg: Sequence[float], model: RobotModel
         i = j
     return Simulation(np.concatenate(qs), np.concatenate(idx), np.concatenate(oks), np.concatenate(man),
                       target_q, via_q, problems)
+
+
+def seeded_walk(P: Array, q_start: Array, seeds: Array, model: RobotModel, hints: WalkHints) -> IKResult | None:
+    """The walk along poses ``P`` from ``q_start`` with ``seeds`` (NaN rows: none), stretch by stretch: a
+    seeded one in one batched IK, its seeds moved by their offset from the joints before it (the earlier
+    program may have started on another J6 branch, and a changed heading offset turns J6 by a few degrees all
+    along), an unseeded one walked from the point before it; None unless clean (see :class:`WalkHints`)."""
+    n = len(P)
+    known = ~np.isnan(seeds[:, 0])
+    q = np.empty((n, 6))
+    ok = np.empty(n, dtype=bool)
+    pe, re, sg = np.empty(n), np.empty(n), np.empty(n)
+    ref = np.empty((n, 6))  # what each point was seeded from (a walked one: itself)
+    cuts = np.flatnonzero(np.diff(known.astype(np.int8))) + 1
+    for a, b in zip(np.concatenate([[0], cuts]), np.concatenate([cuts, [n]]), strict=True):
+        before = q[a - 1] if a else q_start
+        if known[a]:
+            sd = seeds[a:b] + (before - seeds[a])
+            r = ik(P[a:b], sd, model)
+            ref[a:b] = sd
+        else:
+            r = ik_path(P[a:b], before, model, block=_IK_BLOCK)
+            ref[a:b] = r.q_deg
+        q[a:b], ok[a:b], pe[a:b], re[a:b], sg[a:b] = r.q_deg, r.ok, r.pos_err_mm, r.rot_err_deg, r.manipulability
+        if not r.ok.all():
+            return None
+    if float(sg.min()) < hints.min_manipulability:
+        return None
+    step = np.abs(np.diff(np.vstack([q_start[None], q]), axis=0)).max(axis=1)
+    seed_step = np.abs(np.diff(np.vstack([q_start[None], ref]), axis=0)).max(axis=1)
+    if float(step.max()) > hints.max_step_deg or np.any(step > 2.0 * seed_step + 2.0):
+        return None
+    return IKResult(q, ok, pe, re, sg)
 
 
 def _movej_target(i: int, m: Move, T: Array, q_prev: Array, model: RobotModel, seed_fn: SeedFn | None,

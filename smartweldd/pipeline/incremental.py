@@ -52,7 +52,7 @@ from smartweldd.pipeline.extract import (
     segment_stretches,
     track_tool,
 )
-from smartweldd.pipeline.feasibility import FeasibilityReport
+from smartweldd.pipeline.feasibility import FeasibilityReport, WalkCache, WalkHints
 from smartweldd.pipeline.pattern import Pattern
 from smartweldd.pipeline.pieces import Stretch
 from smartweldd.pipeline.process import ProcessResult, checked_result, process, program_for_demo
@@ -210,6 +210,8 @@ class IncrementalSession:
     def __init__(self, cfg: Config, pattern: Pattern, *, settle_s: float = 0.42, still_s: float = 0.2,
                  still_mm: float = 0.5) -> None:
         self.cfg, self.pattern = cfg, pattern
+        #: the walks of the last program of a long recording (:func:`process.long_recording`), seeds for the next
+        self._hints: WalkHints | None = None
         self.model = cfg.robot.model()
         self.tun = tuning_from_config(cfg.pipeline)
         #: the raw TCP within ``still_mm`` for ``still_s`` is a rest worth a look at the track: shorter than
@@ -230,7 +232,7 @@ class IncrementalSession:
         #: no snapshot before this sample time (after a slow one)
         self._quiet_until = -np.inf
         #: the last two seams planned (with their torch summaries) and their programs
-        self._programs: list[tuple[Seam, object, Program]] = []
+        self._programs: list[tuple[Seam, object, bool, Program]] = []
 
     def __len__(self) -> int:
         return self._n
@@ -378,14 +380,21 @@ class IncrementalSession:
         the same torch angles (a program depends on nothing else); True when it was planned earlier."""
         seam_t, fits = torch_for_seam(seam, q_deg, self.cfg.torch, self.model)
         summary = None if self.cfg.torch.mode == "vertical" else torch_summary(seam_t, self.cfg.torch, fits)
-        for prev_seam, prev_summary, prog in self._programs:
-            if prev_seam == seam_t and prev_summary == summary:
+        # a long recording is planned as process() plans it (long_recording: its confdata read to the IK
+        # tolerance), its walks seeded from the last snapshot's program, its own kept as seeds for the next
+        warm = process_mod.long_recording(float(self._t[len(q_deg) - 1] - self._t[0]))
+        for prev_seam, prev_summary, prev_warm, prog in self._programs:
+            if prev_seam == seam_t and prev_summary == summary and prev_warm == warm:
                 return prog, True
-        prog = program_for_demo(seam, q_deg, self.pattern, self.cfg, self.model)
+        cache = WalkCache(hints=(self._hints or WalkHints(())) if warm else None)
+        prog = program_for_demo(seam, q_deg, self.pattern, self.cfg, self.model, cache=cache)
+        if warm:
+            self._hints = WalkHints.of(cache, max_step_deg=self.cfg.pipeline.feas_max_joint_step_deg / 2,
+                                       min_manipulability=2 * self.cfg.pipeline.feas_min_manipulability)
         # kept without the diagnostics (arrays over every sample: 70 MB for an hour at 250 Hz); the caller
         # puts the current ones back
         kept = replace(prog[0], diagnostics={})
-        self._programs = [(kept, summary, (kept, *prog[1:])), *self._programs[:1]]
+        self._programs = [(kept, summary, warm, (kept, *prog[1:])), *self._programs[:1]]
         return prog, False
 
 

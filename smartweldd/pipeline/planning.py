@@ -31,7 +31,7 @@ from smartweldd.config import Config
 from smartweldd.errors import Infeasibility
 from smartweldd.kinematics import RobotModel
 from smartweldd.movelist import MoveList
-from smartweldd.pipeline.feasibility import WalkCache, assess
+from smartweldd.pipeline.feasibility import WalkCache, WalkHints, assess
 from smartweldd.pipeline.pattern import Pattern, WorkpiecePose
 from smartweldd.pipeline.program import (
     PlannedWorkpiece,
@@ -186,9 +186,10 @@ class Aside(Protocol):
 
 
 def planned_alone(seam: Seam, pose: WorkpiecePose, workpiece: int, cfg: Config, model: RobotModel,
-                  ) -> tuple[PlannedWorkpiece, list[Infeasibility], int, WalkCache]:
-    """:func:`plan_workpiece` with a walk cache of its own, which it returns (a job for the aside process)."""
-    cache = WalkCache()
+                  hints: WalkHints | None = None) -> tuple[PlannedWorkpiece, list[Infeasibility], int, WalkCache]:
+    """:func:`plan_workpiece` with a walk cache of its own, which it returns (a job for the aside process);
+    ``hints``: that workpiece's walks of an earlier program (:class:`feasibility.WalkHints`)."""
+    cache = WalkCache(hints=hints)
     part, probs, n = plan_workpiece(seam, pose, workpiece, cfg, model, cache=cache, steps={})
     return part, probs, n, cache
 
@@ -198,7 +199,8 @@ def plan_program(seam: Seam, pattern: Pattern, cfg: Config, model: RobotModel | 
     """Plan every workpiece (independently: they are joined by joint-space MoveJs) and assemble them.
 
     ``cache`` collects the walks simulated here, so that the final check of the assembled program can
-    reuse them (see :class:`feasibility.WalkCache`). Each workpiece is planned with a cache of its own (its
+    reuse them (see :class:`feasibility.WalkCache`); its ``hints`` (an earlier program's walks) seed each
+    workpiece's walks. Each workpiece is planned with a cache of its own (its
     walks never serve another workpiece: the poses differ), joined into ``cache`` in pattern order.
 
     ``aside``: every second workpiece (2, 4, ...) is planned in another process meanwhile (issue 10: the
@@ -213,15 +215,20 @@ def plan_program(seam: Seam, pattern: Pattern, cfg: Config, model: RobotModel | 
     offset = 0
     steps: dict[WorkpiecePlan, list[_Step]] = {}
     waits: dict[int, Callable[[], Any]] = {}
+    hints = None if cache is None else cache.hints
+
+    def hints_of(k: int) -> WalkHints | None:
+        return None if hints is None else hints.for_workpiece(k + 1)
+
     if aside is not None and len(pattern.workpieces) > 1:
         bare = replace(seam, diagnostics={})  # planning reads none of them, and they are 1 MB a minute
         for k, pose in enumerate(pattern.workpieces):
             if k % 2 == 1:
-                waits[k] = aside(planned_alone, bare, pose, k + 1, cfg, model)
+                waits[k] = aside(planned_alone, bare, pose, k + 1, cfg, model, hints_of(k))
     done: dict[int, tuple[PlannedWorkpiece, list[Infeasibility], int, WalkCache]] = {}
     for k, pose in enumerate(pattern.workpieces):
         if k not in waits:
-            own = WalkCache()
+            own = WalkCache(hints=hints_of(k))
             part, probs, n = plan_workpiece(seam, pose, k + 1, cfg, model, cache=own, steps=steps)
             done[k] = (part, probs, n, own)
     for k, pose in enumerate(pattern.workpieces):
@@ -229,7 +236,7 @@ def plan_program(seam: Seam, pattern: Pattern, cfg: Config, model: RobotModel | 
         if got is None:
             got = waits[k]()
             if got is None:  # the aside process is gone: plan it here
-                got = planned_alone(seam, pose, k + 1, cfg, model)
+                got = planned_alone(seam, pose, k + 1, cfg, model, hints_of(k))
         part, probs, n, own = got
         if cache is not None:
             cache.absorb(own)

@@ -17,7 +17,7 @@ from smartweldd.errors import InfeasibleError
 from smartweldd.kinematics import RobotModel
 from smartweldd.movelist import MoveList
 from smartweldd.pipeline.extract import extract_seam
-from smartweldd.pipeline.feasibility import FeasibilityReport, WalkCache, check_program
+from smartweldd.pipeline.feasibility import FeasibilityReport, WalkCache, WalkHints, check_program
 from smartweldd.pipeline.pattern import Pattern
 from smartweldd.pipeline.planning import Aside, plan_program
 from smartweldd.pipeline.program import assemble
@@ -60,11 +60,13 @@ def worker_child_setup(aside: Aside) -> None:
     _aside = aside
 
 
-def program_for_seam(seam: Seam, pattern: Pattern, cfg: Config,
-                     model: RobotModel | None = None) -> tuple[MoveList, FeasibilityReport, dict[str, float]]:
-    """Plan, build and check the program for an extracted seam (no extraction); does not raise on problems."""
+def program_for_seam(seam: Seam, pattern: Pattern, cfg: Config, model: RobotModel | None = None, *,
+                     cache: WalkCache | None = None) -> tuple[MoveList, FeasibilityReport, dict[str, float]]:
+    """Plan, build and check the program for an extracted seam (no extraction); does not raise on problems.
+
+    ``cache``: an empty walk cache to plan with (it keeps the walks; its ``hints`` seed them), else a new one."""
     model = cfg.robot.model() if model is None else model
-    cache = WalkCache()  # the planner's walks, reused by the final check; lives for this call only
+    cache = WalkCache() if cache is None else cache  # the planner's walks, reused by the final check
     t0 = time.perf_counter()
     outcome = plan_program(seam, pattern, cfg, model, cache=cache, aside=_aside)
     # the weld process (none: unchanged) before the final check, so stitch and weave motion is checked too
@@ -82,11 +84,13 @@ def program_for_seam(seam: Seam, pattern: Pattern, cfg: Config,
     t2 = time.perf_counter()
     return ml, report, {"plan_s": t1 - t0, "check_s": t2 - t1,
                         "full_simulations": float(outcome.full_simulations + 1),
-                        "walks_reused": float(cache.hits), "walks_solved": float(cache.misses)}
+                        "walks_reused": float(cache.hits), "walks_solved": float(cache.misses),
+                        **({"walks_seeded": float(cache.seeded)} if cache.hints is not None else {})}
 
 
 def program_for_demo(seam: Seam, q_deg: NDArray[np.float64], pattern: Pattern, cfg: Config,
-                     model: RobotModel) -> tuple[Seam, MoveList, FeasibilityReport, dict[str, float]]:
+                     model: RobotModel, *, cache: WalkCache | None = None,
+                     ) -> tuple[Seam, MoveList, FeasibilityReport, dict[str, float]]:
     """Everything :func:`process` does after the extraction: the torch angles, then plan, build and check.
 
     The torch angles (vertical: unchanged, the thesis's torch) come before planning, so the plan and the
@@ -95,10 +99,22 @@ def program_for_demo(seam: Seam, q_deg: NDArray[np.float64], pattern: Pattern, c
     t0 = time.perf_counter()
     seam, fits = torch_for_seam(seam, q_deg, cfg.torch, model)
     t1 = time.perf_counter()
-    ml, report, timings = program_for_seam(seam, pattern, cfg, model)
+    ml, report, timings = program_for_seam(seam, pattern, cfg, model, cache=cache)
     if cfg.torch.mode != "vertical":
         ml = replace(ml, extras={**ml.extras, "torch": torch_summary(seam, cfg.torch, fits)})
     return seam, ml, report, {"torch_s": t1 - t0, **timings}
+
+
+#: a recording longer than this (s) is planned as :class:`incremental.IncrementalSession` plans it, seeding
+#: each snapshot's walks from the snapshot before (:class:`feasibility.WalkHints`): with the confdata read to
+#: the IK tolerance at a quadrant edge. Past the length of every accuracy-benchmark case and 60 s
+#: demonstration, whose move lists stay as they were
+LONG_RECORDING_S = 120.0
+
+
+def long_recording(rec_or_duration: Recording | float) -> bool:
+    d = rec_or_duration if isinstance(rec_or_duration, float) else rec_or_duration.duration_s
+    return d > LONG_RECORDING_S
 
 
 def process(rec: Recording, pattern: Pattern, cfg: Config) -> ProcessResult:
@@ -111,7 +127,8 @@ def process(rec: Recording, pattern: Pattern, cfg: Config) -> ProcessResult:
     t0 = time.perf_counter()
     seam = extract_seam(rec, cfg.pipeline, model)
     t1 = time.perf_counter()
-    seam, ml, report, timings = program_for_demo(seam, rec.q_deg, pattern, cfg, model)
+    cache = WalkCache(hints=WalkHints(())) if long_recording(rec) else None
+    seam, ml, report, timings = program_for_demo(seam, rec.q_deg, pattern, cfg, model, cache=cache)
     timings = {"extract_s": t1 - t0, **timings, "total_s": time.perf_counter() - t0}
     return checked_result(ProcessResult(seam, ml, report, timings))
 

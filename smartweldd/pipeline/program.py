@@ -281,15 +281,33 @@ def _conf4(c: NDArray[np.int64]) -> tuple[int, int, int, int]:
     return (int(c[0]), int(c[1]), int(c[2]), int(c[3]))
 
 
-def with_conf(moves: Sequence[Move], sim: Simulation, model: RobotModel) -> list[Move]:
-    """Every robtarget's confdata from the joints the simulation reached at it."""
-    conf_t = confdata(sim.target_q_deg, model)
+def _off_edges(q_deg: NDArray[np.float64], edge_deg: float) -> NDArray[np.float64]:
+    """``q_deg`` with J1, J4 and J6 within ``edge_deg`` of a multiple of 90 deg put on it (0: unchanged)."""
+    if edge_deg <= 0.0:
+        return q_deg
+    q = np.array(q_deg, dtype=float)
+    for j in (0, 3, 5):
+        edge = 90.0 * np.round(q[..., j] / 90.0)
+        q[..., j] = np.where(np.abs(q[..., j] - edge) <= edge_deg, edge, q[..., j])
+    return q
+
+
+def with_conf(moves: Sequence[Move], sim: Simulation, model: RobotModel, edge_deg: float = 0.0) -> list[Move]:
+    """Every robtarget's confdata from the joints the simulation reached at it.
+
+    ``edge_deg`` > 0: a joint that close to a quadrant edge counts as on it, i.e. in the quadrant above. A
+    symmetric pose puts J4 at 0 +- 1e-7, where the quadrant is the sign of the round-off of whichever walk
+    reached it; a program whose walks are only known to the IK tolerance (seeded from an earlier program's,
+    :class:`feasibility.WalkHints`, which sets ``conf_edge_deg``) reads its confdata so, or two walks that
+    agree to 1e-5 deg would write different move lists. Either quadrant is the same pose: the check allows
+    0.5 deg at an edge (:func:`interpolate.conf_matches`)."""
+    conf_t = confdata(_off_edges(sim.target_q_deg, edge_deg), model)
     out = []
     for k, m in enumerate(moves):
         t = replace(m.target, conf=_conf4(conf_t[k]))
         via = m.via
         if via is not None and k in sim.via_q_deg:
-            via = replace(via, conf=_conf4(confdata(sim.via_q_deg[k], model)))
+            via = replace(via, conf=_conf4(confdata(_off_edges(sim.via_q_deg[k], edge_deg), model)))
         out.append(replace(m, target=t, via=via))
     return out
 
@@ -322,7 +340,8 @@ def build_workpiece(seam: Seam, pose: WorkpiecePose, workpiece: int, plan: Workp
     q_app[5] = j6
     sim = simulate(built.moves, home, model, step_mm=cfg.pipeline.feas_step_mm,
                    step_deg=cfg.pipeline.feas_step_deg, movej_seed=corner_seeds(built, 0, q_app), cache=cache)
-    moves = with_conf(built.moves, sim, model)
+    moves = with_conf(built.moves, sim, model,
+                      0.0 if cache is None or cache.hints is None else cache.hints.conf_edge_deg)
     est = rel + j6
     return PlannedWorkpiece(workpiece, replace(plan, j6_approach_deg=j6), moves, sim,
                             (float(est.min()), float(est.max())), j6)
