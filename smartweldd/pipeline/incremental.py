@@ -386,11 +386,11 @@ class IncrementalSession:
         for prev_seam, prev_summary, prev_warm, prog in self._programs:
             if prev_seam == seam_t and prev_summary == summary and prev_warm == warm:
                 return prog, True
-        cache = WalkCache(hints=(self._hints or WalkHints(())) if warm else None)
+        cache = WalkCache(hints=self._hints or WalkHints(())) if warm else WalkCache()
         prog = program_for_demo(seam, q_deg, self.pattern, self.cfg, self.model, cache=cache)
-        if warm:
-            self._hints = WalkHints.of(cache, max_step_deg=self.cfg.pipeline.feas_max_joint_step_deg / 2,
-                                       min_manipulability=2 * self.cfg.pipeline.feas_min_manipulability)
+        # any program's walks seed the next long one's (a walk planned without hints is the sequential one)
+        self._hints = WalkHints.of(cache, max_step_deg=self.cfg.pipeline.feas_max_joint_step_deg / 2,
+                                   min_manipulability=2 * self.cfg.pipeline.feas_min_manipulability)
         # kept without the diagnostics (arrays over every sample: 70 MB for an hour at 250 Hz); the caller
         # puts the current ones back
         kept = replace(prog[0], diagnostics={})

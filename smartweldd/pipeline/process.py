@@ -107,9 +107,9 @@ def program_for_demo(seam: Seam, q_deg: NDArray[np.float64], pattern: Pattern, c
 
 #: a recording longer than this (s) is planned as :class:`incremental.IncrementalSession` plans it, seeding
 #: each snapshot's walks from the snapshot before (:class:`feasibility.WalkHints`): with the confdata read to
-#: the IK tolerance at a quadrant edge. Past the length of every accuracy-benchmark case and 60 s
+#: the IK tolerance at a quadrant edge. Past the length of every accuracy-benchmark case and 60-120 s
 #: demonstration, whose move lists stay as they were
-LONG_RECORDING_S = 120.0
+LONG_RECORDING_S = 180.0
 
 
 def long_recording(rec_or_duration: Recording | float) -> bool:
