@@ -62,8 +62,10 @@ class WalkCache:
     def __init__(self, start_tol_deg: float = 1e-3, max_runs: int = 256, *,
                  hints: WalkHints | None = None) -> None:
         self._runs: dict[tuple[object, ...], list[tuple[Array, IKResult]]] = {}
-        #: the moves and per-move sample counts of each stored walk (:class:`WalkHints` of a later program)
-        self._shape: dict[tuple[object, ...], tuple[tuple[Move, ...], tuple[int, ...]]] = {}
+        #: per stored walk: its moves, samples per move and (move in the run, sample) of each MoveC via point:
+        #: a hit then needs no poses interpolated, and the walk seeds a later program (:class:`WalkHints`)
+        self._shape: dict[tuple[object, ...], tuple[tuple[Move, ...], tuple[int, ...],
+                                                    tuple[tuple[int, int], ...]]] = {}
         self._tol = start_tol_deg
         self._max = max_runs
         self._size = 0
@@ -98,11 +100,20 @@ class WalkCache:
         return runs[0][1] if runs else None
 
     def put(self, q_start: Array, T_prev: Array, moves: Sequence[Move], model: RobotModel, step_mm: float,
-            step_deg: float, result: IKResult, counts: Sequence[int] | None = None) -> None:
+            step_deg: float, result: IKResult, counts: Sequence[int] | None = None,
+            vias: Sequence[tuple[int, int]] = ()) -> None:
+        """Store a walk; with ``counts`` (and the ``vias`` relative to the run's first move) also its shape,
+        which only a run whose poses raised no problem has (:meth:`shape`)."""
         key = self._key(T_prev, moves, model, step_mm, step_deg)
         self._put(key, np.array(q_start, dtype=float), result)
         if counts is not None and key in self._runs:
-            self._shape[key] = (tuple(moves), tuple(int(c) for c in counts))
+            self._shape[key] = (tuple(moves), tuple(int(c) for c in counts), tuple(vias))
+
+    def shape(self, T_prev: Array, moves: Sequence[Move], model: RobotModel, step_mm: float,
+              step_deg: float) -> tuple[tuple[int, ...], tuple[tuple[int, int], ...]] | None:
+        """(samples per move, vias) of a stored walk of this geometry, as its poses gave them."""
+        got = self._shape.get(self._key(T_prev, moves, model, step_mm, step_deg))
+        return None if got is None else got[1:]
 
     def _put(self, key: tuple[object, ...], q_start: Array, result: IKResult) -> None:
         if self._size >= self._max:  # bounded: drop the oldest run
@@ -129,7 +140,8 @@ class WalkCache:
 
     def walks(self) -> list[tuple[tuple[Move, ...], tuple[int, ...], Array]]:
         """(moves, samples per move, joints) of every walk stored with its counts, the first from each start."""
-        return [(*self._shape[key], runs[0][1].q_deg) for key, runs in self._runs.items() if key in self._shape]
+        return [(*self._shape[key][:2], runs[0][1].q_deg) for key, runs in self._runs.items()
+                if key in self._shape]
 
 
 @dataclass(frozen=True)
@@ -159,6 +171,11 @@ class WalkHints:
     match_mm: float = 5.0
     match_deg: float = 20.0
 
+    def __post_init__(self) -> None:
+        # each walk's moves as arrays, so that matching a run against every walk is a few array operations
+        # (a 10 min recording has 50-60 walks of 10-20 moves, and every run of the next program is matched)
+        object.__setattr__(self, "_arrays", [_move_arrays(w[0]) for w in self.walks])
+
     @staticmethod
     def of(cache: WalkCache, **kw: float) -> WalkHints:
         return WalkHints(tuple(cache.walks()), **kw)
@@ -167,28 +184,31 @@ class WalkHints:
         """Only the walks of one workpiece (what its planning can use; a smaller job for the aside process)."""
         return replace(self, walks=tuple(w for w in self.walks if w[0] and w[0][0].workpiece == workpiece))
 
-    def _same(self, a: Move, b: Move) -> bool:
-        if a.kind != b.kind or a.workpiece != b.workpiece:
-            return False
-        if float(np.linalg.norm(np.subtract(a.target.pos_mm, b.target.pos_mm))) > self.match_mm:
-            return False
-        d = abs(float(np.dot(a.target.quat_wxyz, b.target.quat_wxyz)))
-        return float(np.degrees(2 * np.arccos(min(1.0, d)))) <= self.match_deg
+    def _matching(self, a: tuple[Array, Array, Array], b: tuple[Array, Array, Array]) -> int:
+        """How many moves from the start of ``a`` and ``b`` (arrays of :func:`_move_arrays`) match."""
+        n = min(len(a[0]), len(b[0]))
+        ka, pa, qa = (x[:n] for x in a)
+        kb, pb, qb = (x[:n] for x in b)
+        ang = np.degrees(2 * np.arccos(np.minimum(1.0, np.abs(np.sum(qa * qb, axis=1)))))
+        same = (ka == kb) & (np.linalg.norm(pa - pb, axis=1) <= self.match_mm) & (ang <= self.match_deg)
+        return n if same.all() else int(np.argmin(same))
 
     def seeds(self, moves: Sequence[Move], counts: Sequence[int]) -> Array | None:
         """Seeds (N, 6) for the poses of ``moves`` (``counts`` per move), NaN where no hint matches; None when
         nothing does. The hint walk matching the most moves at the start and end of the run is taken (a new
         tail, or a new head for a workpiece welded backwards), move for move, resampled along each move."""
+        new = _move_arrays(moves)
+        rev = (new[0][::-1], new[1][::-1], new[2][::-1])
         best: tuple[int, int, int] = (0, 0, -1)
-        for w, (old, _c, _q) in enumerate(self.walks):
-            p = 0
-            while p < min(len(old), len(moves)) and self._same(moves[p], old[p]):
-                p += 1
-            s = 0
-            while s < min(len(old), len(moves)) - p and self._same(moves[-1 - s], old[-1 - s]):
-                s += 1
+        arrays: list[tuple[Array, Array, Array]] = self._arrays  # type: ignore[attr-defined]
+        for w, old in enumerate(arrays):
+            n = min(len(old[0]), len(moves))
+            p = self._matching(new, old)
+            s = 0 if p == n else min(self._matching(rev, (old[0][::-1], old[1][::-1], old[2][::-1])), n - p)
             if p + s > best[0] + best[1]:
                 best = (p, s, w)
+                if p + s == len(moves):
+                    break
         p, s, w = best
         if w < 0:
             return None
@@ -267,17 +287,31 @@ def simulate(moves: Sequence[Move], home_deg: Sequence[float], model: RobotModel
         j = i
         while j < n and moves[j].kind != "MoveJ":
             j += 1
-        poses, counts, vias, T_start = _run_poses(moves, i, j, T_prev, step_mm, step_deg, problems)
         cached = None if cache is None else cache.get(q_prev, T_prev, moves[i:j], model, step_mm, step_deg)
-        r = cached
-        if r is None and cache is not None and cache.hints is not None:
-            seeds = cache.hints.seeds(moves[i:j], counts)
-            r = None if seeds is None else seeded_walk(np.concatenate(poses), q_prev, seeds, model, cache.hints)
-            cache.seeded += r is not None
-        if r is None:
-            r = ik_path(np.concatenate(poses), q_prev, model, block=_IK_BLOCK)
-        if cached is None and cache is not None:
-            cache.put(q_prev, T_prev, moves[i:j], model, step_mm, step_deg, r, counts)
+        shape = None if cached is None or cache is None else \
+            cache.shape(T_prev, moves[i:j], model, step_mm, step_deg)
+        if cached is not None and shape is not None:
+            # a stored walk: its poses gave these counts and vias (the same start pose and moves), and no
+            # problem, so they need not be interpolated again (half of a final check's time)
+            r, counts_t, vias_rel = cached, shape[0], shape[1]
+            counts = list(counts_t)
+            vias = [(i + k, n) for k, n in vias_rel]
+            T_start = pose_from_robtarget(moves[j - 1].target)
+        else:
+            n_problems = len(problems)
+            poses, counts, vias, T_start = _run_poses(moves, i, j, T_prev, step_mm, step_deg, problems)
+            r = cached
+            if r is None and cache is not None and cache.hints is not None:
+                seeds = cache.hints.seeds(moves[i:j], counts)
+                r = None if seeds is None else seeded_walk(np.concatenate(poses), q_prev, seeds, model,
+                                                           cache.hints)
+                cache.seeded += r is not None
+            if r is None:
+                r = ik_path(np.concatenate(poses), q_prev, model, block=_IK_BLOCK)
+            if cached is None and cache is not None:
+                clean = len(problems) == n_problems
+                cache.put(q_prev, T_prev, moves[i:j], model, step_mm, step_deg, r, counts if clean else None,
+                          [(k - i, n) for k, n in vias])
         qs.append(r.q_deg)
         idx.append(np.repeat(np.arange(i, j), counts))
         oks.append(r.ok)
@@ -290,6 +324,17 @@ def simulate(moves: Sequence[Move], home_deg: Sequence[float], model: RobotModel
         i = j
     return Simulation(np.concatenate(qs), np.concatenate(idx), np.concatenate(oks), np.concatenate(man),
                       target_q, via_q, problems)
+
+
+_KINDS = {"MoveL": 1, "MoveC": 2, "MoveJ": 3}
+
+
+def _move_arrays(moves: Sequence[Move]) -> tuple[Array, Array, Array]:
+    """(kind and workpiece as one number, target positions, target quaternions) of ``moves``."""
+    kind = np.array([_KINDS.get(m.kind, 0) + 10 * m.workpiece for m in moves], dtype=float)
+    pos = np.array([m.target.pos_mm for m in moves], dtype=float).reshape(-1, 3)
+    quat = np.array([m.target.quat_wxyz for m in moves], dtype=float).reshape(-1, 4)
+    return kind, pos, quat
 
 
 def seeded_walk(P: Array, q_start: Array, seeds: Array, model: RobotModel, hints: WalkHints) -> IKResult | None:
