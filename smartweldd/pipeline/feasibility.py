@@ -212,11 +212,11 @@ class WalkHints:
         p, s, w = best
         if w < 0:
             return None
-        old, oc, oq = self.walks[w]
+        old_moves, oc, oq = self.walks[w]
         o_start = np.concatenate([[0], np.cumsum(oc)])
         n_start = np.concatenate([[0], np.cumsum(counts)])
         out = np.full((int(n_start[-1]), 6), np.nan)
-        pairs = [(k, k) for k in range(p)] + [(len(moves) - 1 - k, len(old) - 1 - k) for k in range(s)]
+        pairs = [(k, k) for k in range(p)] + [(len(moves) - 1 - k, len(old_moves) - 1 - k) for k in range(s)]
         for kn, ko in pairs:
             cn, co = int(counts[kn]), int(oc[ko])
             qo = oq[o_start[ko]:o_start[ko] + co]
@@ -293,21 +293,20 @@ def simulate(moves: Sequence[Move], home_deg: Sequence[float], model: RobotModel
         if cached is not None and shape is not None:
             # a stored walk: its poses gave these counts and vias (the same start pose and moves), and no
             # problem, so they need not be interpolated again (half of a final check's time)
-            r, counts_t, vias_rel = cached, shape[0], shape[1]
-            counts = list(counts_t)
-            vias = [(i + k, n) for k, n in vias_rel]
+            r = cached
+            counts = list(shape[0])
+            vias = [(i + k, n) for k, n in shape[1]]
             T_start = pose_from_robtarget(moves[j - 1].target)
         else:
             n_problems = len(problems)
             poses, counts, vias, T_start = _run_poses(moves, i, j, T_prev, step_mm, step_deg, problems)
-            r = cached
-            if r is None and cache is not None and cache.hints is not None:
+            walk = cached
+            if walk is None and cache is not None and cache.hints is not None:
                 seeds = cache.hints.seeds(moves[i:j], counts)
-                r = None if seeds is None else seeded_walk(np.concatenate(poses), q_prev, seeds, model,
-                                                           cache.hints)
-                cache.seeded += r is not None
-            if r is None:
-                r = ik_path(np.concatenate(poses), q_prev, model, block=_IK_BLOCK)
+                walk = None if seeds is None else seeded_walk(np.concatenate(poses), q_prev, seeds, model,
+                                                              cache.hints)
+                cache.seeded += walk is not None
+            r = walk if walk is not None else ik_path(np.concatenate(poses), q_prev, model, block=_IK_BLOCK)
             if cached is None and cache is not None:
                 clean = len(problems) == n_problems
                 cache.put(q_prev, T_prev, moves[i:j], model, step_mm, step_deg, r, counts if clean else None,
