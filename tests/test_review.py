@@ -225,6 +225,15 @@ def test_a_corner_placed_away_from_where_the_torch_turned_is_reviewed() -> None:
         assert any("from where the torch turned" in i.reason for i in verdict(evs, DEFAULT)) is flagged
 
 
+@pytest.mark.parametrize(("kw", "words"), [
+    (dict(se_end_mm=3.0), "when a part of its points is left out"),
+    (dict(heading_trend_deg=60.0), "may be two primitives"),
+])
+def test_the_classifier_names_the_evidence_that_weighs_most(kw: dict, words: str) -> None:  # type: ignore[type-arg]
+    items = verdict([_evidence(segment=1, sigma_mm=0.4, uncert_mm=0.5, length_mm=25.0, **kw)], DEFAULT)
+    assert [i.segment for i in items] == [1] and words in items[0].reason
+
+
 def test_the_fit_pinning_and_the_torch_trend_evidence() -> None:
     # a clean 60 mm line is pinned to a few micrometres; the same line with a 1 mm bump over its last 10 mm
     # has ends that move when a block is left out (jackknife) and a free fit away from a line held straight

@@ -518,6 +518,14 @@ def _reason(ev: SegmentEvidence, tun: Tuning) -> str | None:
                     f"{WINDOW_MM:.0f} mm: residual above tolerance",
         "heading": f"the torch heading disagrees with the seam by {ev.heading_off_deg:+.0f} deg over this "
                    f"segment",
+        "se_end": f"the fitted {ev.kind}'s ends move by {ev.se_end_mm:.1f} mm when a part of its points is left "
+                  f"out: its position is not known to 1 mm; check the weld path along it",
+        "pin": f"an end of the fitted {ev.kind} lies {ev.pin_mm:.1f} mm from where its own points put it (pulled "
+               f"by a neighbour or a tangency); check the weld path there",
+        "end_drift": f"the demonstration runs {ev.end_drift_mm:.2f} mm to one side of the fitted {ev.kind} near an "
+                     f"end; check the weld path there",
+        "heading_trend": f"the torch turned {ev.heading_trend_deg:+.0f} deg against the seam along this {ev.kind}: "
+                         f"it may be two primitives (a line and an arc, or two lines at a kink)",
     }.get(top, f"a {ev.length_mm:.0f} mm {ev.kind} demonstrated with {ev.sigma_mm:.2f} mm wander: its ends are "
                f"only known to about {ev.uncert_mm:.1f} mm")
     return f"{why} (doubt {p:.0%})"
