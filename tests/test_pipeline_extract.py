@@ -263,10 +263,17 @@ def test_going_back_along_the_seam_is_no_hesitation() -> None:
     # b064 (run seed 2): a line run 8 mm into a r 16 mm fillet while the torch turned, no dwell: the free fits
     # met at 41 deg; before: a MoveJ inside the rounded corner, 1.62 mm off
     (2, 64, "LALLAL", 2),
+    # b047 (run seed 9): a 44 mm line the operator wandered 1.2 mm off, cut into two lines turning 11 deg while
+    # the torch turned 2 deg the other way; before: two MoveL, 1.27 mm off
+    (9, 47, "LLLLLLLL", 4),
+    # b119 (run seed 8): a 10 deg kink the DP took for an r 206 mm arc, demoted to one line fitting 4 times
+    # worse than the wander (it cut the kink); before: the kink and the line after it gone, 1.39 mm off
+    (8, 119, "LLLLALLLLL", 4),
 ])
 def test_shaky_operator_symptoms_of_issue_8(seed: int, index: int, want: str, sharp: int) -> None:
-    # model A cases of the tuning seeds (docs/accuracy.md), one per symptom the issue lists; ``sharp``: the
-    # corners (MoveJ, the closing junction included) the seam must have; ``want``: its primitives in travel order
+    # model A cases of the tuning seeds (docs/accuracy.md: seeds 1-4, and 7-10 in session 6), one per symptom
+    # the issue lists; ``sharp``: the corners (MoveJ, the closing junction included) the seam must have;
+    # ``want``: its primitives in travel order
     from smartweldd.bench.cases import build_case, case_specs
     from smartweldd.bench.scoring import dist_matrix, sample_truth
 

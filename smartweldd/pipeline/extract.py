@@ -63,6 +63,7 @@ from smartweldd.pipeline.pieces import (
     heading_turn_rad,
     join_chunks,
     kink_for_gentle_arc,
+    kink_in_line,
     merged_if_one_primitive,
     merged_if_torch_straight,
     move_breaks,
@@ -270,7 +271,7 @@ def clean_pieces(pieces: list[Piece], dwell_before: list[bool], st: list[Stretch
             m = merged_if_one_primitive(pieces[k], pieces[k + 1], st, tun.merge_max_deg,
                                         end_point(pieces[k], st, first=False))
             if m is None:
-                m = merged_if_torch_straight(pieces[k], pieces[k + 1], st, tun, heading)
+                m = merged_if_torch_straight(pieces[k], pieces[k + 1], st, tun, heading, sigma)
             if m is not None:
                 pieces[k:k + 2] = [m]
                 dwell_before[k:k + 2] = [dwell_before[k]]
@@ -549,13 +550,30 @@ def split_gentle_arcs(mdl: SeamModel, st: list[Stretch], sigma: float, tun: Tuni
     return bool(found)
 
 
+def split_misfit_lines(mdl: SeamModel, st: list[Stretch], sigma: float, tun: Tuning) -> bool:
+    """Replace each line that hides a kink (:func:`~smartweldd.pipeline.pieces.kink_in_line`) by two lines;
+    True if any (the model is then refitted)."""
+    if not tun.split_misfit_lines:
+        return False
+    pieces = mdl.pieces
+    found = [(k, mk) for k, pc in enumerate(pieces) if (mk := kink_in_line(pc, st, sigma, tun)) is not None]
+    for k, mk in reversed(found):
+        s_, i0, i1 = pieces[k].chunks[0]
+        a, b = Piece("line", [(s_, i0, mk)]), Piece("line", [(s_, mk, i1)])
+        fit_piece(a, st)
+        fit_piece(b, st)
+        pieces[k:k + 1] = [a, b]
+        mdl.dwell_before[k:k + 1] = [mdl.dwell_before[k], False]
+    return bool(found)
+
+
 def fit_seam_model(tr: ToolTrack, st: list[Stretch], seg: Segmentation, tun: Tuning,
                    max_rounds: int = 3) -> SeamModel:
     """Merge / classify / refine until the model is stable: the refinement can show that two pieces are one
     primitive after all, or that an "arc" bends less than an arc must (then it is a line and we go again).
     A round that leaves a degenerate piece (:func:`absorb_degenerate`) is redone without it (at most twice,
     not counted in ``max_rounds``)."""
-    rounds, redone, split = 0, 0, False
+    rounds, redone, split, split_lines = 0, 0, False, False
     while True:
         mdl, changed = _model_round(tr, st, seg, tun)
         if redone < 2 and absorb_degenerate(mdl, st, tun):
@@ -563,6 +581,9 @@ def fit_seam_model(tr: ToolTrack, st: list[Stretch], seg: Segmentation, tun: Tun
             continue
         if not split and split_gentle_arcs(mdl, st, seg.sigma_mm, tun):
             split = True
+            continue
+        if not split_lines and split_misfit_lines(mdl, st, seg.sigma_measured_mm, tun):
+            split_lines = True
             continue
         rounds += 1
         if not changed or rounds >= max_rounds:

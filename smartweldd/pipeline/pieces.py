@@ -99,23 +99,38 @@ def merged_if_one_primitive(a: Piece, b: Piece, st: list[Stretch], merge_deg: fl
     return m
 
 
-def merged_if_torch_straight(a: Piece, b: Piece, st: list[Stretch], tun: Tuning, heading: Array) -> Piece | None:
-    """The merged line if two lines meeting within ``tun.merge_max_deg`` are one line by the torch.
+def merged_if_torch_straight(a: Piece, b: Piece, st: list[Stretch], tun: Tuning, heading: Array,
+                             sigma: float) -> Piece | None:
+    """The merged line if two lines are one line by the torch.
 
     A shaky operator's wander (up to 1 mm over 20-30 mm) bows one line into two that turn 6-8 deg and fit
     their points far better than one; the torch, which follows the travel direction, does not turn there
     (its corrected turn, :func:`heading_turn_rad`, is below ``D.torch_straight_deg``), while at a seam kink
-    (>= ``tun.kink_min_deg``) it turns with the seam."""
+    (>= ``tun.kink_min_deg``) it turns with the seam. Lines turning more than ``tun.merge_max_deg`` (a 1.2 mm
+    wander over 15-20 mm: 8-11 deg, as much as the smallest kinks) are one line only when the torch turned
+    the *other* way (up to ``D.torch_opposite_max_deg``) and the merged line fits within
+    ``D.torch_opposite_rms`` times the wander ``sigma``: the torch's wobble (3-7 deg) cannot turn a true kink
+    of 8-12 deg around, and a merged line that fits far worse hides a kink inside one of the pieces."""
     if not (a.kind == b.kind == "line") or a.prim is None or b.prim is None:
         return None
     J = end_point(a, st, first=False)
-    if abs(np.degrees(turn_angle_rad(a.prim, b.prim, J))) > tun.merge_max_deg:
+    fitted = float(np.degrees(turn_angle_rad(a.prim, b.prim, J)))
+    if abs(fitted) > max(tun.merge_max_deg, D.torch_opposite_max_deg):
         return None
-    torch = abs(float(np.degrees(heading_turn_rad(a, b, st, J, heading, 0.0))))
-    if not torch < D.torch_straight_deg:
+    torch = float(np.degrees(heading_turn_rad(a, b, st, J, heading, 0.0)))
+    straight = abs(fitted) <= tun.merge_max_deg and abs(torch) < D.torch_straight_deg
+    # the torch turned the other way: a kink turns the torch with the seam, a wander bows only the path
+    # (only above merge_max_deg: below it the torch's wobble flips the sign of a small turn as often as not)
+    opposite = tun.merge_max_deg < abs(fitted) <= D.torch_opposite_max_deg and np.isfinite(torch) and \
+        torch * fitted < 0.0
+    if not (straight or opposite):
         return None
     m = Piece("line", join_chunks(a.chunks + b.chunks))
     fit_piece(m, st)
+    if opposite and not straight and m.rms > D.torch_opposite_rms * sigma:
+        # the DP break is not where the path bends: a true kink inside one of the pieces tilts its fit and
+        # the torch, read either side of the wrong break, sees no turn; one line would then cut the kink
+        return None
     return m
 
 
@@ -352,6 +367,37 @@ def kink_for_gentle_arc(pc: Piece, st: list[Stretch], sigma: float, tun: Tuning,
     j = int(np.argmin(two))
     arc = float(np.sum(pc.prim.distance(P) ** 2)) * scale
     if not two[j] - arc < D.gentle_kink_margin:
+        return None
+    mk = int(m[j])
+    if not tun.kink_min_deg <= _split_turn_deg(P, mk) < tun.corner_min_deg:
+        return None
+    return i0 + mk
+
+
+def kink_in_line(pc: Piece, st: list[Stretch], sigma: float, tun: Tuning) -> int | None:
+    """The resampled index of a kink inside a line that fits its points far worse than the operator's wander,
+    or None.
+
+    The DP can take a kink of 8-12 deg for a wide arc (it fits the rounded kink better than one line, and one
+    arc costs less than two lines); once the refined ends show the "arc" sweeps too little to be one, it is
+    demoted to a line, and that line cuts the kink (its RMS 3-5 times the wander, the path 1.3 mm off at the
+    apex). Model selection between one line and two lines meeting at a kink, with the segmentation's line
+    penalty boosted as in pass 1 (``D.pass1_penalty_boost``: only a split the under-segmenting pass would make
+    too), in units of the honest noise ``sigma``. The split must turn by ``tun.kink_min_deg`` ..
+    ``corner_min_deg`` and leave each line ``D.kink_side_mm`` long."""
+    if pc.kind != "line" or len(pc.chunks) != 1:
+        return None
+    s_, i0, i1 = pc.chunks[0]
+    P = st[s_].P[i0:i1 + 1]
+    n, side = len(P), round(D.kink_side_mm / D.step_mm)
+    if n < 2 * side + 3:
+        return None
+    m = np.arange(side, n - side)
+    scale = D.step_mm / (sigma**2 * D.l_corr_mm)
+    one = float(_Moments(P).costs(np.zeros(1, dtype=int), np.full(1, n - 1))[0][0]) * scale
+    two = _split_lines_cost(P, m) * scale
+    j = int(np.argmin(two))
+    if not one - two[j] > tun.seg_penalty_line * D.pass1_penalty_boost:
         return None
     mk = int(m[j])
     if not tun.kink_min_deg <= _split_turn_deg(P, mk) < tun.corner_min_deg:

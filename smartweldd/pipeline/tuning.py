@@ -12,7 +12,9 @@ with bench seed 1 and the seven bench-public recordings only; the review classif
 ``review_bias``, ``review_p``) was fitted on model A bench seeds 1-4 and 7-14
 (:mod:`smartweldd.bench.review_calibration`), and
 the values the later issue-8 rounds added or changed (``gentle_kink_margin``, ``torch_straight_deg``,
-``tangent_corner_max_deg``) were chosen on model A bench seeds 1-4.
+``tangent_corner_max_deg``) were chosen on model A bench seeds 1-4; session 6's (``torch_opposite_max_deg``,
+``torch_opposite_rms``, ``split_misfit_lines``) on model A seeds 7-10 (shaky cases, to find failures) and checked
+on seeds 1-4 (no case worse).
 Operator model B (:mod:`smartweldd.sim.operator_b`)
 is the held-out check and was never used to choose a value here.
 """
@@ -110,6 +112,15 @@ class Tuning:
     torch_straight_deg: float = _t(2.0, "deg", "two lines turning <= merge_max_deg are one when the torch's "
                                    "corrected turn at their junction is below this (a kink >= 8 deg turns the torch "
                                    "with it; model A seeds 1-4)")
+    torch_opposite_max_deg: float = _t(12.0, "deg", "two lines turning more than merge_max_deg and up to this "
+                                       "are one line when the torch turned the other way (a shaky operator's "
+                                       "1.2 mm wander over 15-20 mm bows a line into two turning 8-11 deg; at a "
+                                       "kink the torch turns with the seam; model A seeds 1-4 and 7-10)")
+    torch_opposite_rms: float = _t(3.0, "x sigma", "... and the merged line fits within this many times the "
+                                   "wander (the bow of 1.2 mm: 2.4 sigma; a kink inside one piece: 10-16 sigma)")
+    split_misfit_lines: bool = _t(True, "-", "a line fitting far worse than the wander is tested for a hidden "
+                                  "kink, with pass 1's boosted line penalty (pieces.kink_in_line; model A seeds "
+                                  "1-4 and 7-10)")
     kink_blend_mm: float = _t(3.0, "mm", "heading blend either side of a kink, left out of the step test")
     kink_side_mm: float = _t(5.0, "mm", "each line of a split kinked arc is at least this long")
 
