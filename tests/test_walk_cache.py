@@ -81,6 +81,14 @@ def test_copies_planned_in_an_aside_process_give_the_same_program_and_cache() ->
             check_program(ml_there, CFG, MODEL, cache=there)
         assert rep_there.problems == rep_here.problems
         assert np.array_equal(rep_there.joint_trajectory_deg, rep_here.joint_trajectory_deg)
+        # with walk hints (a long recording's snapshots): the aside process gets its workpiece's and seeds alike
+        hints = WalkHints.of(here)
+        h_here, h_there = WalkCache(hints=hints), WalkCache(hints=hints)
+        ml_h_here = assemble(s, plan_program(s, pattern, CFG, MODEL, cache=h_here).parts, CFG)
+        ml_h_there = assemble(s, plan_program(s, pattern, CFG, MODEL, cache=h_there, aside=aside).parts, CFG)
+        assert aside.jobs == 2
+        assert ml_h_there.to_dict() == ml_h_here.to_dict()
+        assert h_there.seeded == h_here.seeded > 0
         # the process gone (killed from outside): the workpiece is planned here instead, with the same result
         pid = aside.pid
         assert pid is not None
@@ -88,7 +96,7 @@ def test_copies_planned_in_an_aside_process_give_the_same_program_and_cache() ->
         aside._child.proc.join(10.0)  # type: ignore[union-attr]
         again = assemble(s, plan_program(s, pattern, CFG, MODEL, aside=aside).parts, CFG)
         assert again.to_dict() == ml_here.to_dict()
-        assert aside.jobs == 1
+        assert aside.jobs == 2
     finally:
         aside._lost()
 

@@ -144,7 +144,7 @@ class WalkCache:
                 if key in self._shape]
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, eq=False)  # compared by identity: it holds arrays
 class WalkHints:
     """The walks of an earlier program, as IK seeds for the walks of a similar one (issue 10).
 
