@@ -70,6 +70,7 @@ from smartweldd.pipeline.pieces import (
     noise_estimate_mm,
     piece_points,
     piece_sample_indices,
+    split_into_lines,
     split_kinked_arcs,
     straighten_zigzags,
     tangency_plausible,
@@ -541,12 +542,7 @@ def split_gentle_arcs(mdl: SeamModel, st: list[Stretch], sigma: float, tun: Tuni
         if mk is not None:
             found.append((k, mk))
     for k, mk in reversed(found):
-        s_, i0, i1 = pieces[k].chunks[0]
-        a, b = Piece("line", [(s_, i0, mk)]), Piece("line", [(s_, mk, i1)])
-        fit_piece(a, st)
-        fit_piece(b, st)
-        pieces[k:k + 1] = [a, b]
-        mdl.dwell_before[k:k + 1] = [mdl.dwell_before[k], False]
+        split_into_lines(pieces, mdl.dwell_before, k, mk, st)
     return bool(found)
 
 
@@ -558,12 +554,7 @@ def split_misfit_lines(mdl: SeamModel, st: list[Stretch], sigma: float, tun: Tun
     pieces = mdl.pieces
     found = [(k, mk) for k, pc in enumerate(pieces) if (mk := kink_in_line(pc, st, sigma, tun)) is not None]
     for k, mk in reversed(found):
-        s_, i0, i1 = pieces[k].chunks[0]
-        a, b = Piece("line", [(s_, i0, mk)]), Piece("line", [(s_, mk, i1)])
-        fit_piece(a, st)
-        fit_piece(b, st)
-        pieces[k:k + 1] = [a, b]
-        mdl.dwell_before[k:k + 1] = [mdl.dwell_before[k], False]
+        split_into_lines(pieces, mdl.dwell_before, k, mk, st)
     return bool(found)
 
 

@@ -332,6 +332,29 @@ def _split_lines_cost(P: Array, m: IntArray) -> Array:
     return line_a + line_b
 
 
+def _best_two_lines(P: Array, sigma: float) -> tuple[IntArray, Array, int, float] | None:
+    """The two-line splits of ``P`` that leave each line ``D.kink_side_mm`` long: the splits m, their costs in
+    the segmentation's noise units (``sigma``), the index of the cheapest and that unit's scale; None if ``P``
+    is too short for two such lines."""
+    n, side = len(P), round(D.kink_side_mm / D.step_mm)
+    if n < 2 * side + 3:
+        return None
+    m = np.arange(side, n - side)
+    scale = D.step_mm / (sigma**2 * D.l_corr_mm)
+    two = _split_lines_cost(P, m) * scale
+    return m, two, int(np.argmin(two)), scale
+
+
+def split_into_lines(pieces: list[Piece], dwell_before: list[bool], k: int, mk: int, st: list[Stretch]) -> None:
+    """Replace the one-chunk piece k by two fitted lines meeting at resampled index mk (no dwell between)."""
+    s_, i0, i1 = pieces[k].chunks[0]
+    a, b = Piece("line", [(s_, i0, mk)]), Piece("line", [(s_, mk, i1)])
+    fit_piece(a, st)
+    fit_piece(b, st)
+    pieces[k:k + 1] = [a, b]
+    dwell_before[k:k + 1] = [dwell_before[k], False]
+
+
 def _split_turn_deg(P: Array, mk: int) -> float:
     """The turn between lines fitted to ``P[:mk + 1]`` and ``P[mk:]`` (deg, 0-90: a fitted line's direction
     carries no travel sense)."""
@@ -358,13 +381,10 @@ def kink_for_gentle_arc(pc: Piece, st: list[Stretch], sigma: float, tun: Tuning,
         return None
     s_, i0, i1 = pc.chunks[0]
     P = st[s_].P[i0:i1 + 1]
-    n, side = len(P), round(D.kink_side_mm / D.step_mm)
-    if n < 2 * side + 3:
+    split = _best_two_lines(P, sigma)
+    if split is None:
         return None
-    m = np.arange(side, n - side)
-    scale = D.step_mm / (sigma**2 * D.l_corr_mm)
-    two = _split_lines_cost(P, m) * scale
-    j = int(np.argmin(two))
+    m, two, j, scale = split
     arc = float(np.sum(pc.prim.distance(P) ** 2)) * scale
     if not two[j] - arc < D.gentle_kink_margin:
         return None
@@ -389,14 +409,11 @@ def kink_in_line(pc: Piece, st: list[Stretch], sigma: float, tun: Tuning) -> int
         return None
     s_, i0, i1 = pc.chunks[0]
     P = st[s_].P[i0:i1 + 1]
-    n, side = len(P), round(D.kink_side_mm / D.step_mm)
-    if n < 2 * side + 3:
+    split = _best_two_lines(P, sigma)
+    if split is None:
         return None
-    m = np.arange(side, n - side)
-    scale = D.step_mm / (sigma**2 * D.l_corr_mm)
-    one = float(_Moments(P).costs(np.zeros(1, dtype=int), np.full(1, n - 1))[0][0]) * scale
-    two = _split_lines_cost(P, m) * scale
-    j = int(np.argmin(two))
+    m, two, j, scale = split
+    one = float(_Moments(P).costs(np.zeros(1, dtype=int), np.full(1, len(P) - 1))[0][0]) * scale
     if not one - two[j] > tun.seg_penalty_line * D.pass1_penalty_boost:
         return None
     mk = int(m[j])
@@ -415,12 +432,7 @@ def split_kinked_arcs(pieces: list[Piece], dwell_before: list[bool], st: list[St
         if mk is None:
             k += 1
             continue
-        s_, i0, i1 = pieces[k].chunks[0]
-        a, b = Piece("line", [(s_, i0, mk)]), Piece("line", [(s_, mk, i1)])
-        fit_piece(a, st)
-        fit_piece(b, st)
-        pieces[k:k + 1] = [a, b]
-        dwell_before[k:k + 1] = [dwell_before[k], False]
+        split_into_lines(pieces, dwell_before, k, mk, st)
         changed = True
         k += 2
     return changed
