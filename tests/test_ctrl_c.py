@@ -10,6 +10,7 @@ import asyncio
 import os
 import signal
 import sys
+import time
 from pathlib import Path
 
 from procs import children, gone
@@ -47,3 +48,49 @@ async def test_ctrl_c_while_recording_stops_cleanly_with_one_line(tmp_path: Path
     # the recording was closed as a finished file, not left as a .part to recover
     names = [e.name for e in os.scandir(tmp_path) if ".mcap" in e.name]
     assert len(names) == 1 and names[0].endswith(".mcap"), names
+
+
+def test_a_ctrl_c_during_a_worker_spawn_is_held_and_then_delivered_not_lost() -> None:
+    """The pipeline worker is spawned with SIGINT held (the child must not die in its imports). Ignoring it in
+    the parent instead lost a Ctrl-C that came during a spawn: the cycle ran on to the end and exited 0 (seen
+    once in ``test_ctrl_c_while_recording_stops_cleanly_with_one_line``)."""
+    from smartweldd.adapters import worker
+
+    got: list[int] = []
+    before = signal.signal(signal.SIGINT, lambda *_: got.append(1))
+    try:
+        with worker._sigint_held():
+            os.kill(os.getpid(), signal.SIGINT)  # the terminal's Ctrl-C, in the middle of the spawn
+            assert signal.SIGINT in signal.sigpending() and not got
+        for _ in range(1000):  # the Python handler runs at the main thread's next bytecode boundaries
+            if got:
+                break
+            time.sleep(0.001)
+        assert got == [1]
+        assert signal.SIGINT not in signal.sigpending()
+    finally:
+        signal.signal(signal.SIGINT, before)
+
+
+def test_a_worker_child_is_shielded_from_ctrl_c_from_its_first_instruction() -> None:
+    """From the spawn on, the child holds SIGINT (blocked) until ``_child_main`` ignores it: at no moment of
+    its imports can the terminal's Ctrl-C kill it. (Spawning launches multiprocessing's resource tracker when
+    it is not running, and that launch unblocked SIGINT: the child then started with it open.)"""
+    from smartweldd.adapters import worker
+
+    def shielded(pid: int) -> bool:
+        status = dict(line.split(":\t", 1) for line in Path(f"/proc/{pid}/status").read_text().splitlines()
+                      if ":\t" in line)
+        return bool((int(status["SigBlk"], 16) | int(status["SigIgn"], 16)) & (1 << (signal.SIGINT - 1)))
+
+    child = worker._Child("json")
+    try:
+        assert child.pid is not None
+        seen = []
+        for _ in range(20):  # through its start-up: blocked first, then ignored
+            seen.append(shielded(child.pid))
+            time.sleep(0.01)
+        assert all(seen), seen
+    finally:
+        child.proc.kill()
+        child.proc.join()

@@ -36,6 +36,7 @@ import signal
 import threading
 import time
 from collections.abc import Callable, Iterator
+from multiprocessing import resource_tracker
 from multiprocessing.connection import Connection, wait
 from typing import Any, TypeVar
 
@@ -76,6 +77,7 @@ def _child_main(conn: Connection, warm: str, aside: bool = False) -> None:
     parent = multiprocessing.parent_process()
     die_with_parent(parent.sentinel if parent is not None else None)
     signal.signal(signal.SIGINT, signal.SIG_IGN)  # a Ctrl-C in the terminal is the parent's to handle
+    signal.pthread_sigmask(signal.SIG_UNBLOCK, {signal.SIGINT})  # held since the spawn (_sigint_held)
     mod = importlib.import_module(warm)  # the expensive imports happen here, once
     setup = getattr(mod, "worker_child_setup", None)
     if aside and setup is not None:
@@ -99,19 +101,22 @@ def _child_main(conn: Connection, warm: str, aside: bool = False) -> None:
 
 
 @contextlib.contextmanager
-def _sigint_ignored() -> Iterator[None]:
-    """Start a child with SIGINT ignored: a Ctrl-C in the terminal goes to the whole process group, and the
+def _sigint_held() -> Iterator[None]:
+    """Start a child with SIGINT blocked: a Ctrl-C in the terminal goes to the whole process group, and the
     spawned child would otherwise die in its imports with a traceback before ``_child_main`` can ignore it
-    (the parent handles Ctrl-C and kills the child). An ignored signal survives exec, and Python installs its
-    KeyboardInterrupt handler only over the default. Only the main thread may change a handler."""
-    if threading.current_thread() is not threading.main_thread():
-        yield
-        return
-    before = signal.signal(signal.SIGINT, signal.SIG_IGN)
+    (the parent handles Ctrl-C and kills the child). The child inherits the spawning thread's signal mask
+    through exec, so the signal waits there until ``_child_main`` ignores it (which discards it). In this
+    process the signal is only held, not ignored: a Ctrl-C during the spawn is delivered when the mask is put
+    back (ignoring it here lost a Ctrl-C that came during a spawn, and the cycle ran on). The same pattern as
+    the standard library's ``multiprocessing.resource_tracker``, which is why that tracker is started first: a
+    spawn launches it if it is not running, and its launch *unblocks* SIGINT afterwards, whatever the mask was
+    before (the child then started with SIGINT open and died in its imports)."""
+    resource_tracker.ensure_running()
+    before = signal.pthread_sigmask(signal.SIG_BLOCK, {signal.SIGINT})
     try:
         yield
     finally:
-        signal.signal(signal.SIGINT, before)
+        signal.pthread_sigmask(signal.SIG_SETMASK, before)
 
 
 class _Child:
@@ -121,7 +126,7 @@ class _Child:
         ctx = multiprocessing.get_context("spawn")
         self.conn, child_conn = ctx.Pipe(duplex=True)
         self.proc = ctx.Process(target=_child_main, args=(child_conn, warm, aside), name=name, daemon=True)
-        with _sigint_ignored():
+        with _sigint_held():
             self.proc.start()
         child_conn.close()
         self.ready = False
