@@ -22,7 +22,10 @@ async def test_ctrl_c_while_recording_stops_cleanly_with_one_line(tmp_path: Path
     proc = await asyncio.create_subprocess_exec(
         sys.executable, "-m", "smartweldd.commands.demo_cycle", "--config", str(REPO / "config" / "sim.toml"),
         "--no-hmi", "--data-dir", str(tmp_path), cwd=REPO, start_new_session=True,
-        stdout=asyncio.subprocess.PIPE, stderr=asyncio.subprocess.PIPE)
+        stdout=asyncio.subprocess.PIPE, stderr=asyncio.subprocess.PIPE,
+        # as a terminal's foreground job has it: a suite started in the background by a non-interactive
+        # shell (`make test &`, as some CI runners do) ignores SIGINT, and the cycle would inherit that
+        preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL))
     assert proc.stdout is not None and proc.stderr is not None
     try:
         async with asyncio.timeout(90):
@@ -30,13 +33,13 @@ async def test_ctrl_c_while_recording_stops_cleanly_with_one_line(tmp_path: Path
                 assert line, "the cycle ended before it recorded"
             kids = children(proc.pid)
             os.killpg(proc.pid, signal.SIGINT)  # what the terminal does on Ctrl-C
-            _, err = await proc.communicate()
+            out, err = await proc.communicate()
     finally:
         if proc.returncode is None:
             os.killpg(proc.pid, signal.SIGKILL)
             await proc.wait()
     text = err.decode()
-    assert proc.returncode == 130, text
+    assert proc.returncode == 130, f"stderr:\n{text}\nstdout after 'state recording':\n{out.decode()}"
     assert "Traceback" not in text and "KeyboardInterrupt" not in text, text
     assert "interrupted" in text.strip().splitlines()[-1], text
     # the worker child is gone; multiprocessing's resource tracker, the other child, ends by itself when its
