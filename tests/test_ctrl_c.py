@@ -10,6 +10,7 @@ import asyncio
 import os
 import signal
 import sys
+import threading
 import time
 from pathlib import Path
 
@@ -63,7 +64,11 @@ def test_a_ctrl_c_during_a_worker_spawn_is_held_and_then_delivered_not_lost() ->
     before = signal.signal(signal.SIGINT, lambda *_: got.append(1))
     try:
         with worker._sigint_held():
-            os.kill(os.getpid(), signal.SIGINT)  # the terminal's Ctrl-C, in the middle of the spawn
+            # the terminal's Ctrl-C, in the middle of the spawn, aimed at this thread: a process-directed
+            # os.kill goes to any thread that does not block it, and a suite run has other threads (the CI
+            # run saw it delivered there, so never pending here); that path is not lost either, since Python
+            # runs its handler in the main thread
+            signal.pthread_kill(threading.get_ident(), signal.SIGINT)
             assert signal.SIGINT in signal.sigpending() and not got
         for _ in range(1000):  # the Python handler runs at the main thread's next bytecode boundaries
             if got:
