@@ -8,13 +8,16 @@ whole recording, and the snapshot must really have been used (else the test prov
 from __future__ import annotations
 
 import dataclasses
+import itertools
 
 import numpy as np
 import pytest
 
 from smartweldd.config import Config, TorchConfig
+from smartweldd.pipeline import blocks
 from smartweldd.pipeline import filtering as flt
 from smartweldd.pipeline import process as process_mod
+from smartweldd.pipeline.extract import extract_seam
 from smartweldd.pipeline.incremental import IncrementalFK, IncrementalSession, session_feed, session_finish
 from smartweldd.pipeline.pattern import Pattern
 from smartweldd.pipeline.process import ProcessInfeasibleError, ProcessResult, process
@@ -191,3 +194,44 @@ def test_walks_seeded_from_the_snapshot_before_give_the_batch_move_list(monkeypa
     assert got.movelist.to_dict() == want.movelist.to_dict()
     assert got.report.problems == want.report.problems
     np.testing.assert_allclose(got.report.joint_trajectory_deg, want.report.joint_trajectory_deg, atol=1e-3)
+
+
+def test_a_long_recording_is_extracted_in_blocks_reused_between_snapshots(monkeypatch: pytest.MonkeyPatch) -> None:
+    # issue 10: past blocks.LONG_RECORDING_S the seam is extracted in blocks of at least blocks.BLOCK_MIN_S,
+    # each from its own slice of the track; the session keeps them and re-extracts only a block whose slice
+    # changed, and reuses the earlier program's walks of the runs that did not (feasibility.WalkHints.exact).
+    # The stop press must still give process()'s move list, and the reuse must really have happened. The
+    # 27 s open seam played back and forth for 3 min (the perf benchmark's long demonstration, at 100 Hz);
+    # counted long from 100 s on (not 180 s), so that the session takes several long snapshots
+    from smartweldd.bench.perf import whole_passes
+
+    monkeypatch.setattr(blocks, "LONG_RECORDING_S", 100.0)
+    monkeypatch.setattr(process_mod, "LONG_RECORDING_S", 100.0)
+    c = make_case("open", 5, "novice", 100.0, pattern="mixed3")
+    rec = whole_passes(c.recording, 185.0)
+    pattern = Pattern.from_dict({"workpieces": c.truth["pattern"]})
+    assert rec.duration_s > blocks.LONG_RECORDING_S
+    want = _either(process, rec, pattern, CFG)
+    s = _fed(rec, pattern)
+    got = _either(s.finish, rec)
+    assert got.movelist.to_dict() == want.movelist.to_dict()
+    assert got.report.problems == want.report.problems
+    assert got.seam.segments == want.seam.segments and got.seam.review == want.seam.review
+    assert got.timings["incremental"] == 2.0  # planned before the press
+    spans = [(b["i0"], b["i1"]) for b in want.seam.diagnostics["blocks"]]  # type: ignore[union-attr]
+    assert len(spans) >= 3 and spans[0][0] == 0 and spans[-1][1] == len(rec.t_s)
+    assert all(x[1] == y[0] for x, y in itertools.pairwise(spans))
+    assert s._blocks.hits > 0  # blocks taken from the snapshot before
+    assert s._programs[0][3][3]["walks_carried"] > 0  # and walks
+    # every block boundary is a corner (a MoveJ re-orientation)
+    n_seg = np.cumsum([b["segments"] for b in want.seam.diagnostics["blocks"]])  # type: ignore[union-attr]
+    assert all(want.seam.corner_after[k - 1] for k in n_seg[:-1])
+    # a block's extraction depends on its slice of the track alone: the recording cut in the dwell where its
+    # last block starts has the whole recording's segments bit for bit, but for its two ends (the head's
+    # first segment starts where the head closes, at its start; its last ends at the head's end)
+    head = validate_recording(rec.t_s[:spans[-1][0]], rec.q_deg[:spans[-1][0]], "<head>")
+    assert blocks.is_long(head.duration_s)
+    seam_head = extract_seam(head, CFG.pipeline, CFG.robot.model())
+    k = int(n_seg[-2])
+    assert len(seam_head.segments) == k
+    assert seam_head.segments[1:k - 1] == want.seam.segments[1:k - 1]

@@ -88,7 +88,17 @@ def test_copies_planned_in_an_aside_process_give_the_same_program_and_cache() ->
         ml_h_there = assemble(s, plan_program(s, pattern, CFG, MODEL, cache=h_there, aside=aside).parts, CFG)
         assert aside.jobs == 2
         assert ml_h_there.to_dict() == ml_h_here.to_dict()
+        # the same program: every clean walk is taken as it is (WalkHints.exact), here and there alike
+        assert h_there.carried == h_here.carried > 0
+        # without those, the walks are seeded from the hints' joints, here and there alike
+        seeds_only = replace(hints, exact={})
+        h_here, h_there = WalkCache(hints=seeds_only), WalkCache(hints=seeds_only)
+        ml_h_here = assemble(s, plan_program(s, pattern, CFG, MODEL, cache=h_here).parts, CFG)
+        ml_h_there = assemble(s, plan_program(s, pattern, CFG, MODEL, cache=h_there, aside=aside).parts, CFG)
+        assert aside.jobs == 3
+        assert ml_h_there.to_dict() == ml_h_here.to_dict()
         assert h_there.seeded == h_here.seeded > 0
+        assert h_here.carried == 0
         # the process gone (killed from outside): the workpiece is planned here instead, with the same result
         pid = aside.pid
         assert pid is not None
@@ -96,7 +106,7 @@ def test_copies_planned_in_an_aside_process_give_the_same_program_and_cache() ->
         aside._child.proc.join(10.0)  # type: ignore[union-attr]
         again = assemble(s, plan_program(s, pattern, CFG, MODEL, aside=aside).parts, CFG)
         assert again.to_dict() == ml_here.to_dict()
-        assert aside.jobs == 2
+        assert aside.jobs == 3
     finally:
         aside._lost()
 

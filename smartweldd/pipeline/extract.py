@@ -226,13 +226,21 @@ def _dp_pieces(st: list[Stretch], prm: SegParams, st_heading: list[Array]) -> tu
     return pieces, dwell_before
 
 
-def segment_stretches(tr: ToolTrack, st: list[Stretch], tun: Tuning) -> Segmentation:
+def track_heading_rel_rad(tr: ToolTrack, tun: Tuning) -> float:
+    """The torch heading relative to the travel direction over the track's moving samples."""
+    return heading_rel_rad(tr.heading_rad, tr.vel_mm_s[:, :2], tr.moving & (tr.speed_mm_s > 2 * tun.dwell_speed_mm_s))
+
+
+def segment_stretches(tr: ToolTrack, st: list[Stretch], tun: Tuning, h_rel_rad: float | None = None) -> Segmentation:
     """Two DP passes. The first, at ``fit_tol_mm`` and boosted penalties (under-segmenting on purpose: over-cut
     pieces would hide the wander), only measures this operator's wander and heading wobble; the second
     selects models against that measured noise, so an expert's small arcs and kinks are found while a shaky
-    operator's wander is not cut into pieces."""
+    operator's wander is not cut into pieces.
+
+    ``h_rel_rad``: the torch heading offset to use (a long recording's blocks take the first block's,
+    :mod:`smartweldd.pipeline.blocks`); by default :func:`track_heading_rel_rad` of ``tr``."""
     heading = tr.heading_rad
-    h_rel = heading_rel_rad(heading, tr.vel_mm_s[:, :2], tr.moving & (tr.speed_mm_s > 2 * tun.dwell_speed_mm_s))
+    h_rel = track_heading_rel_rad(tr, tun) if h_rel_rad is None else h_rel_rad
     sample_idx = np.arange(len(tr.t_s), dtype=float)
     st_heading = [np.unwrap(np.interp(stc.idx, sample_idx, heading) - h_rel) for stc in st]
     p1, _ = _dp_pieces(st, _seg_params(tun, tun.fit_tol_mm, tun.pass1_penalty_boost, None), st_heading)
@@ -724,6 +732,10 @@ def extract_seam(rec: Recording, cfg: PipelineConfig | Tuning, model: RobotModel
     """Turn a validated recording into the seam skill: the stages of the module docstring, in order."""
     tun = cfg if isinstance(cfg, Tuning) else tuning_from_config(cfg)
     tr = track_tool(rec, tun, model)
+    from smartweldd.pipeline import blocks  # a long recording's extraction in blocks (it imports this module)
+
+    if blocks.is_long(rec.duration_s):
+        return blocks.extract_long(rec, tr, tun)
     st = cut_stretches(tr, tun, rec.source)
     seg = segment_stretches(tr, st, tun)
     return seam_of(rec, tr, fit_and_review(tr, st, seg, tun))

@@ -76,6 +76,16 @@ class WalkCache:
         self.misses = 0
         #: of the walks solved, those solved from :attr:`hints` (the rest walked point after point)
         self.seeded = 0
+        #: lookups answered by the walk of exactly the same run in :attr:`hints` (``WalkHints.exact``)
+        self.carried = 0
+
+    @property
+    def start_tol_deg(self) -> float:
+        return self._tol
+
+    def key(self, T_prev: Array, moves: Sequence[Move], model: RobotModel, step_mm: float,
+            step_deg: float) -> tuple[object, ...]:
+        return self._key(T_prev, moves, model, step_mm, step_deg)
 
     @staticmethod
     def _key(T_prev: Array, moves: Sequence[Move], model: RobotModel, step_mm: float,
@@ -137,6 +147,14 @@ class WalkCache:
         self.hits += other.hits
         self.misses += other.misses
         self.seeded += other.seeded
+        self.carried += other.carried
+
+    def clean_walks(self) -> dict[tuple[object, ...], tuple[tuple[Move, ...], Array, IKResult, tuple[int, ...],
+                                                            tuple[tuple[int, int], ...]]]:
+        """Every walk stored with its shape (its poses raised no problem), the first from each start, by key:
+        :attr:`WalkHints.exact`."""
+        return {key: (self._shape[key][0], runs[0][0], runs[0][1], *self._shape[key][1:]) for key, runs in
+                self._runs.items() if key in self._shape}
 
     def walks(self) -> list[tuple[tuple[Move, ...], tuple[int, ...], Array]]:
         """(moves, samples per move, joints) of every walk stored with its counts, the first from each start."""
@@ -162,6 +180,13 @@ class WalkHints:
 
     walks: tuple[tuple[tuple[Move, ...], tuple[int, ...], Array], ...]
     max_step_deg: float = 2.5
+    #: the earlier program's clean walks by their :class:`WalkCache` key (start pose, moves, steps): a run of
+    #: exactly those moves from that pose and (to ``WalkCache``'s start tolerance) the same joints takes it as
+    #: it is, as a walk stored earlier in the same processing is taken. A long recording's settled part is the
+    #: same seam bit for bit from one snapshot to the next (:mod:`smartweldd.pipeline.blocks`), so most of its
+    #: runs are (key -> (moves, start joints, walk, samples per move, vias))
+    exact: Mapping[tuple[object, ...], tuple[tuple[Move, ...], Array, IKResult, tuple[int, ...],
+                                             tuple[tuple[int, int], ...]]] = field(default_factory=dict)
     #: the program's confdata is read with this tolerance at a quadrant edge (``program.with_conf``): its
     #: walks are known to the IK tolerance only. Empty hints plan a program exactly as seeded hints would
     #: read it, with every walk sequential (:func:`process.process` of a long recording)
@@ -178,11 +203,21 @@ class WalkHints:
 
     @staticmethod
     def of(cache: WalkCache, **kw: float) -> WalkHints:
-        return WalkHints(tuple(cache.walks()), **kw)
+        return WalkHints(tuple(cache.walks()), exact=cache.clean_walks(), **kw)
 
     def for_workpiece(self, workpiece: int) -> WalkHints:
         """Only the walks of one workpiece (what its planning can use; a smaller job for the aside process)."""
-        return replace(self, walks=tuple(w for w in self.walks if w[0] and w[0][0].workpiece == workpiece))
+        return replace(self, walks=tuple(w for w in self.walks if w[0] and w[0][0].workpiece == workpiece),
+                       exact={k: v for k, v in self.exact.items() if v[0] and v[0][0].workpiece == workpiece})
+
+    def exact_walk(self, q_start: Array, key: tuple[object, ...],
+                   tol_deg: float) -> tuple[IKResult, tuple[int, ...], tuple[tuple[int, int], ...]] | None:
+        """The earlier program's walk of exactly this run (``key``) from joints within ``tol_deg`` of
+        ``q_start``: (walk, samples per move, vias relative to the run), or None."""
+        got = self.exact.get(key)
+        if got is None or float(np.max(np.abs(got[1] - q_start))) > tol_deg:
+            return None
+        return got[2], got[3], got[4]
 
     def _matching(self, a: tuple[Array, Array, Array], b: tuple[Array, Array, Array]) -> int:
         """How many moves from the start of ``a`` and ``b`` (arrays of :func:`_move_arrays`) match."""
@@ -290,6 +325,14 @@ def simulate(moves: Sequence[Move], home_deg: Sequence[float], model: RobotModel
         cached = None if cache is None else cache.get(q_prev, T_prev, moves[i:j], model, step_mm, step_deg)
         shape = None if cached is None or cache is None else \
             cache.shape(T_prev, moves[i:j], model, step_mm, step_deg)
+        if cached is None and cache is not None and cache.hints is not None and cache.hints.exact:
+            # the same run in the earlier program: its walk, as a walk stored earlier here would be taken
+            got = cache.hints.exact_walk(q_prev, cache.key(T_prev, moves[i:j], model, step_mm, step_deg),
+                                         cache.start_tol_deg)
+            if got is not None:
+                cached, shape = got[0], (got[1], got[2])
+                cache.put(q_prev, T_prev, moves[i:j], model, step_mm, step_deg, got[0], got[1], got[2])
+                cache.carried += 1
         if cached is not None and shape is not None:
             # a stored walk: its poses gave these counts and vias (the same start pose and moves), and no
             # problem, so they need not be interpolated again (half of a final check's time)

@@ -41,6 +41,7 @@ from smartweldd.kinematics import fk
 from smartweldd.movelist import MoveList
 from smartweldd.pipeline import filtering as flt
 from smartweldd.pipeline import process as process_mod
+from smartweldd.pipeline.blocks import Block, BlockCache, extract_blocks, is_long, join_blocks
 from smartweldd.pipeline.extract import (
     FittedSeam,
     Segmentation,
@@ -118,17 +119,20 @@ def _grown(a: Array, cap: int, n: int) -> Array:
 @dataclass
 class Extraction:
     """The stages' results for one recording: the track, the stretches and the segmentation before fitting
-    (the fit edits its pieces in place, so a copy is kept for a redo of the tail), the fitted stages, the seam."""
+    (the fit edits its pieces in place, so a copy is kept for a redo of the tail), the fitted stages, the seam.
+    A long recording's (:mod:`smartweldd.pipeline.blocks`) has its blocks instead (and no stretches,
+    segmentation nor fitted stages of its own)."""
 
     track: ToolTrack
     stretches: list[Stretch]
-    segmentation: Segmentation
-    fitted: FittedSeam
+    segmentation: Segmentation | None
+    fitted: FittedSeam | None
     seam: Seam
+    blocks: list[Block] | None = None
 
 
 def extract_stages(rec: Recording, cfg: Config, tr: ToolTrack, reuse: Extraction | None = None, *,
-                   refit: bool = True) -> Extraction:
+                   refit: bool = True, block_cache: BlockCache | None = None) -> Extraction:
     """:func:`extract.extract_seam`'s stages in its order from the track ``tr``.
 
     ``reuse``: an extraction whose track is ``tr`` up to the last moving sample (:func:`settled_equal`); its
@@ -136,14 +140,25 @@ def extract_stages(rec: Recording, cfg: Config, tr: ToolTrack, reuse: Extraction
     (valid when the fit had every sample it reads: after the last moving sample, only an open seam's end
     anchor reads the first ``end_anchor_s`` of the end dwell). Only the seam is then rebuilt, for its
     diagnostics of every sample.
+
+    A long recording (:func:`blocks.is_long`) is extracted in blocks, as :func:`extract.extract_seam` does it:
+    each block taken from ``block_cache`` when its slice of the track is the cached one bit for bit, or, with
+    ``reuse`` and ``refit`` False, every block from ``reuse`` (the same argument: the last block reads no
+    sample past the end anchor either).
     """
     tun = tuning_from_config(cfg.pipeline)
-    if reuse is None:
+    if is_long(rec.duration_s):
+        if reuse is not None and not refit and reuse.blocks is not None:
+            bl = reuse.blocks
+        else:
+            bl = extract_blocks(tr, tun, rec.source, block_cache)
+        return Extraction(tr, [], None, None, join_blocks(rec, tr, bl, tun), blocks=bl)
+    if reuse is None or reuse.segmentation is None:
         st = cut_stretches(tr, tun, rec.source)
         seg0 = segment_stretches(tr, st, tun)
     else:
         st, seg0 = reuse.stretches, reuse.segmentation
-    if reuse is not None and not refit:
+    if reuse is not None and not refit and reuse.fitted is not None:
         fitted = reuse.fitted
     else:
         st_fit, seg = copy.deepcopy((st, seg0))  # the fit edits the pieces (and may edit stretches) in place
@@ -212,6 +227,8 @@ class IncrementalSession:
         self.cfg, self.pattern = cfg, pattern
         #: the walks of the last program of a long recording (:func:`process.long_recording`), seeds for the next
         self._hints: WalkHints | None = None
+        #: the blocks of a long recording's extraction (:mod:`smartweldd.pipeline.blocks`), reused while equal
+        self._blocks = BlockCache()
         self.model = cfg.robot.model()
         self.tun = tuning_from_config(cfg.pipeline)
         #: the raw TCP within ``still_mm`` for ``still_s`` is a rest worth a look at the track: shorter than
@@ -315,7 +332,7 @@ class IncrementalSession:
             return False  # the same dwell: nothing new since the last snapshot
         t0, cpu0 = time.perf_counter(), time.process_time()
         try:
-            ex = extract_stages(rec, self.cfg, tr)
+            ex = extract_stages(rec, self.cfg, tr, block_cache=self._blocks)
         except SmartweldError:
             return False  # too little seam so far; the stop press will say what is wrong, if anything
         if self._final(ex.seam, tr):  # else planned at the stop press
@@ -360,7 +377,7 @@ class IncrementalSession:
         final = snap is not None and reuse and self._final(snap.extraction.seam, snap.extraction.track) and \
             end_dwell_stop(tr, self.tun) <= snap.n
         ex = extract_stages(rec, self.cfg, tr, reuse=snap.extraction if snap is not None and reuse else None,
-                            refit=not final)
+                            refit=not final, block_cache=self._blocks)
         t1 = time.perf_counter()
         (seam, ml, report, timings), planned_before = self._program(ex.seam, rec.q_deg)
         if planned_before:

@@ -16,6 +16,7 @@ from smartweldd.config import Config
 from smartweldd.errors import InfeasibleError
 from smartweldd.kinematics import RobotModel
 from smartweldd.movelist import MoveList
+from smartweldd.pipeline import blocks
 from smartweldd.pipeline.extract import extract_seam
 from smartweldd.pipeline.feasibility import FeasibilityReport, WalkCache, WalkHints, check_program
 from smartweldd.pipeline.pattern import Pattern
@@ -85,7 +86,8 @@ def program_for_seam(seam: Seam, pattern: Pattern, cfg: Config, model: RobotMode
     return ml, report, {"plan_s": t1 - t0, "check_s": t2 - t1,
                         "full_simulations": float(outcome.full_simulations + 1),
                         "walks_reused": float(cache.hits), "walks_solved": float(cache.misses),
-                        **({"walks_seeded": float(cache.seeded)} if cache.hints is not None else {})}
+                        **({"walks_seeded": float(cache.seeded), "walks_carried": float(cache.carried)}
+                           if cache.hints is not None else {})}
 
 
 def program_for_demo(seam: Seam, q_deg: NDArray[np.float64], pattern: Pattern, cfg: Config,
@@ -108,8 +110,9 @@ def program_for_demo(seam: Seam, q_deg: NDArray[np.float64], pattern: Pattern, c
 #: a recording longer than this (s) is planned as :class:`incremental.IncrementalSession` plans it, seeding
 #: each snapshot's walks from the snapshot before (:class:`feasibility.WalkHints`): with the confdata read to
 #: the IK tolerance at a quadrant edge. Past the length of every accuracy-benchmark case and 60-120 s
-#: demonstration, whose move lists stay as they were
-LONG_RECORDING_S = 180.0
+#: demonstration, whose move lists stay as they were. It is also where the extraction goes in blocks
+#: (:data:`blocks.LONG_RECORDING_S`, the same value; a test may count every recording long for the walks alone)
+LONG_RECORDING_S = blocks.LONG_RECORDING_S
 
 
 def long_recording(rec_or_duration: Recording | float) -> bool:
