@@ -137,7 +137,8 @@ def _block_tuning(tun: Tuning) -> Tuning:
 def extract_block(tr: ToolTrack, a: int, b: int, tun: Tuning, source: str, h_rel_rad: float) -> Block:
     """The batch stages on samples a..b-1 of the track, as an open seam, with the torch heading offset
     ``h_rel_rad``."""
-    sub = sliced(tr, a, b)
+    # a copy: a view would keep the whole track of the snapshot that made the block alive in the cache
+    sub = ToolTrack(*(np.array(x) for x in (getattr(sliced(tr, a, b), f) for f in _FIELDS)))
     btun = _block_tuning(tun)
     st = cut_stretches(sub, btun, f"{source} (samples {a}-{b - 1})")
     seg = segment_stretches(sub, st, btun, h_rel_rad)
