@@ -62,7 +62,7 @@ from smartweldd.pipeline.extract import (
     torch_headings,
     track_heading_rel_rad,
 )
-from smartweldd.pipeline.fitting import Circle2, Line2, junction_point, turn_angle_rad
+from smartweldd.pipeline.fitting import Circle2, Line2, Primitive, junction_point, turn_angle_rad
 from smartweldd.pipeline.pieces import piece_sample_indices
 from smartweldd.pipeline.recording import Recording
 from smartweldd.pipeline.review import SegmentEvidence
@@ -200,6 +200,22 @@ def _boundary(tr: ToolTrack, left: Block, right: Block, tun: Tuning) -> tuple[Ar
     return J, turn_angle_rad(pa, pb, J)
 
 
+def _closing(tr: ToolTrack, pa: Primitive | None, pb: Primitive | None, tun: Tuning) -> tuple[Array, float, bool]:
+    """The junction closing a seam from its last primitive ``pa`` to its first ``pb``, as
+    :func:`extract.place_junctions` closes one: (point, turn, corner)."""
+    assert pa is not None and pb is not None
+    near = 0.5 * (tr.start_xy + tr.end_xy)
+    shift = tun.line_junction_shift_mm if isinstance(pa, Line2) and isinstance(pb, Line2) \
+        else tun.max_junction_shift_mm
+    J = junction_point(pa, pb, near, max_shift_mm=shift)
+    turn = turn_angle_rad(pa, pb, J)
+    corner = bool(abs(np.degrees(turn)) >= tun.corner_min_deg)
+    if not corner:
+        # a smooth closing junction: the first TCP sample places it (on the first weld point by protocol)
+        J = 0.5 * (pa.project(tr.start_xy) + pb.project(tr.start_xy))
+    return J, turn, corner
+
+
 def join_blocks(rec: Recording, tr: ToolTrack, blocks: list[Block], tun: Tuning) -> Seam:
     """The seam of the whole recording from its blocks (the module docstring)."""
     models = [b.fitted.model for b in blocks]
@@ -213,19 +229,8 @@ def join_blocks(rec: Recording, tr: ToolTrack, blocks: list[Block], tun: Tuning)
         turns[g][-1] = turn
     n_pieces = sum(len(m.pieces) for m in models)
     closed = bool(np.hypot(*(tr.start_xy - tr.end_xy)) <= tun.closed_tol_mm) and n_pieces >= 2
-    closing = False
     if closed:
-        # as extract.place_junctions closes a seam (the junction between the last piece and the first)
-        pa, pb = models[-1].pieces[-1].prim, models[0].pieces[0].prim
-        assert pa is not None and pb is not None
-        near = 0.5 * (tr.start_xy + tr.end_xy)
-        shift = tun.line_junction_shift_mm if isinstance(pa, Line2) and isinstance(pb, Line2) \
-            else tun.max_junction_shift_mm
-        J = junction_point(pa, pb, near, max_shift_mm=shift)
-        turn = turn_angle_rad(pa, pb, J)
-        closing = bool(abs(np.degrees(turn)) >= tun.corner_min_deg)
-        if not closing:
-            J = 0.5 * (pa.project(tr.start_xy) + pb.project(tr.start_xy))
+        J, turn, closing = _closing(tr, models[-1].pieces[-1].prim, models[0].pieces[0].prim, tun)
         joints[-1][-1], joints[0][0] = J, J
         corners[-1][-1], turns[-1][-1] = closing, turn
     # the seam height of the first block too (one value for the whole seam, fixed once that block is): the

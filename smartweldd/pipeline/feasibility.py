@@ -322,17 +322,8 @@ def simulate(moves: Sequence[Move], home_deg: Sequence[float], model: RobotModel
         j = i
         while j < n and moves[j].kind != "MoveJ":
             j += 1
-        cached = None if cache is None else cache.get(q_prev, T_prev, moves[i:j], model, step_mm, step_deg)
-        shape = None if cached is None or cache is None else \
-            cache.shape(T_prev, moves[i:j], model, step_mm, step_deg)
-        if cached is None and cache is not None and cache.hints is not None and cache.hints.exact:
-            # the same run in the earlier program: its walk, as a walk stored earlier here would be taken
-            got = cache.hints.exact_walk(q_prev, cache.key(T_prev, moves[i:j], model, step_mm, step_deg),
-                                         cache.start_tol_deg)
-            if got is not None:
-                cached, shape = got[0], (got[1], got[2])
-                cache.put(q_prev, T_prev, moves[i:j], model, step_mm, step_deg, got[0], got[1], got[2])
-                cache.carried += 1
+        cached, shape = (None, None) if cache is None else \
+            _stored(cache, q_prev, T_prev, moves[i:j], model, step_mm, step_deg)
         if cached is not None and shape is not None:
             # a stored walk: its poses gave these counts and vias (the same start pose and moves), and no
             # problem, so they need not be interpolated again (half of a final check's time)
@@ -366,6 +357,26 @@ def simulate(moves: Sequence[Move], home_deg: Sequence[float], model: RobotModel
         i = j
     return Simulation(np.concatenate(qs), np.concatenate(idx), np.concatenate(oks), np.concatenate(man),
                       target_q, via_q, problems)
+
+
+def _stored(cache: WalkCache, q_prev: Array, T_prev: Array, moves: Sequence[Move], model: RobotModel,
+            step_mm: float, step_deg: float,
+            ) -> tuple[IKResult | None, tuple[tuple[int, ...], tuple[tuple[int, int], ...]] | None]:
+    """The walk of this run stored in ``cache``, and its shape (None: a walk with problems, whose poses must be
+    interpolated again); else the same run in the program the hints come from: its walk and shape, taken as a
+    walk stored earlier in this processing would be (and now stored here, for the final check); else (None,
+    None)."""
+    cached = cache.get(q_prev, T_prev, moves, model, step_mm, step_deg)
+    if cached is not None:
+        return cached, cache.shape(T_prev, moves, model, step_mm, step_deg)
+    if cache.hints is None or not cache.hints.exact:
+        return None, None
+    got = cache.hints.exact_walk(q_prev, cache.key(T_prev, moves, model, step_mm, step_deg), cache.start_tol_deg)
+    if got is None:
+        return None, None
+    cache.put(q_prev, T_prev, moves, model, step_mm, step_deg, got[0], got[1], got[2])
+    cache.carried += 1
+    return got[0], (got[1], got[2])
 
 
 _KINDS = {"MoveL": 1, "MoveC": 2, "MoveJ": 3}
