@@ -102,23 +102,28 @@ def collect(operator: str, seeds: list[int], n: int, jobs: int, out: Path, dump:
                 print(f"{i + 1}/{len(specs)}", file=sys.stderr)
 
 
-def reevidence(dump: Path, out: Path) -> None:
-    """The review evidence of every case stored by ``collect --dump``, recomputed by the current
-    :mod:`smartweldd.pipeline.review` on the stored extraction (which does not change): the verdict's
-    evidence can be iterated on without rerunning the pipeline."""
+def _reevidence_one(path: str) -> dict[str, Any]:
     import gzip
     import pickle
 
     from smartweldd.pipeline import extract as ex
     from smartweldd.pipeline.review import review_evidence
 
-    with out.open("w", encoding="utf-8") as f:
-        for p in sorted(dump.glob("*.pkl.gz")):
-            with gzip.open(p, "rb") as g:
-                d = pickle.load(g)  # our own dump, written by collect
-            fs, tr, row = d["fitted"], d["tr"], d["row"]
-            inp = ex._review_inputs(tr, fs.segmentation, fs.model, fs.geometry)
-            row["evidence"] = [e.to_dict() for e in review_evidence(inp, fs.stretches, DEFAULT)]
+    with gzip.open(path, "rb") as g:
+        d = pickle.load(g)  # our own dump, written by collect
+    fs, tr, row = d["fitted"], d["tr"], d["row"]
+    inp = ex._review_inputs(tr, fs.segmentation, fs.model, fs.geometry)
+    row["evidence"] = [e.to_dict() for e in review_evidence(inp, fs.stretches, DEFAULT)]
+    return dict(row)
+
+
+def reevidence(dump: Path, out: Path, jobs: int = 1) -> None:
+    """The review evidence of every case stored by ``collect --dump``, recomputed by the current
+    :mod:`smartweldd.pipeline.review` on the stored extraction (which does not change): the verdict's
+    evidence can be iterated on without rerunning the pipeline."""
+    paths = [str(p) for p in sorted(dump.glob("*.pkl.gz"))]
+    with out.open("w", encoding="utf-8") as f, mp.get_context("fork").Pool(max(1, min(2, jobs))) as pool:
+        for row in pool.imap(_reevidence_one, paths, chunksize=8):
             f.write(json.dumps(row) + "\n")
 
 
@@ -256,6 +261,7 @@ def main(argv: list[str] | None = None) -> int:
     e = sub.add_parser("evidence")
     e.add_argument("dump", type=Path)
     e.add_argument("-o", "--out", type=Path, required=True)
+    e.add_argument("--jobs", type=int, default=2)
     r = sub.add_parser("rates")
     r.add_argument("files", type=Path, nargs="+")
     a = ap.parse_args(argv)
@@ -263,7 +269,7 @@ def main(argv: list[str] | None = None) -> int:
         collect(a.operator, a.seeds, a.cases, a.jobs, a.out, a.dump)
         return 0
     if a.cmd == "evidence":
-        reevidence(a.dump, a.out)
+        reevidence(a.dump, a.out, a.jobs)
         return 0
     if a.cmd == "fit":
         rows = load(a.files)

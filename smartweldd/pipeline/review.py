@@ -106,6 +106,10 @@ class SegmentEvidence:
     se_end_mm: float = 0.0             # block-jackknife standard error of the free fit at its two ends (worse)
     pin_mm: float = 0.0                # the final primitive's ends from the segment's own free fit (worse)
     heading_trend_deg: float = 0.0     # torch-minus-seam heading, second half minus first half of the segment
+    # where the program's path meets its neighbour (issue 8: most 1.0-1.4 mm misses are at a junction)
+    junction_unc_mm: float = 0.0       # worse end: the two pinning errors (uncert_mm) of the segments meeting there
+    kink_unc_mm: float = 0.0           # ... at an end that is a kink without a corner (turn kink_lo_deg..corner)
+    joint_gap_mm: float = 0.0          # worse end: the junction point's distance from the demonstrated track
 
     def to_dict(self) -> dict[str, object]:
         return asdict(self)
@@ -391,6 +395,52 @@ def _heading_off_deg(k: int, inp: ReviewInputs, st: list[Stretch], tun: Tuning) 
     return median(rel), float(trend)
 
 
+def _ends(k: int, inp: ReviewInputs) -> list[tuple[int, int]]:
+    """The junctions at segment k's two ends that have a neighbour: (junction index, neighbour segment). A
+    closed seam's closing junction is index n (``is_corner[n]`` / ``turns_rad[n]`` describe it), also when
+    seen from segment 0's start."""
+    n = len(inp.pieces)
+    closed = inp.turns_rad is not None and len(inp.turns_rad) > n and (
+        bool(inp.is_corner[n]) or inp.turns_rad[n] != 0.0)
+    out = []
+    if k > 0:
+        out.append((k, k - 1))
+    elif closed and n > 1:
+        out.append((n, n - 1))
+    if k + 1 < n:
+        out.append((k + 1, k + 1))
+    elif closed and n > 1:
+        out.append((n, 0))
+    return out
+
+
+def _junction_uncertainty(ev: list[SegmentEvidence], inp: ReviewInputs, tun: Tuning) -> list[SegmentEvidence]:
+    """Each segment's ``junction_unc_mm`` and ``kink_unc_mm``: at the worse of its ends, the two pinning errors
+    of the fits that meet there, combined (``hypot``). The path's worst deviation is mostly at a junction (on
+    model A's tuning seeds 62 of the 81 segments more than 0.9 mm off have it within 3 mm of an end): the
+    junction is where both fits' errors land. A kink without a corner (``review_smooth_deg`` to
+    ``corner_min_deg``) is the worst place: two nearly parallel fits meet there, so a small offset of either
+    slides the junction along the seam and off it (10 times the rate of misses above 1 mm of other
+    junctions on those seeds)."""
+    gap: dict[int, float] = {}
+    out = []
+    for k, e in enumerate(ev):
+        ju = ku = jg = 0.0
+        for j, nb in _ends(k, inp):
+            u = math.hypot(e.uncert_mm, ev[nb].uncert_mm)
+            ju = max(ju, u)
+            turn = abs(math.degrees(inp.turns_rad[j])) if inp.turns_rad is not None else 0.0
+            if not inp.is_corner[j] and tun.review_smooth_deg <= turn < tun.corner_min_deg:
+                ku = max(ku, u)
+            if inp.joints is not None and inp.filtered_xy is not None:
+                if j not in gap:
+                    d = inp.filtered_xy - np.asarray(inp.joints[j])[:2]
+                    gap[j] = float(np.sqrt(np.min(np.einsum("ij,ij->i", d, d))))
+                jg = max(jg, gap[j])
+        out.append(dataclasses.replace(e, junction_unc_mm=ju, kink_unc_mm=ku, joint_gap_mm=jg))
+    return out
+
+
 def review_evidence(inp: ReviewInputs, st: list[Stretch], tun: Tuning) -> list[SegmentEvidence]:
     """The evidence for every segment (see the module docstring)."""
     sigma = inp.sigma_mm
@@ -418,13 +468,13 @@ def review_evidence(inp: ReviewInputs, st: list[Stretch], tun: Tuning) -> list[S
             turn_gap_mm=_turn_gap_mm(k, inp, st, tun), arc_end_turn_deg=_arc_end_turn_deg(k, inp),
             corners=sum(bool(inp.is_corner[j]) for j in (k, k + 1) if 0 < j < len(inp.is_corner)),
             drift_mm=drift, end_drift_mm=end_drift, se_end_mm=se_end, pin_mm=pin))
-    return out
+    return _junction_uncertainty(out, inp, tun)
 
 
 # ------------------------------------------------------------------------------------------ verdict
 #: the features the classifier weighs (per segment, each larger when the segment is more doubtful)
 FEATURES = ("ambiguity", "ambiguity_xy", "split", "resid_x_sigma", "resid_mm", "uncert_mm", "heading", "sigma_mm",
-            "short", "se_end", "pin", "end_drift", "heading_trend")
+            "short", "se_end", "pin", "end_drift", "heading_trend", "junction_unc", "kink_unc", "joint_gap")
 
 
 def features(ev: SegmentEvidence) -> Array:
@@ -450,6 +500,9 @@ def features(ev: SegmentEvidence) -> Array:
         min(ev.pin_mm, 3.0),
         min(ev.end_drift_mm, 3.0),
         min(abs(ev.heading_trend_deg), 90.0) / 10.0,
+        min(ev.junction_unc_mm, 5.0),
+        min(ev.kink_unc_mm, 5.0),
+        min(ev.joint_gap_mm, 3.0),
     ])
 
 
@@ -524,6 +577,14 @@ def _reason(ev: SegmentEvidence, tun: Tuning) -> str | None:
                f"by a neighbour or a tangency); check the weld path there",
         "end_drift": f"the demonstration runs {ev.end_drift_mm:.2f} mm to one side of the fitted {ev.kind} near an "
                      f"end; check the weld path there",
+        "junction_unc": f"where this {ev.kind} meets its neighbour, the wander pins the two fits only to about "
+                        f"{ev.junction_unc_mm:.1f} mm together: the junction may lie off the seam; check the weld "
+                        f"path there",
+        "kink_unc": f"this {ev.kind} meets its neighbour at a kink without a corner, where two nearly parallel fits "
+                    f"pinned only to about {ev.kink_unc_mm:.1f} mm together can slide the kink off the seam; check "
+                    f"the weld path at the kink",
+        "joint_gap": f"a junction of this {ev.kind} lies {ev.joint_gap_mm:.1f} mm from where the torch went: the "
+                     f"fits meet off the demonstrated path; check the weld path there",
         "heading_trend": f"the torch turned {ev.heading_trend_deg:+.0f} deg against the seam along this {ev.kind}: "
                          f"it may be two primitives (a line and an arc, or two lines at a kink)",
     }.get(top, f"a {ev.length_mm:.0f} mm {ev.kind} demonstrated with {ev.sigma_mm:.2f} mm wander: its ends are "

@@ -159,10 +159,14 @@ class Tuning:
     review_heading_deg: float = _t(15.0, "deg", "a segment whose torch heading disagrees with the seam by this "
                                    "much (median), or an arc turning this much into a neighbour without a "
                                    "corner, is reviewed: the heading tolerance of a correct program")
+    review_smooth_deg: float = _t(5.0, "deg", "a junction without a corner turning more than this is a kink for "
+                                  "the verdict (bench-public README: smooth junctions turn under 5 deg): two "
+                                  "nearly parallel fits meet there, so their pinning errors move it most")
     review_end_window_mm: float = _t(5.0, "mm", "the stretch at each end of a segment whose mean residual is "
                                      "its end drift (review): the length a weld start or end must be right over")
     review_weights: tuple[float, ...] = _t(
-        (0.318, 0.239, 1.443, 0.0, 0.876, 1.793, 1.377, 0.728, 1.92, 1.745, 0.581, 0.0, 1.226), "1 / feature unit",
+        (0.318, 0.239, 1.443, 0.0, 0.876, 1.793, 1.377, 0.728, 1.92, 1.745, 0.581, 0.0, 1.226, 0.0, 0.0, 0.0),
+        "1 / feature unit",
         "logistic weights of review.FEATURES (ambiguity, ambiguity_xy, split, resid_x_sigma, resid_mm, "
         "uncert_mm, heading, sigma_mm, short, se_end, pin, end_drift, heading_trend), fitted by noisy-OR maximum "
         "likelihood, no weight below 0, on operator model A, bench run seeds 1-4 and 7-14 (1440 cases; the 38 "
