@@ -139,7 +139,7 @@ def test_the_verdict_names_an_ambiguous_segment_and_leaves_a_clear_one_alone() -
     clear = _evidence()
     # (no structural check fires on it: the classifier alone names it)
     doubtful = _evidence(segment=3, kind_margin=-25.0, merge_margin=-25.0, xy_margin=-25.0, heading_off_deg=12.0,
-                         uncert_mm=1.5, sigma_mm=0.4, length_mm=12.0)
+                         uncert_mm=1.5, sigma_mm=0.4, length_mm=12.0, se_end_mm=2.0)
     assert doubt_probability(clear, DEFAULT) < DEFAULT.review_p <= doubt_probability(doubtful, DEFAULT)
     items = verdict([clear, doubtful], DEFAULT)
     assert [i.segment for i in items] == [3] and "doubt" in items[0].reason
@@ -228,9 +228,10 @@ def test_a_corner_placed_away_from_where_the_torch_turned_is_reviewed() -> None:
 @pytest.mark.parametrize(("kw", "words"), [
     (dict(se_end_mm=3.0), "when a part of its points is left out"),
     (dict(heading_trend_deg=60.0), "may be two primitives"),
+    (dict(kink_unc_mm=2.0, junction_unc_mm=2.0), "at a kink without a corner"),
 ])
 def test_the_classifier_names_the_evidence_that_weighs_most(kw: dict, words: str) -> None:  # type: ignore[type-arg]
-    items = verdict([_evidence(segment=1, sigma_mm=0.4, uncert_mm=0.5, length_mm=25.0, **kw)], DEFAULT)
+    items = verdict([_evidence(segment=1, sigma_mm=0.4, uncert_mm=0.5, length_mm=12.0, **kw)], DEFAULT)
     assert [i.segment for i in items] == [1] and words in items[0].reason
 
 
@@ -258,10 +259,34 @@ def test_the_fit_pinning_and_the_torch_trend_evidence() -> None:
     assert ev.heading_trend_deg == pytest.approx(8.0, abs=3.0)
 
 
+def test_the_junction_evidence_sees_both_fits_and_the_track() -> None:
+    # two 40 mm lines meeting at a 15 deg kink without a corner: the junction carries both fits' pinning
+    # errors, and being a kink it counts as one; with a corner there it is no kink; a junction point 1 mm off
+    # the demonstrated track is seen as such
+    t = np.radians(15.0)
+    P = _polyline([(0.0, 0.0), (40.0, 0.0), (40.0 + 40.0 * np.cos(t), 40.0 * np.sin(t))])
+    k = 80
+    pieces = [Piece("line", [(0, 0, k)], prim=fit_line_tls(P[:k + 1])),
+              Piece("line", [(0, k, len(P) - 1)], prim=fit_line_tls(P[k:]))]
+    joints = [P[0], P[k], P[-1]]
+    for corner in (False, True):
+        inp, st = _inputs(P, pieces, is_corner=[False, corner, False], tangents_rad=[0.0, t],
+                          turns_rad=[0.0, t, 0.0], joints=joints)
+        evs = review_evidence(inp, st, DEFAULT)
+        for e in evs:
+            assert e.junction_unc_mm == pytest.approx(np.hypot(evs[0].uncert_mm, evs[1].uncert_mm))
+            assert e.kink_unc_mm == (0.0 if corner else e.junction_unc_mm)
+            assert e.joint_gap_mm < 0.05
+    off = [P[0], P[k] + np.array([0.0, -1.0]), P[-1]]
+    inp, st = _inputs(P, pieces, turns_rad=[0.0, t, 0.0], joints=off)
+    assert [e.joint_gap_mm for e in review_evidence(inp, st, DEFAULT)] == pytest.approx([1.0, 1.0], abs=0.05)
+
+
 @pytest.mark.parametrize(("kw", "words"), [
     (dict(length_mm=8.0), "shorter than any straight seam"),
     (dict(kind="arc", corners=2, sweep_deg=20.0, kink_margin_xy=6.0), "corner at both ends"),
     (dict(turn_next_deg=6.3), "it may be one line"),
+    (dict(kind="arc", sweep_deg=30.0, length_mm=60.0, kink_margin_xy=50.0), "wider than any fillet"),
     (dict(kind="arc", arc_end_turn_deg=19.5, kink_margin_xy=50.0), "without a corner"),
     (dict(heading_off_deg=-18.0), "torch heading disagrees"),
 ])

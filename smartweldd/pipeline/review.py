@@ -528,6 +528,11 @@ def structural_doubt(ev: SegmentEvidence, tun: Tuning) -> str | None:
     if ev.kind == "arc" and ev.kink_margin_xy < tun.review_kink_margin:
         return (f"arc or two lines meeting at a kink: both explain the points nearly equally well (margin "
                 f"{ev.kink_margin_xy:.1f} noise units)")
+    if ev.kind == "arc" and ev.sweep_deg > 0.0 and \
+            ev.length_mm / math.radians(ev.sweep_deg) > tun.review_max_arc_radius_mm:
+        return (f"an arc of radius {ev.length_mm / math.radians(ev.sweep_deg):.0f} mm over {ev.sweep_deg:.0f} deg: "
+                f"wider than any fillet of the seam families ({tun.review_max_arc_radius_mm:.0f} mm); it may be "
+                f"lines meeting at kinks, bowed into one arc by the operator's wander")
     if ev.turn_next_deg < tun.kink_min_deg:
         return (f"this line and the next turn by only {ev.turn_next_deg:.1f} deg, with no dwell or corner "
                 f"between them: less than the smallest kink ({tun.kink_min_deg:.0f} deg); it may be one line")

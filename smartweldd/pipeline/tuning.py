@@ -159,24 +159,28 @@ class Tuning:
     review_heading_deg: float = _t(15.0, "deg", "a segment whose torch heading disagrees with the seam by this "
                                    "much (median), or an arc turning this much into a neighbour without a "
                                    "corner, is reviewed: the heading tolerance of a correct program")
+    review_max_arc_radius_mm: float = _t(60.0, "mm", "an arc wider than this is reviewed: the seam families' "
+                                         "widest fillet is 50 mm (open seams); wider, it is more likely lines "
+                                         "meeting at kinks that the wander bowed into one arc")
     review_smooth_deg: float = _t(5.0, "deg", "a junction without a corner turning more than this is a kink for "
                                   "the verdict (bench-public README: smooth junctions turn under 5 deg): two "
                                   "nearly parallel fits meet there, so their pinning errors move it most")
     review_end_window_mm: float = _t(5.0, "mm", "the stretch at each end of a segment whose mean residual is "
                                      "its end drift (review): the length a weld start or end must be right over")
     review_weights: tuple[float, ...] = _t(
-        (0.318, 0.239, 1.443, 0.0, 0.876, 1.793, 1.377, 0.728, 1.92, 1.745, 0.581, 0.0, 1.226, 0.0, 0.0, 0.0),
+        (0.0, 0.407, 1.56, 0.29, 0.678, 0.0, 1.234, 0.0, 2.36, 1.775, 0.29, 0.0, 1.368, 1.484, 3.491, 1.44),
         "1 / feature unit",
         "logistic weights of review.FEATURES (ambiguity, ambiguity_xy, split, resid_x_sigma, resid_mm, "
-        "uncert_mm, heading, sigma_mm, short, se_end, pin, end_drift, heading_trend), fitted by noisy-OR maximum "
-        "likelihood, no weight below 0, on operator model A, bench run seeds 1-4 and 7-14 (1440 cases; the 38 "
-        "wrong programs the structural checks miss, and every correct one), L2 0.1 (with 0.01, 1 and 10 and "
-        "feature subsets compared by leave-one-seed-out): python -m smartweldd.bench.review_calibration fit "
-        "--l2 0.1 --max-false 0.04")
-    review_bias: float = _t(-8.031, "logit", "the classifier's intercept (same fit)")
-    review_p: float = _t(0.090103, "probability", "a segment whose doubt reaches this is reviewed: with the "
-                         "structural checks, 4 % of the correct programs of the tuning seeds are flagged "
-                         "(leave-one-seed-out on the 12 tuning seeds: 40/61 wrong and 55/1379 correct flagged)")
+        "uncert_mm, heading, sigma_mm, short, se_end, pin, end_drift, heading_trend, junction_unc, kink_unc, "
+        "joint_gap), fitted by noisy-OR maximum likelihood, no weight below 0, on operator model A, bench run "
+        "seeds 1-4 and 7-14 (1440 cases; the wrong programs the structural checks miss, and every correct one), "
+        "L2 0.1 (0.1, 1 and 10 compared by leave-one-seed-out): python -m smartweldd.bench.review_calibration "
+        "fit --l2 0.1 --max-false 0.03")
+    review_bias: float = _t(-9.205, "logit", "the classifier's intercept (same fit)")
+    review_p: float = _t(0.13041906422656283, "probability", "a segment whose doubt reaches this is reviewed: with the "
+                         "structural checks, 3 % of the correct programs of the tuning seeds are flagged (a "
+                         "margin under the 5 % aim for operators unlike model A; leave-one-seed-out on the 12 "
+                         "tuning seeds: 41/61 wrong and 42/1379 correct flagged)")
 
     @property
     def wobble_floor_rad(self) -> float:
