@@ -175,3 +175,22 @@ def test_demo_for_scenario_gives_a_250hz_recording() -> None:
     rec = demo_for_scenario("rounded_rect", 1)
     assert isinstance(rec, Recording)
     assert rec.rate_hz == pytest.approx(250.0, rel=1e-3)
+
+
+def test_perturbations_keep_the_seam_and_change_only_what_they_say() -> None:
+    # issue 8's bumps and hesitations laid on model A (smartweldd.sim.perturb): the same seam and pattern;
+    # bumps move the TCP 2-4 mm off for < 0.6 s each and nowhere else; hesitations lengthen the recording
+    base = make_case("open", 3, "shaky", 50.0, pattern="row2")
+    bumped = make_case("open", 3, "shaky", 50.0, pattern="row2", perturb=("bump",))
+    slow = make_case("open", 3, "shaky", 50.0, pattern="row2", perturb=("hesitation",))
+    assert bumped.truth["prims"] == base.truth["prims"] == slow.truth["prims"]
+    assert bumped.truth["pattern"] == base.truth["pattern"]
+    off = np.linalg.norm(fk(bumped.recording.q_deg)[:, :2, 3] - fk(base.recording.q_deg)[:, :2, 3], axis=1)
+    moved = off > 0.3
+    edges = np.flatnonzero(np.diff(moved.astype(int)))
+    assert 1 <= len(edges) // 2 <= 3 and 2.0 <= off.max() <= 4.1
+    assert all(b - a < 0.6 * 50.0 for a, b in zip(edges[::2], edges[1::2], strict=True))
+    assert slow.recording.duration_s > base.recording.duration_s + 0.2
+    assert slow.truth["v_nominal"] < base.truth["v_nominal"]
+    with pytest.raises(ValueError, match="unknown perturbation"):
+        make_case("open", 3, "shaky", 50.0, perturb=("sneeze",))

@@ -52,6 +52,7 @@ from smartweldd.kinematics import DEFAULT_MODEL, RobotModel, fk, ik, ik_path, ja
 from smartweldd.pipeline.recording import Recording
 from smartweldd.sim import operator_b
 from smartweldd.sim.operator import SKILLS, draw_plan, operator_motion
+from smartweldd.sim.perturb import perturbed
 from smartweldd.sim.seams import (
     FAMILIES,
     Prim,
@@ -218,7 +219,8 @@ def _poses(motion: Any, side: float, phi: float, prims: list[Prim], skill: str, 
 
 def make_case(family: str, seed: int, skill: str = "novice", rate_hz: float = 100.0,
               pattern: list[dict[str, float]] | str | None = None,
-              model: RobotModel = DEFAULT_MODEL, operator: str = "A", torch_angles: bool = False) -> Case:
+              model: RobotModel = DEFAULT_MODEL, operator: str = "A", torch_angles: bool = False,
+              perturb: tuple[str, ...] = ()) -> Case:
     """A seeded synthetic demonstration of ``family`` by an operator of ``skill`` sampled at ``rate_hz``.
 
     ``pattern`` is a list of ``{"x_mm", "y_mm", "rz_deg"}`` (first = the demonstrated workpiece), a style name
@@ -229,6 +231,9 @@ def make_case(family: str, seed: int, skill: str = "novice", rate_hz: float = 10
     ``torch_angles``: the operator tips the torch deliberately, work 30-60 deg and travel 0-15 deg per
     primitive (:mod:`smartweldd.sim.torch_demo`); ``truth["torch"]`` holds the angles. Its draws come from
     a generator of their own, so the seam and the motion are the same as without it.
+
+    ``perturb``: kinds of :mod:`smartweldd.sim.perturb` (bumps off the seam, hesitations) laid on model A's
+    motion, from a generator of their own: tuning material for what model A lacks (issue 8), never model B.
     """
     if family not in FAMILIES:
         raise ValueError(f"unknown family {family!r}; known: {', '.join(FAMILIES)}")
@@ -252,6 +257,8 @@ def make_case(family: str, seed: int, skill: str = "novice", rate_hz: float = 10
         z = float(rng.uniform(0.0, 60.0))
         if operator == "A":
             motion: Any = operator_motion(prims, closed, z, draw_plan(rng, skill, n_corners), rate_hz, rng)
+            if perturb:
+                motion = perturbed(motion, seed, perturb, skill)
         else:
             motion = operator_b.demonstrate(prims, closed, z, skill, rate_hz, rng)
         for _k in range(12):
