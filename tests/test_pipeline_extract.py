@@ -288,6 +288,62 @@ def test_shaky_operator_symptoms_of_issue_8(seed: int, index: int, want: str, sh
     assert D.min(0).max() < 1.0
 
 
+@pytest.mark.parametrize(("seed", "index"), [
+    # b041 (run seed 15), a slot at 50 Hz: bumps of 2.8 and 3.7 mm on its two lines; before: a line welded by
+    # two MoveL that followed one bump, 2.2 mm off
+    (15, 41),
+    # b070 (run seed 16), an open seam at 50 Hz: a 3.5 mm bump mid-line; before: the travel speed 12 % high
+    # (the bump's sideways speed counted as travel)
+    (16, 70),
+])
+def test_bumps_off_the_seam_are_left_out(seed: int, index: int) -> None:
+    # model A cases of tuning seeds with issue 8's "short bumps of a few millimetres off the seam and back"
+    # laid on (smartweldd.sim.perturb; model A has none): the bumps are found and left out, the program is
+    # correct by every criterion of the benchmark; the same case without bumps has no excursion at all
+    from smartweldd.bench.cases import case_specs
+    from smartweldd.bench.runner import run_ours
+    from smartweldd.pipeline.extract import cut_stretches, segment_stretches, track_tool
+    from smartweldd.pipeline.tuning import tuning_from_config
+    from smartweldd.sim.demo import make_case
+
+    spec = case_specs(index + 1, seed, "A")[index]
+    tun = tuning_from_config(CFG.pipeline)
+    found = []
+    for kinds in ((), ("bump",)):
+        case = make_case(spec.family, spec.seed, spec.skill, spec.rate_hz, pattern=spec.pattern, perturb=kinds)
+        tr = track_tool(case.recording, tun, MODEL)
+        found.append(segment_stretches(tr, cut_stretches(tr, tun, "case"), tun).excursions)
+    assert found[0] == [] and len(found[1]) >= 1
+    res = run_ours(case.recording, case.truth, CFG)
+    assert res.correct, res.reasons
+
+
+def test_excursion_needs_the_path_to_come_back() -> None:
+    # a 60 mm line with a 3 mm raised-cosine bump over 3 mm of its length is one excursion; the same points
+    # bent into an r 10 mm arc at that place (a fillet the first pass misfitted) are none
+    from smartweldd.pipeline.excursions import find_excursions
+    from smartweldd.pipeline.fitting import fit_primitive
+    from smartweldd.pipeline.pieces import Piece, Stretch
+    from smartweldd.pipeline.tuning import DEFAULT
+
+    x = np.arange(0.0, 60.0, DEFAULT.step_mm)
+    y = np.where(np.abs(x - 30.0) < 1.5, 3.0 * np.cos(np.pi * (x - 30.0) / 3.0) ** 2, 0.0)
+    t_s = x / 8.0
+    st = [Stretch(P=np.column_stack([x, y]), idx=np.arange(len(x), dtype=float), sample_range=(0, len(x)))]
+    pc = Piece("line", [(0, 0, len(x) - 1)], fit_primitive("line", st[0].P))
+    (hit,) = find_excursions(st, [pc], 0.1, t_s, DEFAULT)
+    off = np.flatnonzero(y > 0.2)  # every point more than two wanders off the line, and little else
+    assert hit[0] == 0 and hit[1] <= off[0] and hit[2] >= off[-1] and x[hit[2]] - x[hit[1]] < 4.0
+    # the path turns 90 deg round a fillet (r 10) and goes on: nothing leaves its own course
+    ang = np.linspace(-np.pi / 2, 0.0, 32)
+    P = np.vstack([np.column_stack([np.linspace(-30.0, 0.0, 61)[:-1], np.full(60, -10.0)]),
+                   np.column_stack([10.0 * np.cos(ang), 10.0 * np.sin(ang)]),
+                   np.column_stack([np.full(60, 10.0), np.linspace(0.0, 30.0, 61)[1:]])])
+    st = [Stretch(P=P, idx=np.arange(len(P), dtype=float), sample_range=(0, len(P)))]
+    pc = Piece("line", [(0, 0, len(P) - 1)], fit_primitive("line", P))
+    assert find_excursions(st, [pc], 0.1, np.arange(len(P)) / 16.0, DEFAULT) == []
+
+
 def _truth_like(seam: Seam) -> list[dict[str, object]]:
     """The seam's segments as the benchmark's truth primitives (for its distance functions)."""
     out: list[dict[str, object]] = []

@@ -32,7 +32,7 @@ move a 180 deg copy by twice its error.
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 from numpy.typing import NDArray
@@ -41,6 +41,7 @@ from smartweldd.config import PipelineConfig
 from smartweldd.errors import ProcessingError
 from smartweldd.kinematics import RobotModel
 from smartweldd.pipeline import filtering as flt
+from smartweldd.pipeline.excursions import find_excursions, without_points
 from smartweldd.pipeline.fitting import (
     Circle2,
     Line2,
@@ -204,6 +205,9 @@ class Segmentation:
     wobble_rad: float          # the operator's heading wobble (pass 1)
     h_rel_rad: float           # torch heading relative to the travel direction
     st_heading: list[Array]    # per stretch: travel direction the torch gives at each resampled point
+    #: sample ranges (a, b inclusive) of the excursions off the seam left out (smartweldd.pipeline.excursions),
+    #: widened by the filter's half window: the travel speed is not taken over them
+    excursions: list[tuple[int, int]] = field(default_factory=list)
 
 
 def _seg_params(tun: Tuning, sigma: float, boost: float, wobble: float | None) -> SegParams:
@@ -238,17 +242,35 @@ def segment_stretches(tr: ToolTrack, st: list[Stretch], tun: Tuning, h_rel_rad: 
     operator's wander is not cut into pieces.
 
     ``h_rel_rad``: the torch heading offset to use (a long recording's blocks take the first block's,
-    :mod:`smartweldd.pipeline.blocks`); by default :func:`track_heading_rel_rad` of ``tr``."""
+    :mod:`smartweldd.pipeline.blocks`); by default :func:`track_heading_rel_rad` of ``tr``.
+
+    Between them, short excursions off the seam (:mod:`smartweldd.pipeline.excursions`) that the first pass
+    shows are removed from ``st``, in place."""
     heading = tr.heading_rad
     h_rel = track_heading_rel_rad(tr, tun) if h_rel_rad is None else h_rel_rad
     sample_idx = np.arange(len(tr.t_s), dtype=float)
     st_heading = [np.unwrap(np.interp(stc.idx, sample_idx, heading) - h_rel) for stc in st]
-    p1, _ = _dp_pieces(st, _seg_params(tun, tun.fit_tol_mm, tun.pass1_penalty_boost, None), st_heading)
+    prm1 = _seg_params(tun, tun.fit_tol_mm, tun.pass1_penalty_boost, None)
+    p1, _ = _dp_pieces(st, prm1, st_heading)
     sigma1 = max(tun.sigma_floor_mm, noise_estimate_mm(p1))
+    dropped: list[tuple[int, int]] = []
+    found = find_excursions(st, p1, sigma1, tr.t_s, tun) if tun.drop_excursions else []
+    if found:
+        # bumps off the seam are no evidence of it: the stretches lose them (in place, so every later stage
+        # and the caller see the same points), and the first pass measures the noise again without them
+        half = 0.5 * tun.filter_window_s  # the smoothed speed smears the excursion by the filter's half window
+        t_at = [(np.interp(st[s].idx[i0], sample_idx, tr.t_s), np.interp(st[s].idx[i1], sample_idx, tr.t_s))
+                for s, i0, i1 in found]
+        dropped = [(int(np.searchsorted(tr.t_s, ta - half)), int(np.searchsorted(tr.t_s, tb + half, side="right")) - 1)
+                   for ta, tb in t_at]
+        st[:] = without_points(st, found)
+        st_heading = [np.unwrap(np.interp(stc.idx, sample_idx, heading) - h_rel) for stc in st]
+        p1, _ = _dp_pieces(st, prm1, st_heading)
+        sigma1 = max(tun.sigma_floor_mm, noise_estimate_mm(p1))
     wobble = max(tun.wobble_floor_rad, wobble_estimate_rad(p1, st_heading))
     pieces, dwell_before = _dp_pieces(st, _seg_params(tun, sigma1, 1.0, wobble), st_heading)
     sigma = max(tun.sigma_floor_mm, noise_estimate_mm(pieces))
-    return Segmentation(pieces, dwell_before, sigma, sigma1, wobble, h_rel, st_heading)
+    return Segmentation(pieces, dwell_before, sigma, sigma1, wobble, h_rel, st_heading, dropped)
 
 
 # ------------------------------------------------------------------------------------------ 4. seam model
@@ -668,12 +690,23 @@ def _diagnostics(tr: ToolTrack, st: list[Stretch], mdl: SeamModel, seg: Segmenta
     }
 
 
+def _speed_mask(tr: ToolTrack, seg: Segmentation) -> NDArray[np.bool_]:
+    """The moving samples the travel speed is taken over: an excursion off the seam (and the filter's
+    smear of it) adds sideways speed the weld must not copy."""
+    if not seg.excursions:
+        return tr.moving
+    keep = tr.moving.copy()
+    for a, b in seg.excursions:
+        keep[a:b + 1] = False
+    return keep if keep.any() else tr.moving
+
+
 def build_seam(rec: Recording, tr: ToolTrack, st: list[Stretch], seg: Segmentation, mdl: SeamModel,
                geo: list[SegmentGeometry], review: list[ReviewItem],
                evidence: list[SegmentEvidence] | None = None) -> Seam:
     """The seam skill: segments with headings, corners, height, speed, closure, diagnostics."""
     z = seam_height_mm(tr.pos_mm[:, 2], tr.moving)
-    v = travel_speed_mm_s(tr.speed_mm_s, tr.moving)
+    v = travel_speed_mm_s(tr.speed_mm_s, _speed_mask(tr, seg))
     segments = _segments(geo, torch_headings(tr, st, mdl, geo, seg.h_rel_rad), z)
     n = len(mdl.pieces)
     corner_after = tuple(mdl.is_corner[k] for k in range(1, n + 1 if mdl.closed else n))

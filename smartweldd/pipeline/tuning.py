@@ -14,7 +14,9 @@ with bench seed 1 and the seven bench-public recordings only; the review classif
 the values the later issue-8 rounds added or changed (``gentle_kink_margin``, ``torch_straight_deg``,
 ``tangent_corner_max_deg``) were chosen on model A bench seeds 1-4; session 6's (``torch_opposite_max_deg``,
 ``torch_opposite_rms``, ``split_misfit_lines``) on model A seeds 7-10 (shaky cases, to find failures) and checked
-on seeds 1-4 (no case worse).
+on seeds 1-4 (no case worse); session 7's (``drop_excursions`` and the ``excursion_*`` values) on model A seeds
+15-18 with issue 8's bumps laid on (:mod:`smartweldd.sim.perturb`, written from the issue's text, not from
+model B), checked on plain model A seeds 1-4 and 15-18 (no excursion found on any of their 720 cases).
 Operator model B (:mod:`smartweldd.sim.operator_b`)
 is the held-out check and was never used to choose a value here.
 """
@@ -123,6 +125,17 @@ class Tuning:
                                   "1-4 and 7-10)")
     kink_blend_mm: float = _t(3.0, "mm", "heading blend either side of a kink, left out of the step test")
     kink_side_mm: float = _t(5.0, "mm", "each line of a split kinked arc is at least this long")
+
+    # ---- excursions off the seam (smartweldd.pipeline.excursions)
+    drop_excursions: bool = _t(True, "-", "short bumps off the seam and back are left out of the fits (issue 8)")
+    excursion_window_mm: float = _t(15.0, "mm", "half window of the running median of the first pass's residual "
+                                    "that the slow wander and a piece's misfit leave (a bump: 3-10 mm of path)")
+    excursion_peak_mm: float = _t(1.2, "mm", "an excursion leaves the path's own course by at least this (a "
+                                  "shaky operator's wander moves it < 1 mm within the window)")
+    excursion_peak_sigma: float = _t(3.0, "x sigma", "... and by this many times the measured wander")
+    excursion_max_s: float = _t(0.8, "s", "an excursion is over within this (the wander takes seconds)")
+    excursion_flank_mm: float = _t(6.0, "mm", "the path either side of an excursion that gives its own course "
+                                   "(a bump lasts 0.2-0.5 s: 1-6 mm along the seam)")
 
     # ---- junctions and anchors
     max_junction_shift_mm: float = _t(6.0, "mm", "an intersection farther from the data junction is not "
