@@ -217,6 +217,16 @@ def _poses(motion: Any, side: float, phi: float, prims: list[Prim], skill: str, 
     return tipped_poses(motion.poses(side, phi), 1.0 / rate_hz, prims, tplan, trng), tplan
 
 
+def _motion(prims: list[Prim], closed: bool, z: float, skill: str, rate_hz: float, rng: np.random.Generator,
+            operator: str, n_corners: int, perturb: tuple[int, tuple[str, ...]]) -> Any:
+    """The operator's motion by model ``operator``; model A's with the perturbations ``perturb`` = (case
+    seed, kinds) laid on."""
+    if operator != "A":
+        return operator_b.demonstrate(prims, closed, z, skill, rate_hz, rng)
+    motion = operator_motion(prims, closed, z, draw_plan(rng, skill, n_corners), rate_hz, rng)
+    return perturbed(motion, perturb[0], perturb[1], skill) if perturb[1] else motion
+
+
 def make_case(family: str, seed: int, skill: str = "novice", rate_hz: float = 100.0,
               pattern: list[dict[str, float]] | str | None = None,
               model: RobotModel = DEFAULT_MODEL, operator: str = "A", torch_angles: bool = False,
@@ -232,8 +242,7 @@ def make_case(family: str, seed: int, skill: str = "novice", rate_hz: float = 10
     primitive (:mod:`smartweldd.sim.torch_demo`); ``truth["torch"]`` holds the angles. Its draws come from
     a generator of their own, so the seam and the motion are the same as without it.
 
-    ``perturb``: kinds of :mod:`smartweldd.sim.perturb` (bumps off the seam, hesitations) laid on model A's
-    motion, from a generator of their own: tuning material for what model A lacks (issue 8), never model B.
+    ``perturb``: kinds of :mod:`smartweldd.sim.perturb` laid on model A's motion (tuning material, issue 8).
     """
     if family not in FAMILIES:
         raise ValueError(f"unknown family {family!r}; known: {', '.join(FAMILIES)}")
@@ -255,12 +264,7 @@ def make_case(family: str, seed: int, skill: str = "novice", rate_hz: float = 10
         turns = junction_turns_deg(prims, closed)
         n_corners = sum(1 for a in turns[: len(prims) - 1] if abs(a) >= 30.0)
         z = float(rng.uniform(0.0, 60.0))
-        if operator == "A":
-            motion: Any = operator_motion(prims, closed, z, draw_plan(rng, skill, n_corners), rate_hz, rng)
-            if perturb:
-                motion = perturbed(motion, seed, perturb, skill)
-        else:
-            motion = operator_b.demonstrate(prims, closed, z, skill, rate_hz, rng)
+        motion = _motion(prims, closed, z, skill, rate_hz, rng, operator, n_corners, (seed, perturb))
         for _k in range(12):
             side = -1.0 if rng.random() < 0.7 else 1.0
             phi = 0.0 if rng.random() < 0.7 else float(rng.choice([-1.0, 1.0]) * rng.uniform(10.0, 30.0))
