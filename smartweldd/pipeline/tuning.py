@@ -181,19 +181,19 @@ class Tuning:
     review_end_window_mm: float = _t(5.0, "mm", "the stretch at each end of a segment whose mean residual is "
                                      "its end drift (review): the length a weld start or end must be right over")
     review_weights: tuple[float, ...] = _t(
-        (0.0, 0.407, 1.56, 0.29, 0.678, 0.0, 1.234, 0.0, 2.36, 1.775, 0.29, 0.0, 1.368, 1.484, 3.491, 1.44),
+        (0.0, 0.388, 1.568, 0.28, 0.527, 0.002, 1.088, 0.0, 2.287, 1.76, 0.39, 0.0, 1.353, 1.616, 3.228, 1.584),
         "1 / feature unit",
         "logistic weights of review.FEATURES (ambiguity, ambiguity_xy, split, resid_x_sigma, resid_mm, "
         "uncert_mm, heading, sigma_mm, short, se_end, pin, end_drift, heading_trend, junction_unc, kink_unc, "
         "joint_gap), fitted by noisy-OR maximum likelihood, no weight below 0, on operator model A, bench run "
-        "seeds 1-4 and 7-14 (1440 cases; the wrong programs the structural checks miss, and every correct one), "
-        "L2 0.1 (0.1, 1 and 10 compared by leave-one-seed-out): python -m smartweldd.bench.review_calibration "
-        "fit --l2 0.1 --max-false 0.03")
-    review_bias: float = _t(-9.205, "logit", "the classifier's intercept (same fit)")
-    review_p: float = _t(0.13041906422656283, "probability", "a segment whose doubt reaches this is reviewed: with the "
+        "seeds 1-4 and 7-14 (1440 cases on main 224eb6b's extraction; the wrong programs the structural checks "
+        "miss, and every correct one), L2 0.1 (0.1, 1 and 10 compared by leave-one-seed-out): python -m "
+        "smartweldd.bench.review_calibration fit --l2 0.1 --max-false 0.03")
+    review_bias: float = _t(-9.168, "logit", "the classifier's intercept (same fit)")
+    review_p: float = _t(0.1199189114184416, "probability", "a segment whose doubt reaches this is reviewed: with the "
                          "structural checks, 3 % of the correct programs of the tuning seeds are flagged (a "
                          "margin under the 5 % aim for operators unlike model A; leave-one-seed-out on the 12 "
-                         "tuning seeds: 41/61 wrong and 42/1379 correct flagged)")
+                         "tuning seeds: 38/58 wrong and 43/1382 correct flagged)")
 
     @property
     def wobble_floor_rad(self) -> float:
