@@ -22,7 +22,10 @@ welded silently (issue 8). It runs in two steps:
      ``2 sigma sqrt(l_corr / L)`` (a short segment fitted to a shaky operator's points is not well pinned);
    - ``heading_off_deg``: the median torch heading over the segment minus the seam tangent and the operator's
      constant offset (the geometry and the torch tell different stories);
-   - ``length_mm`` between its junctions.
+   - ``length_mm`` between its junctions;
+   - at its junctions (where the path's worst deviation mostly is): ``junction_unc_mm`` / ``kink_unc_mm``, the
+     two meeting fits' pinning errors combined (at any junction / at a kink without a corner), and
+     ``joint_gap_mm``, the junction point's distance from the demonstrated track.
 
 2. :func:`verdict` turns the evidence into review items with thresholds (``review_*`` in
    :class:`~smartweldd.pipeline.tuning.Tuning`), calibrated as a classifier of wrong vs correct programs on
