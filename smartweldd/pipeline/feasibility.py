@@ -78,6 +78,8 @@ class WalkCache:
         self.seeded = 0
         #: lookups answered by the walk of exactly the same run in :attr:`hints` (``WalkHints.exact``)
         self.carried = 0
+        #: the seeded IK of each MoveJ target while a program is built: (model, target, seed) -> (joints, ok)
+        self.movej: dict[tuple[object, bytes, bytes], tuple[Array, bool]] = {}
 
     @property
     def start_tol_deg(self) -> float:
@@ -148,6 +150,7 @@ class WalkCache:
         self.misses += other.misses
         self.seeded += other.seeded
         self.carried += other.carried
+        self.movej.update(other.movej)
 
     def clean_walks(self) -> dict[tuple[object, ...], tuple[tuple[Move, ...], Array, IKResult, tuple[int, ...],
                                                             tuple[tuple[int, int], ...]]]:
@@ -187,6 +190,9 @@ class WalkHints:
     #: runs are (key -> (moves, start joints, walk, samples per move, vias))
     exact: Mapping[tuple[object, ...], tuple[tuple[Move, ...], Array, IKResult, tuple[int, ...],
                                              tuple[tuple[int, int], ...]]] = field(default_factory=dict)
+    #: the earlier program's seeded IK of its MoveJ targets (:attr:`WalkCache.movej`), answers for exactly
+    #: the same questions
+    movej: Mapping[tuple[object, bytes, bytes], tuple[Array, bool]] = field(default_factory=dict)
     #: the program's confdata is read with this tolerance at a quadrant edge (``program.with_conf``): its
     #: walks are known to the IK tolerance only. Empty hints plan a program exactly as seeded hints would
     #: read it, with every walk sequential (:func:`process.process` of a long recording)
@@ -203,7 +209,7 @@ class WalkHints:
 
     @staticmethod
     def of(cache: WalkCache, **kw: float) -> WalkHints:
-        return WalkHints(tuple(cache.walks()), exact=cache.clean_walks(), **kw)
+        return WalkHints(tuple(cache.walks()), exact=cache.clean_walks(), movej=dict(cache.movej), **kw)
 
     def for_workpiece(self, workpiece: int) -> WalkHints:
         """Only the walks of one workpiece (what its planning can use; a smaller job for the aside process)."""
@@ -308,7 +314,7 @@ def simulate(moves: Sequence[Move], home_deg: Sequence[float], model: RobotModel
         if m.kind == "MoveJ":
             T = pose_from_robtarget(m.target)
             q_to = _movej_target(i, m, T, q_prev, model, None if movej_seed is None else movej_seed.get(i),
-                                 presolved.get(i), problems)
+                                 presolved.get(i), problems, cache)
             qj = movej_joints(q_prev, q_to, step_deg)
             qs.append(qj)
             idx.append(np.full(len(qj), i))
@@ -424,14 +430,15 @@ def seeded_walk(P: Array, q_start: Array, seeds: Array, model: RobotModel, hints
 
 
 def _movej_target(i: int, m: Move, T: Array, q_prev: Array, model: RobotModel, seed_fn: SeedFn | None,
-                  pre: tuple[Array, Array | InfeasibleError] | None, problems: list[Infeasibility]) -> Array:
+                  pre: tuple[Array, Array | InfeasibleError] | None, problems: list[Infeasibility],
+                  cache: WalkCache | None = None) -> Array:
     """The joints MoveJ ``i`` goes to; a target it cannot reach adds its problem (and the joints stay put)."""
     if seed_fn is not None:
-        r = ik(T, seed_fn(q_prev), model, iters=60)
-        if not r.ok[0]:
+        q, ok = _seeded_ik(T, seed_fn(q_prev), model, cache)
+        if not ok:
             problems.append(Infeasibility("unreachable", i, workpiece=m.workpiece,
                                           detail=f"MoveJ target {_fmt(m.target.pos_mm)} mm"))
-        return r.q_deg
+        return q
     try:
         if pre is not None and np.array_equal(pre[0], q_prev):
             if isinstance(pre[1], InfeasibleError):
@@ -443,6 +450,23 @@ def _movej_target(i: int, m: Move, T: Array, q_prev: Array, model: RobotModel, s
             p.workpiece = m.workpiece
         problems.extend(exc.problems)
         return q_prev
+
+
+def _seeded_ik(T: Array, seed: Array, model: RobotModel, cache: WalkCache | None) -> tuple[Array, bool]:
+    """IK of a MoveJ target from a seed (the program being built): a pure function of the target, the seed
+    and the model, so an answer the cache, or the program its hints come from, holds for exactly those
+    inputs is that answer bit for bit (a long recording's settled part asks the same questions at every
+    snapshot, :attr:`WalkHints.movej`)."""
+    key = (model, np.asarray(T, dtype=float).tobytes(), np.asarray(seed, dtype=float).tobytes())
+    got = None if cache is None else cache.movej.get(key)
+    if got is None and cache is not None and cache.hints is not None:
+        got = cache.hints.movej.get(key)
+    if got is None:
+        r = ik(T, seed, model, iters=60)
+        got = (r.q_deg, bool(r.ok[0]))
+    if cache is not None:
+        cache.movej[key] = got
+    return got
 
 
 def _run_poses(moves: Sequence[Move], i: int, j: int, T_prev: Array, step_mm: float, step_deg: float,
