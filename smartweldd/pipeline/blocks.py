@@ -14,8 +14,8 @@ they were) is therefore extracted as a sequence of *blocks*:
   ``hesitation_max_turn_deg``: a corner the operator stopped at, or the operator going back along the seam),
   in the middle of that dwell. Such a stop is a cut between two stretches in the batch stages too
   (:func:`extract.moving_runs`) and a corner of the seam (30 deg and more), so the block boundary puts no
-  corner where the batch seam has none. The rule reads the recording only up to a few mm past that stop, so a
-  boundary, once there, stays where it is however the recording goes on.
+  corner where the batch seam has none. The rule reads the recording only up to the next stretch's first
+  ``min_stretch_mm``, so a boundary, once there, stays where it is however the recording goes on.
 - **A block is extracted alone**: the batch stages on the track sliced to the block (the noise and wobble
   the segmentation runs with are the block's own, as they are a 60 s demonstration's; the torch heading
   offset ``h_rel`` is the first block's for every block, and so is the seam height: one value each for the
@@ -78,7 +78,7 @@ Array = NDArray[np.float64]
 LONG_RECORDING_S = 180.0
 
 #: a block spans at least this much recording (s) before it may end: as long as a usual demonstration, so its
-#: own noise, wobble and heading statistics are as well measured as a 60 s demonstration's
+#: own noise and wobble (the segmentation's) are as well measured as a 60 s demonstration's
 BLOCK_MIN_S = 60.0
 
 _FIELDS = ("t_s", "pos_mm", "filtered_mm", "vel_mm_s", "speed_mm_s", "moving", "heading_rad", "tilt_deg")

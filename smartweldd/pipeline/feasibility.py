@@ -586,7 +586,11 @@ def assess(ml: MoveList, sim: Simulation, cfg: Config, model: RobotModel, *,
                                       f"[{ws.weld_speed_min_mm_s}, {ws.weld_speed_max_mm_s}] mm/s"))
     problems.extend(_workspace_problems(ml, cfg))
     q, mi = sim.q_deg, sim.move_index
-    wp_of = np.array([ml.moves[k].workpiece if k >= 0 else 0 for k in mi]) if len(mi) else np.zeros(0, int)
+    # per sample, through per-move arrays (a Python loop over the samples cost 30 ms of a 10 min program's
+    # check); the home samples (move -1) index the extra last entry
+    at = np.where(mi >= 0, mi, len(ml.moves))
+    wp_of = np.array([m.workpiece for m in ml.moves] + [0], dtype=np.int64)[at]
+    cart = np.array([m.kind != "MoveJ" for m in ml.moves] + [False], dtype=bool)[at]
     lo = np.asarray(model.lower_deg)
     hi = np.asarray(model.upper_deg)
     # joint limits: one problem per (move, joint), with the worst value, in move order
@@ -601,7 +605,6 @@ def assess(ml: MoveList, sim: Simulation, cfg: Config, model: RobotModel, *,
                                           workpiece=int(wp_of[sel[0]]) or None,
                                           detail="the home position" if k < 0 else ""))
     # unreachable and singular stretches, per move
-    cart = np.array([k >= 0 and ml.moves[k].kind != "MoveJ" for k in mi.tolist()], dtype=bool)
     step = np.zeros(len(q))
     if len(q) > 1:
         step[1:] = np.max(np.abs(np.diff(q, axis=0)), axis=1)
