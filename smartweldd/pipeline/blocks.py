@@ -200,6 +200,16 @@ def _boundary(tr: ToolTrack, left: Block, right: Block, tun: Tuning) -> tuple[Ar
     return J, turn_angle_rad(pa, pb, J)
 
 
+def _speed_mask(tr: ToolTrack, blocks: list[Block]) -> NDArray[np.bool_]:
+    """The moving samples the travel speed is taken over: not those of an excursion off the seam that a
+    block's segmentation left out (as :func:`extract.build_seam` takes it)."""
+    keep = tr.moving.copy()
+    for blk in blocks:
+        for a, b in blk.fitted.segmentation.excursions:
+            keep[blk.a + a:blk.a + b + 1] = False
+    return keep if keep.any() else tr.moving
+
+
 def _closing(tr: ToolTrack, pa: Primitive | None, pb: Primitive | None, tun: Tuning) -> tuple[Array, float, bool]:
     """The junction closing a seam from its last primitive ``pa`` to its first ``pb``, as
     :func:`extract.place_junctions` closes one: (point, turn, corner)."""
@@ -287,7 +297,7 @@ def join_blocks(rec: Recording, tr: ToolTrack, blocks: list[Block], tun: Tuning)
     }
     start = tr.start_xy
     seam = Seam(segments=tuple(segments), corner_after=tuple(corner_after), closed=closed,
-                direction=direction, z_mm=z, speed_mm_s=travel_speed_mm_s(tr.speed_mm_s, tr.moving),  # type: ignore[arg-type]
+                direction=direction, z_mm=z, speed_mm_s=travel_speed_mm_s(tr.speed_mm_s, _speed_mask(tr, blocks)),  # type: ignore[arg-type]
                 heading_rel_rad=first.h_rel_rad, origin_mm=(float(start[0]), float(start[1]), z),
                 q_start_deg=tuple(float(x) for x in rec.q_deg[0]), diagnostics=diagnostics, review=tuple(review))
     return check_seam_finite(seam, rec.source)
