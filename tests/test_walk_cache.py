@@ -6,6 +6,7 @@ import math
 import os
 import signal
 from dataclasses import replace
+from typing import Any
 
 import numpy as np
 from program_seams import square
@@ -82,21 +83,22 @@ def test_copies_planned_in_an_aside_process_give_the_same_program_and_cache() ->
         assert rep_there.problems == rep_here.problems
         assert np.array_equal(rep_there.joint_trajectory_deg, rep_here.joint_trajectory_deg)
         # with walk hints (a long recording's snapshots): the aside process gets its workpiece's and seeds alike
+        def planned_with(hints: WalkHints) -> tuple[dict[str, Any], dict[str, Any], WalkCache, WalkCache]:
+            h_here, h_there = WalkCache(hints=hints), WalkCache(hints=hints)
+            ml_h_here = assemble(s, plan_program(s, pattern, CFG, MODEL, cache=h_here).parts, CFG)
+            ml_h_there = assemble(s, plan_program(s, pattern, CFG, MODEL, cache=h_there, aside=aside).parts, CFG)
+            return ml_h_here.to_dict(), ml_h_there.to_dict(), h_here, h_there
+
         hints = WalkHints.of(here)
-        h_here, h_there = WalkCache(hints=hints), WalkCache(hints=hints)
-        ml_h_here = assemble(s, plan_program(s, pattern, CFG, MODEL, cache=h_here).parts, CFG)
-        ml_h_there = assemble(s, plan_program(s, pattern, CFG, MODEL, cache=h_there, aside=aside).parts, CFG)
+        d_here, d_there, h_here, h_there = planned_with(hints)
         assert aside.jobs == 2
-        assert ml_h_there.to_dict() == ml_h_here.to_dict()
+        assert d_there == d_here
         # the same program: every clean walk is taken as it is (WalkHints.exact), here and there alike
         assert h_there.carried == h_here.carried > 0
         # without those, the walks are seeded from the hints' joints, here and there alike
-        seeds_only = replace(hints, exact={})
-        h_here, h_there = WalkCache(hints=seeds_only), WalkCache(hints=seeds_only)
-        ml_h_here = assemble(s, plan_program(s, pattern, CFG, MODEL, cache=h_here).parts, CFG)
-        ml_h_there = assemble(s, plan_program(s, pattern, CFG, MODEL, cache=h_there, aside=aside).parts, CFG)
+        d_here, d_there, h_here, h_there = planned_with(replace(hints, exact={}))
         assert aside.jobs == 3
-        assert ml_h_there.to_dict() == ml_h_here.to_dict()
+        assert d_there == d_here
         assert h_there.seeded == h_here.seeded > 0
         assert h_here.carried == 0
         # the process gone (killed from outside): the workpiece is planned here instead, with the same result

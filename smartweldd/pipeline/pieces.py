@@ -388,10 +388,13 @@ def kink_for_gentle_arc(pc: Piece, st: list[Stretch], sigma: float, tun: Tuning,
     arc = float(np.sum(pc.prim.distance(P) ** 2)) * scale
     if not two[j] - arc < D.gentle_kink_margin:
         return None
-    mk = int(m[j])
-    if not tun.kink_min_deg <= _split_turn_deg(P, mk) < tun.corner_min_deg:
-        return None
-    return i0 + mk
+    return _kink_index(P, int(m[j]), i0, tun)
+
+
+def _kink_index(P: Array, mk: int, i0: int, tun: Tuning) -> int | None:
+    """``i0 + mk`` when the two lines meeting at resampled point ``mk`` of ``P`` turn like a kink
+    (``tun.kink_min_deg`` .. ``corner_min_deg``), else None."""
+    return i0 + mk if tun.kink_min_deg <= _split_turn_deg(P, mk) < tun.corner_min_deg else None
 
 
 def kink_in_line(pc: Piece, st: list[Stretch], sigma: float, tun: Tuning) -> int | None:
@@ -416,10 +419,7 @@ def kink_in_line(pc: Piece, st: list[Stretch], sigma: float, tun: Tuning) -> int
     one = float(_Moments(P).costs(np.zeros(1, dtype=int), np.full(1, len(P) - 1))[0][0]) * scale
     if not one - two[j] > tun.seg_penalty_line * D.pass1_penalty_boost:
         return None
-    mk = int(m[j])
-    if not tun.kink_min_deg <= _split_turn_deg(P, mk) < tun.corner_min_deg:
-        return None
-    return i0 + mk
+    return _kink_index(P, int(m[j]), i0, tun)
 
 
 def split_kinked_arcs(pieces: list[Piece], dwell_before: list[bool], st: list[Stretch], sigma: float,
